@@ -1,0 +1,25 @@
+"""Errors a user can fix. Each message says what is wrong and what to do.
+
+Only the CLI prints them (one line, exit status 2); anything else that escapes is
+a bug and keeps its traceback.
+"""
+
+
+class UserError(Exception):
+    """Base class: bad input, a missing file, an unsupported target."""
+
+
+class GraphError(UserError):
+    """A scene graph that does not fit the exported model."""
+
+
+class CheckpointError(UserError):
+    """A checkpoint that cannot be mapped faithfully onto a model."""
+
+
+class TargetError(UserError):
+    """An unknown or malformed target file."""
+
+
+class ExportError(UserError):
+    """An artifact that failed validation; nothing was written."""

@@ -1,0 +1,1 @@
+"""Exporters: ONNX (per target flavour) and TorchScript, with checks and a manifest."""

@@ -1,0 +1,227 @@
+"""The export job: weights -> checked TorchScript and ONNX files + manifest.json.
+
+Everything is written into a temporary folder inside ``out`` first and checked
+(onnx.checker, an ONNX Runtime load, the target's opset, IR version and op set,
+the tensor signature, parity with PyTorch); every failure is collected, and only
+when all models pass are the files renamed into place, the manifest last. A failed
+or interrupted export leaves ``out`` as it was.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .. import __version__
+from ..checkpoints import Weights
+from ..errors import ExportError
+from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
+from ..targets import Target
+from ..vocab import vocabulary_for
+from .onnx_export import check_onnx, embed_metadata, export_onnx, opset_of
+from .parity import FP32_TOLERANCE, check_parity
+from .specs import ModelSpec, dpm_spec, sg2vec_spec
+from .torchscript_export import save_torchscript
+
+MODELS = ("sg2vec", "dpm")
+MANIFEST = "manifest.json"
+MANIFEST_SCHEMA = "sg2vec-edge.manifest/1"
+PARITY_SEED = 20220101
+# Key of the manifest facts in each ONNX file's metadata_props, and the
+# name of the extra file in each TorchScript archive.
+METADATA_KEY = "sg2vec_edge.manifest"
+EXTRA_FILE = "manifest.json"
+
+
+def artifact_names(model: str) -> dict[str, str]:
+    return {"onnx": f"{model}.onnx", "torchscript": f"{model}.torchscript.pt"}
+
+
+@dataclass(frozen=True)
+class ExportRequest:
+    weights: tuple[Weights, ...]
+    target: Target
+    out_dir: Path
+    max_nodes: int
+
+
+def _versions(exporter: str) -> dict:
+    import onnx
+    import onnxruntime
+    import torch
+
+    versions = {
+        "sg2vec_edge": __version__,
+        "python": platform.python_version(),
+        "torch": torch.__version__,
+        "onnx": onnx.__version__,
+        "onnxruntime": onnxruntime.__version__,
+        "numpy": np.__version__,
+    }
+    if exporter == "dynamo":
+        import onnxscript
+
+        versions["onnxscript"] = onnxscript.__version__
+    return versions
+
+
+def spec_for(weights: Weights, max_nodes: int) -> ModelSpec:
+    if weights.model == "dpm":
+        return dpm_spec()
+    config = weights.sg2vec_config
+    vocab = vocabulary_for(config.num_features, config.num_relations)
+    num_types = len(vocab.node_types) if vocab else config.num_features
+    return sg2vec_spec(max_nodes, config.num_features, config.num_relations, num_types, config.lstm_dim)
+
+
+def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, target: Target) -> dict:
+    facts = {
+        "model": weights.model,
+        "params": sum(p.numel() for p in module.parameters()),
+        "weights": weights.source,
+        "target": target.as_dict(),
+        "versions": _versions(target.onnx.exporter),
+    }
+    if weights.model == "sg2vec":
+        config = weights.sg2vec_config
+        vocab = vocabulary_for(config.num_features, config.num_relations)
+        facts.update(
+            n_max=max_nodes,
+            R=config.num_relations,
+            F=config.num_features,
+            pooling_ratio=config.pooling_ratio,
+            config=config.as_dict(),
+            vocabulary=vocab.as_dict() if vocab else None,
+            vocabulary_source=(
+                f"inferred from F={config.num_features}, R={config.num_relations}" if vocab
+                else "unknown: no known vocabulary has this F and R"
+            ),
+            adjacency="adjacency[0, r, dst, src] = number of edges src -> dst of relation r",
+        )
+    else:
+        facts["frames"] = {"count": 5, "height": 64, "width": 64, "channels": 1, "order": "oldest first",
+                           "values": "raw grayscale 0-255, not normalized"}
+    return facts
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progress: Callable[[str], None]):
+    import onnx
+    import torch
+
+    module = weights.build()
+    spec = spec_for(weights, request.max_nodes)
+    flavour = request.target.onnx
+    cases = spec.parity_inputs(np.random.default_rng(PARITY_SEED))
+    sample = tuple(torch.from_numpy(cases[-1][name]) for name in spec.input_names)
+    names = artifact_names(weights.model)
+    onnx_path, ts_path = workdir / names["onnx"], workdir / names["torchscript"]
+
+    progress(f"{weights.model}: exporting ONNX ({flavour.exporter} exporter, opset {flavour.opset}) and TorchScript")
+    onnx_model = export_onnx(module, sample, spec, flavour)
+    problems = check_onnx(onnx_model, spec, flavour)
+    onnx.save(onnx_model, onnx_path)
+    save_torchscript(weights, ts_path)
+
+    progress(f"{weights.model}: checking parity on {len(cases)} inputs")
+    eager = TorchModuleRuntime(module, spec.input_names, spec.output_names)
+    candidates = {"torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names, spec.output_names)}
+    try:
+        candidates["onnxruntime (optimizations off)"] = OnnxRuntime(onnx_path, optimize=False)
+        candidates["onnxruntime (all optimizations)"] = OnnxRuntime(onnx_path, optimize=True)
+    except Exception as exc:  # noqa: BLE001 - any load failure is a validation failure to report
+        problems.append(f"ONNX Runtime cannot load it: {str(exc).splitlines()[0]}")
+        candidates = {"torchscript": candidates["torchscript"]}
+    parity = check_parity(eager, candidates, cases)
+    problems.extend(parity.failures)
+    if problems:
+        raise ExportError(f"{weights.model} failed validation, nothing was written: " + "; ".join(problems))
+
+    facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
+    facts["parity"] = parity.as_dict()
+    formats = {
+        "onnx": {"opset": opset_of(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
+        "torchscript": {"loader": "torch::jit::load", "scripted": True},
+    }
+
+    def embedded(fmt: str) -> str:
+        return json.dumps({**facts, "artifact": {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()}},
+                          sort_keys=True)
+
+    metadata = {METADATA_KEY: embedded("onnx"), "model": weights.model, "weights": weights.source["kind"]}
+    if weights.model == "sg2vec":
+        metadata.update(n_max=str(facts["n_max"]), num_relations=str(facts["R"]), num_features=str(facts["F"]))
+    onnx.save(embed_metadata(onnx_model, metadata), onnx_path)
+    save_torchscript(weights, ts_path, {EXTRA_FILE: embedded("torchscript")})
+    # The files just rewritten must still be the ones checked.
+    final = check_parity(eager, {"onnxruntime": OnnxRuntime(onnx_path),
+                                 "torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names,
+                                                                   spec.output_names)}, cases[:1])
+    if final.failures:
+        raise ExportError(f"{weights.model}: the files with metadata differ from the checked ones: {final.failures[0]}")
+
+    artifacts = []
+    for fmt, path in (("onnx", onnx_path), ("torchscript", ts_path)):
+        artifacts.append({"file": path.name, "model": weights.model, "format": fmt, "sha256": _digest(path),
+                          "bytes": path.stat().st_size, **formats[fmt], **spec.signature()})
+    return facts, artifacts
+
+
+def _previous_entries(out_dir: Path, replaced: set[str]) -> tuple[dict, list]:
+    """Entries of an earlier manifest for models not re-exported now, kept while their
+    files are still the ones it describes."""
+    try:
+        old = json.loads((out_dir / MANIFEST).read_text())
+    except (OSError, ValueError):
+        return {}, []
+    if not isinstance(old, dict) or old.get("schema") != MANIFEST_SCHEMA:
+        return {}, []
+    artifacts = [a for a in old.get("artifacts", []) if a.get("model") not in replaced
+                 and (out_dir / a["file"]).is_file() and _digest(out_dir / a["file"]) == a.get("sha256")]
+    kept = {a["model"] for a in artifacts}
+    models = {k: v for k, v in old.get("models", {}).items() if k in kept}
+    return models, artifacts
+
+
+def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda message: None) -> dict:
+    """Export every model of the request; return the manifest that was written."""
+    out_dir = request.out_dir
+    created = not out_dir.exists()
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ExportError(f"cannot create output folder {out_dir}: {exc.strerror}") from exc
+    workdir = Path(tempfile.mkdtemp(prefix=".sg2vec-edge-export-", dir=out_dir))
+    try:
+        models, artifacts = {}, []
+        for weights in request.weights:
+            facts, written = _export_model(weights, request, workdir, progress)
+            models[weights.model] = facts
+            artifacts.extend(written)
+        old_models, old_artifacts = _previous_entries(out_dir, set(models))
+        manifest = {
+            "schema": MANIFEST_SCHEMA,
+            "artifacts": old_artifacts + artifacts,
+            "models": {**old_models, **models},
+        }
+        (workdir / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        for artifact in artifacts:
+            os.replace(workdir / artifact["file"], out_dir / artifact["file"])
+        os.replace(workdir / MANIFEST, out_dir / MANIFEST)
+        return manifest
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+        if created and not any(out_dir.iterdir()):
+            out_dir.rmdir()

@@ -1,0 +1,76 @@
+"""DPM (Strickland et al. 2018): a ConvLSTM stack over a 5-frame grayscale window."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+
+class ConvLSTM(nn.Module):
+    r"""One ConvLSTM layer run over a sequence, as the public DPM code's cell:
+
+    the input is first mapped by a strided 1x1 convolution (C_in -> C_in), then
+    ``[x_t', h_{t-1}]`` goes through a 5x5 convolution to the gates i, f, o
+    (sigmoid) and g (tanh); ``c_t = f c_{t-1} + i g``, ``h_t = o tanh(c_t)``,
+    starting from zeros.
+
+    Shapes: [B, T, C_in, H, W] -> the whole hidden sequence [B, T, C_h, H/s, W/s].
+    """
+
+    def __init__(self, in_channels: int, hidden_channels: int = 8, kernel_size: int = 5, stride: int = 1):
+        super().__init__()
+        self.hidden_channels = hidden_channels
+        self.conv_stride = nn.Conv2d(in_channels, in_channels, 1, stride=stride)
+        self.conv = nn.Conv2d(in_channels + hidden_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2)
+
+    def forward(self, x: Tensor) -> Tensor:
+        x_t = self.conv_stride(x[:, 0])
+        # The zero initial state is derived from the input rather than stored: a
+        # constant would add 172 KB of zeros to the file, and ConstantOfShape or
+        # Expand would be ops that TensorRT 4 cannot import.
+        zero_plane = x_t[:, :1] * 0.0
+        h = torch.cat([zero_plane] * self.hidden_channels, dim=1)
+        c = h
+        steps = []
+        for t in range(x.size(1)):
+            if t > 0:
+                x_t = self.conv_stride(x[:, t])
+            gates = self.conv(torch.cat([x_t, h], dim=1))
+            i, f, o, g = torch.split(gates, self.hidden_channels, dim=1)
+            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+            h = torch.sigmoid(o) * torch.tanh(c)
+            steps.append(h)
+        return torch.stack(steps, dim=1)
+
+
+class DPM(nn.Module):
+    r"""The DPM baseline as the sg2vec paper ran it.
+
+    ConvLSTM(1 -> 8, stride 1); BatchNorm3d(5); ConvLSTM(8 -> 8, stride 2);
+    BatchNorm3d(5); ConvLSTM(8 -> 8, stride 2); flatten all 5 steps (5*8*16*16 =
+    10,240); Linear 64, ReLU; Linear 2; softmax. BatchNorm3d(5) sees [B, T, C, H, W],
+    so it normalizes per time step, as the public code does.
+
+    Input ``frames`` [B, 5, 1, 64, 64], raw 0-255 grayscale, oldest first (the
+    public preprocessing does not normalize). Output ``probs`` [B, 2].
+    """
+
+    frames = 5
+    size = 64
+
+    def __init__(self):
+        super().__init__()
+        self.convlstm1 = ConvLSTM(1, 8, 5, stride=1)
+        self.bnorm3d_1 = nn.BatchNorm3d(self.frames)
+        self.convlstm2 = ConvLSTM(8, 8, 5, stride=2)
+        self.bnorm3d_2 = nn.BatchNorm3d(self.frames)
+        self.convlstm3 = ConvLSTM(8, 8, 5, stride=2)
+        self.linear1 = nn.Linear(self.frames * 8 * 16 * 16, 64)
+        self.linear2 = nn.Linear(64, 2)
+
+    def forward(self, frames: Tensor) -> Tensor:
+        x = self.convlstm1(frames)
+        x = self.convlstm2(self.bnorm3d_1(x))
+        x = self.convlstm3(self.bnorm3d_2(x))
+        x = torch.relu(self.linear1(torch.flatten(x, 1)))
+        return torch.softmax(self.linear2(x), dim=-1)

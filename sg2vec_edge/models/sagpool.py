@@ -1,0 +1,64 @@
+"""Self-attention graph pooling (Lee et al. 2019) with a relational scorer, dense."""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor, nn
+
+from .rgcn import DenseRGCNConv
+
+
+def positive(d: Tensor) -> Tensor:
+    """1.0 where ``d > 0``, else 0.0, as ``Ceil(Clip(d, 0, 1))``.
+
+    Clip and Ceil are in every ONNX opset and the TensorRT 4 importer, which has no
+    comparison or Where op.
+    """
+    return torch.ceil(torch.clamp(d, 0.0, 1.0))
+
+
+def top_k_mask(score: Tensor, mask: Tensor, ratio: float) -> Tensor:
+    r"""Mask [B, N] of the ``k = ceil(ratio * n)`` valid nodes with the highest score.
+
+    Node v is kept when fewer than k valid nodes rank above it; u ranks above v
+    when ``s_u > s_v``, or ``s_u == s_v`` and ``u < v`` (ties go to the lower
+    index, deterministically). A rank mask replaces top-k, whose data-dependent k
+    does not export. ``k`` is computed in the score's dtype, exactly as PyG's
+    ``topk`` does.
+    """
+    num_nodes = score.size(-1)
+    index = torch.arange(num_nodes, dtype=score.dtype, device=score.device)
+    earlier = positive(index.unsqueeze(0) - index.unsqueeze(1))  # [u, v] = 1 if u < v
+    diff = score.unsqueeze(-1) - score.unsqueeze(-2)  # [B, u, v] = s_u - s_v
+    above = positive(diff)
+    tie = 1.0 - above - positive(-diff)
+    rank = ((above + tie * earlier) * mask.unsqueeze(-1)).sum(-2)
+    k = torch.ceil(mask.sum(-1, keepdim=True) * ratio)
+    return positive(k - rank) * mask
+
+
+class DenseSAGPool(nn.Module):
+    r"""SAGPooling with an R-GCN scorer, as the public sg2vec code's ``RGCNSAGPooling``:
+
+    .. math::
+        s = \tanh(\mathrm{RGCN}_{F \to 1}(X, A)), \quad
+        X' = (X \odot s)_{\mathrm{top}\text{-}k(s)}
+
+    Instead of gathering the kept rows, returns X [B, N, F] with every row not kept
+    (and every padded row) set to zero, so that a sum readout equals PyG's.
+    """
+
+    def __init__(self, in_channels: int, num_relations: int, ratio: float):
+        super().__init__()
+        if not 0.0 < ratio <= 1.0:
+            raise ValueError(f"pooling ratio must be in (0, 1], got {ratio}")
+        self.ratio = ratio
+        self.gnn = DenseRGCNConv(in_channels, 1, num_relations)
+
+    def forward(self, x: Tensor, adjacency: Tensor, mask: Tensor) -> Tensor:
+        score = torch.tanh(self.gnn(x, adjacency)).squeeze(-1)
+        keep = top_k_mask(score, mask, self.ratio)
+        return x * (score * keep).unsqueeze(-1)
+
+    def extra_repr(self) -> str:
+        return f"ratio={self.ratio}"

@@ -1,0 +1,95 @@
+"""sg2vec: scene-graph embedding (MR-GCN + SAGPool) and an LSTM, one frame per step."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import torch
+from torch import Tensor, nn
+
+from .rgcn import DenseRGCNConv
+from .sagpool import DenseSAGPool
+
+
+@dataclass(frozen=True)
+class Sg2vecConfig:
+    """The paper's configuration; F and R come from the checkpoint when one is given."""
+
+    num_features: int = 8
+    num_relations: int = 12
+    hidden_dim: int = 64
+    num_layers: int = 2
+    pooling_ratio: float = 0.25  # the paper's; the public code defaults to 0.5
+    fc_dim: int = 50
+    lstm_dim: int = 20
+    num_classes: int = 2
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+def lstm_step(lstm: nn.LSTM, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
+    """One time step of a one-layer ``nn.LSTM`` (gate order i, f, g, o).
+
+    Written out with matmuls so that every exporter, the opset-7 one included,
+    emits the same plain ops instead of an LSTM node.
+    """
+    gates = (
+        torch.matmul(x, lstm.weight_ih_l0.t()) + lstm.bias_ih_l0
+        + torch.matmul(h, lstm.weight_hh_l0.t()) + lstm.bias_hh_l0
+    )
+    i, f, g, o = gates.chunk(4, dim=-1)
+    c_next = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+    h_next = torch.sigmoid(o) * torch.tanh(c_next)
+    return h_next, c_next
+
+
+class Sg2vec(nn.Module):
+    r"""One streaming step of sg2vec on a padded scene graph (batch size 1 on export).
+
+    conv0, conv1: R-GCN (F -> 64 -> 64, ReLU); their outputs concatenated (128);
+    SAGPool with an R-GCN scorer, ratio ``pooling_ratio``; sum readout; fc1
+    (128 -> 50, ReLU); one LSTM step (50 -> 20) from ``(h0, c0)``; fc2 (20 -> 2);
+    log_softmax. Dropout is a training-only op and absent.
+
+    Inputs: ``node_features`` [B, N, F], ``node_mask`` [B, N] (1 = real node),
+    ``adjacency`` [B, R, N, N] (``[b, r, dst, src]`` = edge count), ``h0``, ``c0``
+    [1, B, 20]. Outputs: ``log_probs`` [B, 2] (class 1 = collision), ``h1``,
+    ``c1`` [1, B, 20]. Padded rows, columns and slots never change an output: the
+    node mask zeroes features and both sides of the adjacency before any use.
+
+    Module and parameter names follow the public PyG code (``conv.0``, ``conv.1``,
+    ``pool1.gnn``, ``fc1``, ``lstm``, ``fc2``), so its checkpoints map one to one.
+    """
+
+    def __init__(self, config: Sg2vecConfig = Sg2vecConfig()):
+        super().__init__()
+        self.config = config
+        dims = [config.num_features] + [config.hidden_dim] * config.num_layers
+        self.conv = nn.ModuleList(
+            DenseRGCNConv(dims[i], dims[i + 1], config.num_relations) for i in range(config.num_layers)
+        )
+        total_dim = config.hidden_dim * config.num_layers
+        self.pool1 = DenseSAGPool(total_dim, config.num_relations, config.pooling_ratio)
+        self.fc1 = nn.Linear(total_dim, config.fc_dim)
+        self.lstm = nn.LSTM(config.fc_dim, config.lstm_dim, batch_first=True)
+        self.fc2 = nn.Linear(config.lstm_dim, config.num_classes)
+
+    def forward(
+        self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor, h0: Tensor, c0: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        row_mask = node_mask.unsqueeze(-1)  # [B, N, 1]
+        edge_mask = row_mask.unsqueeze(1) * node_mask.unsqueeze(1).unsqueeze(2)  # [B, 1, N, N]
+        adjacency = adjacency * edge_mask
+        x = node_features * row_mask
+        layer_outputs = []
+        for conv in self.conv:
+            # Padded rows would carry relu(bias); zero them so the pool never sees them.
+            x = torch.relu(conv(x, adjacency)) * row_mask
+            layer_outputs.append(x)
+        x = torch.cat(layer_outputs, dim=-1)
+        embedding = self.pool1(x, adjacency, node_mask).sum(1)
+        x = torch.relu(self.fc1(embedding))
+        h1, c1 = lstm_step(self.lstm, x, h0[0], c0[0])
+        log_probs = torch.log_softmax(self.fc2(h1), dim=-1)
+        return log_probs, h1.unsqueeze(0), c1.unsqueeze(0)

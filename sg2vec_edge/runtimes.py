@@ -1,0 +1,82 @@
+"""Runtimes that execute a model on named NumPy inputs: ONNX Runtime, TorchScript, eager.
+
+One small interface, ``run(inputs) -> outputs`` (dicts of name -> array), shared by
+the export parity check, the clip runner and the profiler.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import UserError
+
+Arrays = dict[str, np.ndarray]
+
+
+class OnnxRuntime:
+    """An ONNX file in ONNX Runtime on the CPU.
+
+    ``optimize=False`` disables every graph optimization, so the graph runs as
+    written; ``True`` enables all of them, as a deployment would.
+    """
+
+    def __init__(self, path: str | Path, optimize: bool = True, intra_op_threads: int = 0):
+        import onnxruntime as ort
+
+        options = ort.SessionOptions()
+        options.graph_optimization_level = (
+            ort.GraphOptimizationLevel.ORT_ENABLE_ALL if optimize else ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+        )
+        options.intra_op_num_threads = intra_op_threads
+        options.log_severity_level = 3
+        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        self.input_names = [i.name for i in self.session.get_inputs()]
+        self.output_names = [o.name for o in self.session.get_outputs()]
+
+    def run(self, inputs: Arrays) -> Arrays:
+        values = self.session.run(self.output_names, {name: inputs[name] for name in self.input_names})
+        return dict(zip(self.output_names, values))
+
+
+class TorchModuleRuntime:
+    """A torch module (eager or TorchScript) fed positionally in ``input_names`` order."""
+
+    def __init__(self, module: Callable, input_names: Sequence[str], output_names: Sequence[str]):
+        self.module = module
+        self.input_names = list(input_names)
+        self.output_names = list(output_names)
+
+    def run(self, inputs: Arrays) -> Arrays:
+        import torch
+
+        with torch.inference_mode():
+            outputs = self.module(*(torch.from_numpy(inputs[name]) for name in self.input_names))
+        if not isinstance(outputs, (tuple, list)):
+            outputs = (outputs,)
+        return {name: out.numpy() for name, out in zip(self.output_names, outputs)}
+
+
+def load_torchscript(path: str | Path):
+    import torch
+
+    with warnings.catch_warnings():
+        # torch.jit is deprecated and warns on every call; its C++ loader is
+        # still the LibTorch path this artifact exists for.
+        warnings.simplefilter("ignore")
+        return torch.jit.load(str(path), map_location="cpu")
+
+
+def open_artifact(path: str | Path, input_names: Sequence[str], output_names: Sequence[str], optimize: bool = True):
+    """The runtime for an exported file, chosen by its extension."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
+    if path.suffix == ".onnx":
+        return OnnxRuntime(path, optimize=optimize)
+    if path.name.endswith(".torchscript.pt"):
+        return TorchModuleRuntime(load_torchscript(path), input_names, output_names)
+    raise UserError(f"{path} is neither .onnx nor .torchscript.pt")

@@ -1,0 +1,64 @@
+"""An independent sg2vec: the public PyG code's MRGCN (AICPS/roadscene2vec,
+``sagpool`` pooling, ``add`` readout, ``lstm_seq`` temporal model), written with
+torch_geometric's sparse FastRGCNConv, its top-k and global_add_pool, and a whole
+clip batched through nn.LSTM, exactly the structure the checkpoints come from.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch_geometric.data import Batch, Data
+from torch_geometric.nn import FastRGCNConv, global_add_pool
+from torch_geometric.nn.pool.select.topk import topk
+
+
+class RGCNSAGPooling(nn.Module):
+    def __init__(self, in_channels, num_relations, ratio):
+        super().__init__()
+        self.ratio = ratio
+        self.gnn = FastRGCNConv(in_channels, 1, num_relations)
+
+    def forward(self, x, edge_index, edge_attr, batch):
+        score = torch.tanh(self.gnn(x, edge_index, edge_attr).view(-1))
+        perm = topk(score, self.ratio, batch)
+        return x[perm] * score[perm].view(-1, 1), batch[perm]
+
+
+class Attention(nn.Module):
+    """torchnlp's 'general' attention: built by the public code, never used for lstm_seq."""
+
+    def __init__(self, dims):
+        super().__init__()
+        self.linear_in = nn.Linear(dims, dims, bias=False)
+        self.linear_out = nn.Linear(dims * 2, dims, bias=False)
+
+
+class PublicMRGCN(nn.Module):
+    def __init__(self, num_features=8, num_relations=12, ratio=0.25):
+        super().__init__()
+        self.conv = nn.ModuleList([FastRGCNConv(num_features, 64, num_relations), FastRGCNConv(64, 64, num_relations)])
+        self.pool1 = RGCNSAGPooling(128, num_relations, ratio)
+        self.fc1 = nn.Linear(128, 50)
+        self.lstm = nn.LSTM(50, 20, batch_first=True)
+        self.attn = Attention(20)
+        self.lstm_decoder = nn.LSTM(20, 20, batch_first=True)
+        self.fc2 = nn.Linear(20, 2)
+
+    def forward(self, clip) -> torch.Tensor:
+        """log-probabilities [T, 2] for a clip (list of SceneGraph), state carried."""
+        batch = Batch.from_data_list([
+            Data(x=torch.from_numpy(g.node_features), edge_index=torch.from_numpy(g.edge_index),
+                 edge_attr=torch.from_numpy(g.edge_type)) for g in clip
+        ])
+        x, outputs = batch.x, []
+        for conv in self.conv:
+            x = F.relu(conv(x, batch.edge_index, batch.edge_attr))
+            outputs.append(x)
+        x = torch.cat(outputs, dim=-1)
+        x, pooled_batch = self.pool1(x, batch.edge_index, batch.edge_attr, batch.batch)
+        x = global_add_pool(x, pooled_batch)
+        x = F.relu(self.fc1(x))
+        x, _ = self.lstm(x.unsqueeze(0))
+        return F.log_softmax(self.fc2(x.squeeze(0)), dim=-1)

@@ -1,0 +1,76 @@
+"""Padding: what a padded slot holds never changes an output; bad graphs are refused."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from scene_graphs import random_frame
+from sg2vec_edge.errors import GraphError
+from sg2vec_edge.models import Sg2vec
+from sg2vec_edge.padding import pad_graph, scene_graph
+
+torch.manual_seed(3)
+MODEL = Sg2vec().eval()
+
+
+def run(padded, h, c):
+    with torch.no_grad():
+        return [t.numpy() for t in MODEL(*(torch.from_numpy(a) for a in
+                                           (padded.node_features, padded.node_mask, padded.adjacency)), h, c)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    users=st.integers(0, 20),
+    extra_slots=st.integers(0, 24),
+    seed=st.integers(0, 2**32 - 1),
+    garbage=st.floats(-1e4, 1e4, allow_nan=False, allow_infinity=False),
+)
+def test_padded_slots_never_change_an_output(users, extra_slots, seed, garbage):
+    rng = np.random.default_rng(seed)
+    graph = random_frame(rng, users)
+    n = graph.num_nodes
+    h, c = (torch.from_numpy(rng.uniform(-1, 1, (1, 1, 20)).astype(np.float32)) for _ in range(2))
+    tight = pad_graph(graph, n, 12)
+    loose = pad_graph(graph, n + extra_slots, 12)
+    # Fill every padded slot with garbage: features, adjacency rows, columns, planes.
+    loose.node_features[0, n:] = garbage * rng.standard_normal(loose.node_features[0, n:].shape)
+    pad = np.ones(loose.adjacency.shape, dtype=bool)
+    pad[0, :, :n, :n] = False
+    loose.adjacency[pad] = np.abs(garbage) * rng.random(int(pad.sum()))
+    for want, got in zip(run(tight, h, c), run(loose, h, c)):
+        np.testing.assert_allclose(got, want, atol=2e-6, rtol=0)
+
+
+def test_adjacency_counts_edges_per_relation_dst_src():
+    graph = scene_graph(np.eye(3, 8, dtype=np.float32), [[0, 0, 2], [1, 1, 0]], [4, 4, 0])
+    padded = pad_graph(graph, 5, 12)
+    assert padded.adjacency[0, 4, 1, 0] == 2.0  # two edges 0 -> 1 of relation 4
+    assert padded.adjacency[0, 0, 0, 2] == 1.0
+    assert padded.adjacency.sum() == 3.0
+    assert padded.node_mask.tolist() == [[1, 1, 1, 0, 0]]
+
+
+@pytest.mark.parametrize(
+    "features,edges,types,message",
+    [
+        (np.zeros((0, 8)), [[], []], [], "n >= 1"),
+        (np.zeros((3, 8)), [[0], [3]], [0], "refers to node 3"),
+        (np.zeros((3, 8)), [[0], [1]], [12], "relation id 12 is outside 0..11"),
+        (np.zeros((3, 8)), [[0], [1]], [0, 1], "one relation id per edge"),
+        (np.zeros((3, 8)), [[0, 1, 2]], [0, 1, 2], "must be [2, E]"),
+    ],
+)
+def test_bad_graphs_are_refused_with_the_reason(features, edges, types, message):
+    with pytest.raises(GraphError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        pad_graph(scene_graph(features, edges, types), 32, 12)
+
+
+def test_a_graph_larger_than_n_max_names_both_numbers():
+    graph = random_frame(np.random.default_rng(0), 40)
+    with pytest.raises(GraphError, match=r"45 nodes .* N_max=32.*--max-nodes 45"):
+        pad_graph(graph, 32, 12)

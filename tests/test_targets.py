@@ -1,0 +1,54 @@
+"""Target files: every shipped one loads; malformed ones are refused with the reason."""
+
+from __future__ import annotations
+
+import pytest
+
+from sg2vec_edge.errors import TargetError
+from sg2vec_edge.targets import known_targets, load_target
+
+GOOD = 'name = "{name}"\ndescription = "d"\narch = "aarch64"\n[onnx]\nexporter = "legacy"\nopset = 13\n'
+
+
+@pytest.mark.parametrize("name", known_targets())
+def test_every_shipped_target_loads(name):
+    target = load_target(name)
+    assert target.name == name
+    assert target.onnx.opset >= 7
+    assert target.as_dict()["onnx"]["opset"] == target.onnx.opset
+
+
+def test_shipped_flavours():
+    assert (load_target("host").onnx.exporter, load_target("host").onnx.opset) == ("dynamo", 18)
+    px2 = load_target("px2").onnx
+    assert (px2.exporter, px2.opset, px2.export_opset, px2.ir_version) == ("legacy", 7, 9, 3)
+    assert "LSTM" not in px2.allowed_ops and "Where" not in px2.allowed_ops
+    assert load_target("jetson-trt8").onnx.opset == 13
+
+
+def test_a_target_by_path(tmp_path):
+    path = tmp_path / "myboard.toml"
+    path.write_text(GOOD.format(name="myboard"))
+    assert load_target(str(path)).name == "myboard"
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        (GOOD.format(name="b") + "colour = 1\n", r"\[onnx\]: unknown key\(s\) colour"),
+        (GOOD.format(name="b").replace('arch = "aarch64"\n', ""), r"missing key\(s\) arch"),
+        (GOOD.format(name="b").replace("legacy", "magic"), "exporter must be one of dynamo, legacy"),
+        (GOOD.format(name="other"), "must match the file name"),
+        ("name = ", "cannot read target file"),
+    ],
+)
+def test_malformed_target_files(tmp_path, text, message):
+    path = tmp_path / "b.toml"
+    path.write_text(text)
+    with pytest.raises(TargetError, match=message):
+        load_target(str(path))
+
+
+def test_unknown_target_lists_the_known_ones():
+    with pytest.raises(TargetError, match="choose one of host, jetson-trt8, px2"):
+        load_target("nope")
