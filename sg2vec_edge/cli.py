@@ -53,7 +53,180 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default host)")
     export.add_argument("--out", type=Path, default=Path("export"), help="output folder (default export/)")
     export.set_defaults(handler=_export)
+
+    profile = commands.add_parser("profile", help="measure AIT, size, power and energy per frame of the artifacts")
+    profile.add_argument("--target", required=True, help="a target name from targets/ or a target .toml path")
+    profile.add_argument("--model", choices=("sg2vec", "dpm", "all"), default="all")
+    profile.add_argument("--runtime", choices=("onnxruntime", "torchscript", "eager"), default="onnxruntime",
+                         help="onnxruntime (default), torchscript, or eager PyTorch with the exported weights")
+    profile.add_argument("--meter", default="auto", help="auto (default), none, rapl, tegrastats, ina3221, nvml, "
+                         "or csv:PATH (an external meter's log, written during the run)")
+    profile.add_argument("--rail", action="append", default=[], help="a tegrastats / INA3221 rail to count "
+                         "(repeatable); default: the target's module-input rail")
+    profile.add_argument("--duration", type=_seconds, default=10.0, help="the measured run window per model, s "
+                         "(default 10)")
+    profile.add_argument("--idle", type=_seconds, default=5.0, help="the idle window before it, s (default 5)")
+    profile.add_argument("--warmup", type=_count, default=100, help="warm-up queries, excluded (default 100)")
+    profile.add_argument("--min-queries", type=_positive_int, default=1024,
+                         help="timed queries at least (default 1024, MLPerf's SingleStream minimum)")
+    profile.add_argument("--threads", type=_positive_int, default=1, help="intra-op threads (default 1)")
+    profile.add_argument("--cpus", type=_cpu_list, help="pin to these CPUs, e.g. 0 or 2,3")
+    profile.add_argument("--artifacts", type=Path, default=Path("export"), help="folder of the exported artifacts "
+                         "(default export/; exported first if missing)")
+    profile.add_argument("--out", type=Path, default=Path("profiles"), help="folder for profile files "
+                         "(default profiles/)")
+    _add_meter_options(profile)
+    profile.set_defaults(handler=_profile)
+
+    table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
+    table.add_argument("profiles", nargs="+", type=Path)
+    table.add_argument("--format", choices=("markdown", "csv", "latex"), default="markdown")
+    table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
+    table.set_defaults(handler=_table)
+
+    energy = commands.add_parser("energy", help="fill power and energy into a finished profile from a meter log")
+    energy.add_argument("profile", type=Path)
+    energy.add_argument("--meter", required=True, help="csv:PATH, the external meter's log")
+    energy.add_argument("--rail", action="append", default=[])
+    energy.add_argument("--out", type=Path, help="write the completed profile here instead of filling it in place")
+    _add_meter_options(energy)
+    energy.set_defaults(handler=_energy)
     return parser
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
+    if not 0.0 < value <= 86_400 or value != value:
+        raise argparse.ArgumentTypeError(f"must be more than 0 and at most 86400 s, got {text}")
+    return value
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must not be negative, got {value}")
+    return value
+
+
+def _cpu_list(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of CPU numbers") from None
+
+
+def _add_meter_options(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("meter options")
+    group.add_argument("--csv-format", help="the log's layout: generic, ptdaemon, ptdaemon-dmy, monsoon, um25c, "
+                       "or a format .toml file (default: detected from the first line)")
+    group.add_argument("--csv-offset", type=float, default=0.0, help="seconds to add to the meter's clock")
+    group.add_argument("--csv-start", type=float, help="Unix time of the log's start (Monsoon's ms-since-start)")
+    group.add_argument("--tegrastats-interval", type=_positive_int, default=100, help="ms (default 100)")
+    group.add_argument("--rapl-root", default="/sys/class/powercap", help=argparse.SUPPRESS)
+    group.add_argument("--rapl-dram", action="store_true", help="add the RAPL dram zones to the packages")
+    group.add_argument("--ina3221-root", default="/sys/bus/i2c/drivers", help=argparse.SUPPRESS)
+
+
+def _meter_options(args, target=None):
+    from .meters import MeterOptions
+
+    totals = target.power.total_rails if target else ("VDD_IN", "POM_5V_IN")
+    return MeterOptions(rails=tuple(args.rail), total_rails=tuple(totals),
+                        tegrastats_interval_ms=getattr(args, "tegrastats_interval", 100), rapl_root=args.rapl_root,
+                        rapl_dram=args.rapl_dram, ina3221_root=args.ina3221_root, csv_format=args.csv_format,
+                        csv_offset_s=args.csv_offset, csv_start_s=args.csv_start)
+
+
+def _err(message: str) -> None:
+    print(message, file=sys.stderr, flush=True)
+
+
+def _profile(args) -> int:
+    from .exporters.pipeline import MODELS
+    from .meters import choose
+    from .profiling.session import TimingSettings, artifact_path, host_mismatch, profile_model, write_profile
+    from .targets import load_target
+
+    target = load_target(args.target)
+    names = MODELS if args.model == "all" else (args.model,)
+    missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
+    if missing:
+        print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
+        _export(argparse.Namespace(model=missing[0] if len(missing) == 1 else "all", checkpoint=None,
+                                   max_nodes=DEFAULT_MAX_NODES, pooling_ratio=0.25, target=args.target,
+                                   out=args.artifacts))
+    mismatch = host_mismatch(target)
+    if mismatch:
+        _err(f"warning: {mismatch}")
+    meter, reason = choose(args.meter, target.power.meters, _meter_options(args, target))
+    print(reason)
+    timing = TimingSettings(duration_s=args.duration, idle_s=args.idle, warmup_queries=args.warmup,
+                            min_queries=args.min_queries, threads=args.threads, cpus=args.cpus)
+    written = []
+    for name in names:
+        profile = profile_model(name, args.runtime, args.artifacts, target, meter, reason, timing,
+                                lambda message: print(message, flush=True))
+        path = write_profile(profile, args.out)
+        written.append(path)
+        ait = profile["ait_ms"]
+        line = f"{name}: AIT {ait['mean']:.4f} ms (p90 {ait['p90']:.4f}, n {ait['n']}), {profile['size_kb']:.0f} KB"
+        if profile["power_w"]:
+            line += (f", {profile['power_w']['net']:.3f} W net, "
+                     f"{profile['energy_per_frame_mj']['net']:.3f} mJ/frame net")
+        print(f"{line} -> {path}")
+        for warning in profile["warnings"]:
+            _err(f"warning: {name}: {warning}")
+    from .report.table import load_profile, render
+
+    print()
+    print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
+    return 0
+
+
+def _reference_profiles() -> list[Path]:
+    return sorted((Path(__file__).resolve().parent.parent / "profiles" / "reference").glob("*.json"))
+
+
+def _table(args) -> int:
+    from .report.table import load_profile, render
+
+    paths = list(args.profiles) + ([] if args.no_reference else _reference_profiles())
+    profiles = [load_profile(p) for p in dict.fromkeys(p.resolve() for p in paths)]
+    print(render(profiles, args.format), end="")
+    return 0
+
+
+def _energy(args) -> int:
+    from .energy import Window
+    from .meters import choose
+    from .profiling.session import power_figures, write_updated
+    from .report.table import load_profile
+
+    if not args.meter.startswith("csv:"):
+        raise UserError("energy reads an external meter's log: give --meter csv:PATH")
+    profile = load_profile(args.profile)
+    if profile.get("reference"):
+        raise UserError(f"{args.profile} is a reference profile from the paper, not a measured run")
+    if profile["power_w"] is not None and args.out is None:
+        raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
+    windows = profile["windows"]
+    meter, _ = choose(args.meter, (), _meter_options(args))
+    samples = meter.read()
+    figures = power_figures(meter, samples, {w: Window.from_dict(w, windows[w]) for w in ("idle", "run")},
+                            profile["ait_ms"]["mean"])
+    profile.update(figures)
+    profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
+    destination = args.out or args.profile
+    write_updated(profile, destination)
+    print(f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
+          f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}")
+    return 0
 
 
 def _export(args) -> int:

@@ -12,6 +12,7 @@ from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
 from .errors import TargetError
+from .meters import METER_NAMES
 
 EXPORTERS = ("dynamo", "legacy")
 
@@ -32,6 +33,19 @@ class OnnxFlavour:
 
 
 @dataclass(frozen=True)
+class PowerSpec:
+    # Meters ``--meter auto`` tries, in this order (names of sg2vec_edge.meters).
+    meters: tuple[str, ...] = ()
+    # Rails that are the whole module's input, first found is counted; empty when
+    # the board has none or its names are unknown (then --rail is required).
+    total_rails: tuple[str, ...] = ()
+    note: str = ""  # advice printed with every profile of this target
+
+    def as_dict(self) -> dict:
+        return {"meters": list(self.meters), "total_rails": list(self.total_rails), "note": self.note}
+
+
+@dataclass(frozen=True)
 class Target:
     name: str
     description: str
@@ -39,10 +53,13 @@ class Target:
     onnx: OnnxFlavour
     path: str  # the file it was read from
     tensorrt: str | None = None  # TensorRT version(s) the board runs
+    jetpack: str | None = None  # the JetPack / DRIVE OS release the flavour is for
+    power: PowerSpec = PowerSpec()
 
     def as_dict(self) -> dict:
         settings = asdict(self)
         settings["onnx"]["allowed_ops"] = list(self.onnx.allowed_ops) if self.onnx.allowed_ops else None
+        settings["power"] = self.power.as_dict()
         return settings
 
 
@@ -88,6 +105,12 @@ def load_target(name_or_path: str) -> Target:
     )
     if flavour.exporter not in EXPORTERS:
         raise TargetError(f"{path}: onnx.exporter must be one of {', '.join(EXPORTERS)}, not '{flavour.exporter}'")
+    power_table = table.get("power", {})
+    _check_keys(power_table, PowerSpec, f"{path} [power]")
+    unknown_meters = sorted(set(power_table.get("meters", ())) - set(METER_NAMES))
+    if unknown_meters:
+        raise TargetError(f"{path}: unknown meter(s) {', '.join(unknown_meters)}; known: {', '.join(METER_NAMES)}")
+    power = PowerSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in power_table.items()})
     if table["name"] != path.stem:
         raise TargetError(f"{path}: name '{table['name']}' must match the file name '{path.stem}'")
-    return Target(**{**table, "onnx": flavour, "path": str(path)})
+    return Target(**{**table, "onnx": flavour, "power": power, "path": str(path)})

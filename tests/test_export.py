@@ -14,7 +14,7 @@ import pytest
 import torch
 
 from conftest import public_reference, run_cli
-from scene_graphs import random_clip
+from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.artifacts import read_facts
 from sg2vec_edge.padding import pad_graph
 from sg2vec_edge.runner import ClipRunner
@@ -258,9 +258,20 @@ def test_dpm_files_equal_the_public_dpm_structure(tmp_path):
 
 
 def test_the_runner_refuses_a_graph_larger_than_n_max(pyg_exports):
-    from scene_graphs import random_frame
+    from sg2vec_edge.scenes import random_frame
     from sg2vec_edge.errors import GraphError
 
     runner = ClipRunner(pyg_exports[8] / "sg2vec.onnx")
     with pytest.raises(GraphError, match="N_max=32"):
         runner.step(random_frame(np.random.default_rng(0), 30))
+
+
+def test_jetpack_5_flavour_is_legacy_opset_17_for_both_models(tmp_path):
+    out = export(tmp_path, "--target", "xavier-nx")
+    for name in ("sg2vec.onnx", "dpm.onnx"):
+        model = onnx.load(str(out / name))
+        onnx.checker.check_model(model, full_check=True)
+        assert model.opset_import[0].version == 17
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["models"]["dpm"]["target"]["onnx"]["exporter"] == "legacy"
+    assert manifest["models"]["dpm"]["parity"]["failures"] == []

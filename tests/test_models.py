@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from conftest import public_reference
-from scene_graphs import random_clip
+from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.models import DPM, Sg2vec, Sg2vecConfig
 from sg2vec_edge.padding import pad_graph
 

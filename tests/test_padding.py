@@ -8,7 +8,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from scene_graphs import random_frame
+from sg2vec_edge.scenes import random_frame
 from sg2vec_edge.errors import GraphError
 from sg2vec_edge.models import Sg2vec
 from sg2vec_edge.padding import pad_graph, scene_graph

@@ -1,6 +1,7 @@
-"""Random scene graphs built by the extraction rules of the paper (scene-graphs.md),
-in the sg-collision-prediction vocabulary: road, three lanes, the ego, road users
-with proximity, directional and lateral relations."""
+"""Synthetic scene graphs built by the extraction rules of the sg2vec paper, in the
+sg-collision-prediction vocabulary: one road, three relative lanes, the ego, and road
+users with proximity, directional and lateral relations. Used as profiling input
+where no recorded clip is given, and by the tests."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import math
 
 import numpy as np
 
-from sg2vec_edge.padding import SceneGraph, scene_graph
+from .padding import SceneGraph, scene_graph
 
 CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
 IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)
@@ -67,3 +68,22 @@ def random_frame(rng: np.random.Generator, num_users: int, extra_columns: int = 
 
 def random_clip(rng: np.random.Generator, frames: int, max_users: int, extra_columns: int = 0) -> list[SceneGraph]:
     return [random_frame(rng, int(rng.integers(0, max_users + 1)), extra_columns) for _ in range(frames)]
+
+
+def synthetic_frames(rng: np.random.Generator, count: int, size: int = 64) -> np.ndarray:
+    """Grayscale road-scene frames [count, size, size], raw 0-255: a darker road
+    with lane marks and a few bright vehicles drifting towards the camera."""
+    rows, cols = np.mgrid[0:size, 0:size]
+    base = np.where(np.abs(cols - size / 2) < (rows + 8) * 0.5, 70.0, 140.0)  # road trapezoid on verge
+    base[(np.abs(cols - size / 2) < 1) & (rows % 8 < 4)] = 230.0  # centre line
+    vehicles = [(rng.uniform(0, size / 3), rng.uniform(size / 3, 2 * size / 3), rng.uniform(0.5, 1.5))
+                for _ in range(3)]
+    frames = np.empty((count, size, size), np.float32)
+    for t in range(count):
+        frame = base.copy()
+        for row0, col0, speed in vehicles:
+            row = (row0 + speed * t) % size
+            half = 2 + row / 10
+            frame[(np.abs(rows - row) < half) & (np.abs(cols - col0) < half * 1.4)] = 200.0
+        frames[t] = np.clip(frame + rng.normal(0, 4, frame.shape), 0, 255).round()
+    return frames

@@ -1,0 +1,136 @@
+"""Joules from meter samples: pure functions, the same for every meter.
+
+Power samples (W, host wall-clock time) are integrated with the trapezoid rule over
+the piecewise-linear power curve clipped to the window; cumulative energy counters
+are unwrapped and interpolated at the window edges. Idle subtraction and energy per
+frame follow the sg2vec paper (net power x AIT) and MLPerf Power (gross, never
+idle-subtracted), and both are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import UserError
+
+# Fewer samples than this inside a window cannot describe its power.
+MIN_SAMPLES = 5
+
+
+class MeterDataError(UserError):
+    """Samples that cannot give a window's energy (too few, not covering it)."""
+
+
+@dataclass(frozen=True)
+class Window:
+    name: str
+    start_s: float  # host wall clock (time.time())
+    end_s: float
+    start_monotonic_s: float
+    end_monotonic_s: float
+
+    @property
+    def duration_s(self) -> float:
+        return self.end_s - self.start_s
+
+    def as_dict(self) -> dict:
+        return {"start": self.start_s, "end": self.end_s, "start_monotonic": self.start_monotonic_s,
+                "end_monotonic": self.end_monotonic_s, "duration_s": self.duration_s}
+
+    @classmethod
+    def from_dict(cls, name: str, d: dict) -> "Window":
+        return cls(name, d["start"], d["end"], d["start_monotonic"], d["end_monotonic"])
+
+
+@dataclass(frozen=True)
+class Samples:
+    """What a meter returns: timestamps and, per channel, either instantaneous power
+    (``kind="power"``, W) or a cumulative counter (``kind="counter"``, raw units
+    with ``counter_scale_j`` joules per unit and ``counter_range`` units per wrap)."""
+
+    kind: str
+    times_s: np.ndarray
+    channels: dict  # name -> np.ndarray
+    counter_scale_j: float = 1.0
+    counter_range: dict | None = None  # name -> wrap range, counters only
+
+
+def unwrap_counter(raw: np.ndarray, wrap_range: float) -> np.ndarray:
+    """A monotonic counter from readings that wrap at ``wrap_range`` (RAPL's
+    max_energy_range_uj): every decrease is one wrap. Polling faster than the wrap
+    period is the caller's job; a double wrap between reads cannot be seen."""
+    raw = np.asarray(raw, dtype=np.float64)
+    wraps = np.concatenate([[0], np.cumsum(np.diff(raw) < 0)])
+    return raw + wraps * float(wrap_range)
+
+
+def samples_inside(times_s: np.ndarray, start_s: float, end_s: float) -> int:
+    times_s = np.asarray(times_s)
+    return int(np.count_nonzero((times_s > start_s) & (times_s < end_s)))
+
+
+def _check_coverage(times_s: np.ndarray, window: Window, meter: str) -> None:
+    if times_s.size == 0 or times_s[0] > window.start_s or times_s[-1] < window.end_s:
+        span = f"{times_s[0]:.3f} to {times_s[-1]:.3f}" if times_s.size else "no samples"
+        raise MeterDataError(
+            f"the {meter} samples ({span}) do not cover the {window.name} window "
+            f"({window.start_s:.3f} to {window.end_s:.3f}, Unix time): check the meter's clock offset "
+            "and that it logged during the whole run"
+        )
+    inside = samples_inside(times_s, window.start_s, window.end_s)
+    if inside < MIN_SAMPLES:
+        period = window.duration_s / max(inside + 1, 1)
+        needed = MIN_SAMPLES * period * 1.5
+        raise MeterDataError(
+            f"the {window.name} window holds {inside} {meter} samples, at least {MIN_SAMPLES} are needed: "
+            f"make it last at least {needed:.1f} s (--{'idle' if window.name == 'idle' else 'duration'}) "
+            "or sample faster"
+        )
+
+
+def integrate_power_j(times_s: np.ndarray, power_w: np.ndarray, start_s: float, end_s: float) -> float:
+    """Energy (J) under the piecewise-linear power curve between start and end."""
+    times_s = np.asarray(times_s, dtype=np.float64)
+    power_w = np.asarray(power_w, dtype=np.float64)
+    inner = (times_s > start_s) & (times_s < end_s)
+    t = np.concatenate([[start_s], times_s[inner], [end_s]])
+    p = np.concatenate([[np.interp(start_s, times_s, power_w)], power_w[inner], [np.interp(end_s, times_s, power_w)]])
+    return float(np.sum((p[1:] + p[:-1]) * np.diff(t)) / 2.0)
+
+
+def counter_energy_j(times_s: np.ndarray, energy_j: np.ndarray, start_s: float, end_s: float) -> float:
+    """Energy (J) from an unwrapped cumulative counter, interpolated at the edges."""
+    return float(np.interp(end_s, times_s, energy_j) - np.interp(start_s, times_s, energy_j))
+
+
+@dataclass(frozen=True)
+class WindowEnergy:
+    energy_j: float
+    power_w: float
+    samples: int
+
+
+def window_energy(samples: Samples, window: Window, channels: list[str], meter: str) -> WindowEnergy:
+    """Energy and mean power of ``window`` over the sum of ``channels``."""
+    times = np.asarray(samples.times_s, dtype=np.float64)
+    _check_coverage(times, window, meter)
+    total = 0.0
+    for name in channels:
+        values = np.asarray(samples.channels[name], dtype=np.float64)
+        if samples.kind == "power":
+            total += integrate_power_j(times, values, window.start_s, window.end_s)
+        else:
+            wrap_range = (samples.counter_range or {}).get(name)
+            joules = (unwrap_counter(values, wrap_range) if wrap_range else values) * samples.counter_scale_j
+            total += counter_energy_j(times, joules, window.start_s, window.end_s)
+    return WindowEnergy(total, total / window.duration_s, samples_inside(times, window.start_s, window.end_s))
+
+
+def summarize(idle: WindowEnergy, run: WindowEnergy, ait_mean_ms: float) -> tuple[dict, dict]:
+    """``power_w`` and ``energy_per_frame_mj`` of a profile. W x ms = mJ."""
+    net_w = run.power_w - idle.power_w
+    power = {"idle": idle.power_w, "run": run.power_w, "net": net_w}
+    energy = {"gross": run.power_w * ait_mean_ms, "net": net_w * ait_mean_ms}
+    return power, energy

@@ -1,0 +1,89 @@
+"""The shape every meter has, and the polling loop the sysfs and NVML meters share.
+
+A meter says whether it can be used here (``unavailable()`` returns None, or the
+reason and what to do), ``start()``s a sampling session, and ``stop()``s it,
+returning raw :class:`~sg2vec_edge.energy.Samples` stamped with the host's wall
+clock. ``channels()`` picks which of the sampled channels count (rails, zones).
+Joules are computed from samples by :mod:`sg2vec_edge.energy`, never here.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Callable
+
+import numpy as np
+
+from ..energy import Samples
+
+
+class Meter:
+    name = "meter"
+
+    def unavailable(self) -> str | None:
+        return None
+
+    def start(self) -> None:
+        raise NotImplementedError
+
+    def stop(self) -> Samples:
+        raise NotImplementedError
+
+    def channels(self, samples: Samples) -> list[str]:
+        """The channels whose sum is the measured power; raises when none fit."""
+        return list(samples.channels)
+
+    def describe(self, samples: Samples) -> dict:
+        return {"kind": self.name, "rails": self.channels(samples)}
+
+
+class NullMeter(Meter):
+    """``--meter none``: nothing is measured, power and energy stay null."""
+
+    name = "none"
+
+    def start(self) -> None:
+        pass
+
+    def stop(self) -> Samples:
+        return Samples("power", np.zeros(0), {})
+
+
+class Poller:
+    """Calls ``read()`` every ``interval_s`` on a thread, stamping each reading with
+    ``clock()``. A read error ends the session with that error, never a 0."""
+
+    def __init__(self, read: Callable[[], dict], interval_s: float, clock: Callable[[], float] = time.time):
+        self.read, self.interval_s, self.clock = read, interval_s, clock
+        self.times: list[float] = []
+        self.readings: list[dict] = []
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def _sample(self) -> None:
+        self.readings.append(self.read())
+        self.times.append(self.clock())
+
+    def _loop(self) -> None:
+        try:
+            while not self._stop.wait(self.interval_s):
+                self._sample()
+        except BaseException as exc:  # noqa: BLE001 - handed to stop()
+            self.error = exc
+
+    def start(self) -> None:
+        self._sample()  # a reading at the very start, so the first window is covered
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def stop(self) -> tuple[np.ndarray, dict]:
+        self._stop.set()
+        if self._thread:
+            self._thread.join()
+        if self.error:
+            raise self.error
+        self._sample()
+        names = list(self.readings[0])
+        return np.array(self.times), {n: np.array([r[n] for r in self.readings], dtype=np.float64) for n in names}

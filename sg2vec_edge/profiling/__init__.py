@@ -1,0 +1,1 @@
+"""Profiling: the SingleStream timing loop, its inputs, host metadata, profile files."""

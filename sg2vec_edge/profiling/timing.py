@@ -1,0 +1,76 @@
+"""SingleStream timing (MLPerf Inference): one query at batch size 1 at a time, the
+next issued when the last completes, each one timed on its own so that p90/p99 are
+real per-query latencies."""
+
+from __future__ import annotations
+
+import math
+import statistics
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """Raw per-query latencies, warm-up kept apart; statistics are derived."""
+
+    latencies_ns: tuple[int, ...]
+    warmup_latencies_ns: tuple[int, ...]
+    wall_s: float  # the timed loop's length, warm-up excluded
+
+    def stats_ms(self) -> dict:
+        values = sorted(v / 1e6 for v in self.latencies_ns)
+        n = len(values)
+
+        def percentile(q: float) -> float:  # nearest rank, as MLPerf reports
+            return values[min(n - 1, max(0, math.ceil(q * n) - 1))]
+
+        return {"mean": statistics.fmean(values), "p50": percentile(0.50), "p90": percentile(0.90),
+                "p99": percentile(0.99), "std": statistics.pstdev(values), "min": values[0], "max": values[-1],
+                "n": n}
+
+    def warnings(self) -> list[str]:
+        """Quality notes in the manner of torch.utils.benchmark."""
+        notes = []
+        stats = self.stats_ms()
+        if stats["n"] < 1024:
+            notes.append(f"only {stats['n']} timed queries (MLPerf's 2019 SingleStream minimum is 1024)")
+        if stats["std"] > 0.5 * stats["mean"]:
+            notes.append(f"latency spread is large (std {stats['std']:.3g} ms vs mean {stats['mean']:.3g} ms): "
+                         "the machine may be busy")
+        return notes
+
+
+def warm_up(query: Callable[[int], None], count: int, clock: Callable[[], int] = time.perf_counter_ns) -> tuple:
+    """Queries 0 .. count-1, timed but kept out of the statistics."""
+    latencies = []
+    for i in range(count):
+        begin = clock()
+        query(i)
+        latencies.append(clock() - begin)
+    return tuple(latencies)
+
+
+def single_stream(query: Callable[[int], None], min_queries: int, min_duration_s: float, first_index: int = 0,
+                  warmup_latencies_ns: tuple = (), clock: Callable[[], int] = time.perf_counter_ns,
+                  progress: Callable[[int, float], None] | None = None, progress_every_s: float = 2.0) -> Measurement:
+    """Run ``query(i)`` from ``first_index`` on until both ``min_queries`` and
+    ``min_duration_s`` are reached."""
+    latencies = []
+    start = clock()
+    next_report = start + int(progress_every_s * 1e9)
+    i = first_index
+    min_duration_ns = int(min_duration_s * 1e9)
+    while True:
+        begin = clock()
+        query(i)
+        end = clock()
+        latencies.append(end - begin)
+        i += 1
+        if len(latencies) >= min_queries and end - start >= min_duration_ns:
+            break
+        if progress and end >= next_report:
+            progress(len(latencies), (end - start) / 1e9)
+            next_report = end + int(progress_every_s * 1e9)
+    return Measurement(tuple(latencies), tuple(warmup_latencies_ns), (clock() - start) / 1e9)

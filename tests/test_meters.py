@@ -1,0 +1,363 @@
+"""Each meter through its real code path: real tegrastats lines from a stand-in
+``tegrastats`` on PATH, fake sysfs trees, CSV logs in every preset, a fake NVML."""
+
+from __future__ import annotations
+
+import os
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sg2vec_edge.energy import Window, window_energy
+from sg2vec_edge.meters import MeterError, MeterOptions, choose
+from sg2vec_edge.meters.csvlog import PRESETS, CsvMeter, detect_format, parse_log
+from sg2vec_edge.meters.ina3221 import Ina3221Meter
+from sg2vec_edge.meters.nvml import NvmlMeter
+from sg2vec_edge.meters.rails import RailError
+from sg2vec_edge.meters.rapl import RaplMeter
+from sg2vec_edge.meters.tegrastats import TegrastatsMeter, parse_rails
+
+DATA = Path(__file__).parent / "data" / "tegrastats"
+
+
+def real_lines(board: str) -> list[str]:
+    return [line.rstrip("\n") for line in (DATA / f"{board}.txt").read_text().splitlines()
+            if line.strip() and not line.startswith("#")]
+
+
+# --- tegrastats -------------------------------------------------------------------
+
+def test_parser_reads_the_instantaneous_value_of_every_generation():
+    nano = real_lines("NANO")[0]  # L4T 32, no units
+    assert parse_rails(nano) == {"POM_5V_IN": 0.920, "POM_5V_GPU": 0.0, "POM_5V_CPU": 0.119}
+    orin = real_lines("ORIN_NANO")[0]  # JetPack 6: timestamp, mW, GR3D_FREQ %@[..], lowercase temps
+    assert parse_rails(orin) == {"VDD_IN": 12.479, "VDD_CPU_GPU_CV": 4.667, "VDD_SOC": 2.817}
+    xavier = real_lines("XAVIER_NX")[-4]  # JetPack 5, running average lagging far behind
+    assert parse_rails(xavier)["VDD_IN"] == 13.353
+    # JetPack 7 cur/avg/max triples (a constructed line in that documented form).
+    assert parse_rails("VDD_IN 5120mW/4800mW/6100mW VDD_SOC 1200mW/1100mW/1300mW") == {"VDD_IN": 5.12,
+                                                                                       "VDD_SOC": 1.2}
+
+
+def test_parser_ignores_memory_counters_and_lines_without_rails():
+    for board in ("NANO", "ORIN_NANO", "TX1", "XAVIER_NX"):
+        for line in real_lines(board):
+            assert not {"RAM", "SWAP", "IRAM", "lfb"} & set(parse_rails(line))
+    assert parse_rails(real_lines("TX1")[1]) == {}  # the pre-2018 'cpu [..]@MHz' format
+    assert parse_rails(real_lines("NANO")[-1]) == {}  # a board printing no rails
+
+
+@pytest.fixture
+def fake_tegrastats(tmp_path, monkeypatch):
+    """A stand-in ``tegrastats`` on PATH printing given lines at the asked interval."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    script = bin_dir / "tegrastats"
+    script.write_text(f"""#!{sys.executable}
+import os, sys, time
+interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
+lines = [l.rstrip("\\n") for l in open(os.environ["FAKE_TEGRASTATS_LINES"]) if l.strip()]
+i = 0
+while True:
+    print(lines[i % len(lines)], flush=True)
+    i += 1
+    time.sleep(interval)
+""")
+    script.chmod(0o755)
+    monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+
+    def use(lines: list[str]) -> Path:
+        path = tmp_path / "lines.txt"
+        path.write_text("\n".join(lines) + "\n")
+        monkeypatch.setenv("FAKE_TEGRASTATS_LINES", str(path))
+        return path
+
+    return use
+
+
+def measure(meter, idle_s=0.6, run_s=0.6):
+    meter.start()
+    try:
+        t0, m0 = time.time(), time.monotonic()
+        time.sleep(idle_s)
+        t1, m1 = time.time(), time.monotonic()
+        time.sleep(run_s)
+        t2, m2 = time.time(), time.monotonic()
+    finally:
+        samples = meter.stop()
+    return samples, Window("idle", t0, t1, m0, m1), Window("run", t1, t2, m1, m2)
+
+
+def test_tegrastats_meter_counts_the_module_input_rail(fake_tegrastats):
+    line = real_lines("XAVIER_NX")[0]
+    fake_tegrastats([line])
+    meter = TegrastatsMeter(interval_ms=20)
+    assert meter.unavailable() is None
+    samples, idle, run = measure(meter)
+    assert meter.channels(samples) == ["VDD_IN"]
+    result = window_energy(samples, run, meter.channels(samples), "tegrastats")
+    assert result.power_w == pytest.approx(6.140, rel=0.01)  # the instantaneous value, not the 5.510 average
+    assert result.samples >= 5
+
+
+def test_tegrastats_nano_uses_pom_5v_in(fake_tegrastats):
+    fake_tegrastats(real_lines("NANO")[:1])
+    meter = TegrastatsMeter(interval_ms=20)
+    samples, _, run = measure(meter)
+    assert meter.channels(samples) == ["POM_5V_IN"]
+    assert window_energy(samples, run, ["POM_5V_IN"], "t").power_w == pytest.approx(0.920, rel=0.01)
+
+
+def test_tegrastats_named_rails_and_their_errors(fake_tegrastats):
+    fake_tegrastats(real_lines("ORIN_NANO")[:1])
+    meter = TegrastatsMeter(interval_ms=20, rails=("VDD_CPU_GPU_CV", "VDD_SOC"))
+    samples, _, run = measure(meter)
+    power = window_energy(samples, run, meter.channels(samples), "t").power_w
+    assert power == pytest.approx(4.667 + 2.817, rel=0.01)
+    with pytest.raises(RailError, match="rail VDD_GPU is not in the tegrastats output"):
+        TegrastatsMeter(rails=("VDD_GPU",)).channels(samples)
+    with pytest.raises(RailError, match="VDD_IN is the module input and already includes VDD_SOC"):
+        TegrastatsMeter(rails=("VDD_IN", "VDD_SOC")).channels(samples)
+
+
+def test_a_board_without_a_module_input_rail_needs_rail(fake_tegrastats):
+    # AGX Orin rail names, in a constructed JetPack 6 line.
+    fake_tegrastats(["VDD_GPU_SOC 3041mW/3041mW VDD_CPU_CV 812mW/812mW VIN_SYS_5V0 3420mW/3420mW "
+                     "NC 0mW/0mW VDDQ_VDD2_1V8AO 402mW/402mW"])
+    meter = TegrastatsMeter(interval_ms=20)
+    samples, _, _ = measure(meter, 0.2, 0.2)
+    assert "NC" not in samples.channels
+    with pytest.raises(RailError, match="no module-input rail .* --rail"):
+        meter.channels(samples)
+
+
+def test_tegrastats_without_rails_asks_for_root(fake_tegrastats):
+    fake_tegrastats(real_lines("NANO")[-1:])
+    from sg2vec_edge.energy import MeterDataError
+
+    meter = TegrastatsMeter(interval_ms=20)
+    meter.start()
+    time.sleep(0.1)
+    with pytest.raises(MeterDataError, match="only to root"):
+        meter.stop()
+
+
+def test_no_tegrastats_on_path(monkeypatch, tmp_path):
+    monkeypatch.setenv("PATH", str(tmp_path))
+    assert "not on PATH" in TegrastatsMeter().unavailable()
+
+
+# --- RAPL ---------------------------------------------------------------------------
+
+def make_rapl_tree(root: Path, max_range_uj: int) -> dict[str, Path]:
+    zones = {"intel-rapl:0": "package-0", "intel-rapl:0:0": "core", "intel-rapl:0:1": "dram",
+             "intel-rapl:1": "psys"}
+    files = {}
+    for folder, name in zones.items():
+        (root / folder).mkdir(parents=True)
+        (root / folder / "name").write_text(name + "\n")
+        (root / folder / "max_energy_range_uj").write_text(f"{max_range_uj}\n")
+        (root / folder / "energy_uj").write_text("0\n")
+        files[name] = root / folder / "energy_uj"
+    return files
+
+
+def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
+    max_range = 3_000_000  # 3 J: wraps every 0.3 s at 10 W, polled every 0.05 s
+    files = make_rapl_tree(tmp_path, max_range)
+    rates_w = {"package-0": 10.0, "core": 6.0, "dram": 2.0, "psys": 25.0}
+    stop, start = threading.Event(), time.time()
+
+    def counters():
+        while not stop.is_set():
+            elapsed = time.time() - start
+            for name, path in files.items():  # replaced whole, as a sysfs read never sees half a value
+                staged = path.with_name("energy_uj.new")
+                staged.write_text(f"{int(elapsed * rates_w[name] * 1e6) % max_range}\n")
+                os.replace(staged, path)
+            time.sleep(0.002)
+
+    writer = threading.Thread(target=counters, daemon=True)
+    writer.start()
+    try:
+        meter = RaplMeter(tmp_path, interval_s=0.05)
+        assert meter.unavailable() is None
+        samples, idle, run = measure(meter, 1.0, 1.5)
+    finally:
+        stop.set()
+        writer.join()
+    assert meter.channels(samples) == ["package-0"]
+    assert window_energy(samples, run, ["package-0"], "rapl").power_w == pytest.approx(10.0, rel=0.03)
+    assert window_energy(samples, run, ["psys"], "rapl").power_w == pytest.approx(25.0, rel=0.03)
+    with_dram = RaplMeter(tmp_path, include_dram=True)
+    assert with_dram.channels(samples) == ["package-0", "package-0/dram"]
+    assert meter.describe(samples)["reported_separately"] == ["psys"]
+
+
+def test_rapl_unavailable_reasons(tmp_path):
+    assert "no powercap tree" in RaplMeter(tmp_path / "missing").unavailable()
+    (tmp_path / "empty").mkdir()
+    assert "no RAPL package zone" in RaplMeter(tmp_path / "empty").unavailable()
+    files = make_rapl_tree(tmp_path / "broken", 1000)
+    files["package-0"].unlink()
+    files["package-0"].mkdir()  # unreadable as a file
+    assert "cannot read" in RaplMeter(tmp_path / "broken").unavailable()
+
+
+# --- INA3221 sysfs --------------------------------------------------------------------
+
+def test_ina3221_iio_layout_of_jetpack_4(tmp_path):
+    device = tmp_path / "ina3221x" / "6-0040" / "iio:device0"
+    device.mkdir(parents=True)
+    for channel, (name, mw) in enumerate([("POM_5V_IN", 2793), ("POM_5V_GPU", 76), ("POM_5V_CPU", 1222)]):
+        (device / f"rail_name_{channel}").write_text(name + "\n")
+        (device / f"in_power{channel}_input").write_text(f"{mw}\n")
+    meter = Ina3221Meter(tmp_path, interval_s=0.02)
+    assert meter.unavailable() is None
+    samples, _, run = measure(meter, 0.3, 0.3)
+    assert meter.channels(samples) == ["POM_5V_IN"]
+    assert window_energy(samples, run, ["POM_5V_IN"], "ina3221").power_w == pytest.approx(2.793)
+
+
+def test_ina3221_hwmon_layout_of_jetpack_5(tmp_path):
+    hwmon = tmp_path / "ina3221" / "1-0040" / "hwmon" / "hwmon3"
+    hwmon.mkdir(parents=True)
+    for channel, (name, mv, ma) in enumerate([("VDD_IN", 5000, 1108), ("VDD_CPU_GPU_CV", 5000, 300),
+                                              ("VDD_SOC", 5000, 250)], start=1):
+        (hwmon / f"in{channel}_label").write_text(name + "\n")
+        (hwmon / f"in{channel}_input").write_text(f"{mv}\n")
+        (hwmon / f"curr{channel}_input").write_text(f"{ma}\n")
+    meter = Ina3221Meter(tmp_path, interval_s=0.02)
+    samples, _, run = measure(meter, 0.3, 0.3)
+    assert window_energy(samples, run, meter.channels(samples), "ina3221").power_w == pytest.approx(5.54)
+    assert "no INA3221" in Ina3221Meter(tmp_path / "none").unavailable()
+
+
+# --- NVML -------------------------------------------------------------------------------
+
+class FakeNvml:
+    """The subset of pynvml the meter calls, with a GPU drawing 50 W."""
+
+    def __init__(self, has_energy_counter: bool):
+        self.has_energy_counter, self.start = has_energy_counter, time.time()
+
+    def nvmlInit(self):
+        pass
+
+    def nvmlDeviceGetHandleByIndex(self, index):
+        return index
+
+    def nvmlDeviceGetTotalEnergyConsumption(self, handle):
+        if not self.has_energy_counter:
+            raise RuntimeError("NVML_ERROR_NOT_SUPPORTED")
+        return int((time.time() - self.start) * 50_000)  # mJ
+
+    def nvmlDeviceGetPowerUsage(self, handle):
+        return 50_000  # mW
+
+
+@pytest.mark.parametrize("has_counter", [True, False])
+def test_nvml_energy_counter_or_polled_power(has_counter):
+    meter = NvmlMeter(nvml=FakeNvml(has_counter), interval_s=0.02)
+    assert meter.unavailable() is None
+    samples, _, run = measure(meter, 0.3, 0.5)
+    assert samples.kind == ("counter" if has_counter else "power")
+    assert window_energy(samples, run, ["gpu"], "nvml").power_w == pytest.approx(50.0, rel=0.05)
+
+
+def test_nvml_without_bindings_is_a_reason(monkeypatch):
+    monkeypatch.setitem(sys.modules, "pynvml", None)
+    assert "pip install nvidia-ml-py" in NvmlMeter().unavailable()
+
+
+# --- CSV logs ---------------------------------------------------------------------------
+
+T0 = 1_765_000_000.0  # a Unix time
+
+
+def test_every_preset_is_detected_and_gives_the_hand_computed_power(tmp_path):
+    from datetime import datetime, timezone
+
+    def local(t):
+        return datetime.fromtimestamp(t).astimezone()
+
+    logs = {
+        "generic": "timestamp,power\n" + "".join(f"{T0 + i * 0.5},{4.0 + (i % 2)}\n" for i in range(41)),
+        "ptdaemon": "".join(f"Time,{local(T0 + i).strftime('%m-%d-%Y %H:%M:%S.%f')[:-3]},Watts,45.5,Volts,230.0,"
+                            f"Amps,0.2,PF,0.99,Mark,run\n" for i in range(21)),
+        "monsoon": "Time(ms),Main(mA),USB(mA),Aux(mA),Main Voltage(V),USB Voltage(V)\n"
+                   + "".join(f"{i * 200},1250.0,0,0,4.0,0\n" for i in range(101)),
+        "um25c": "Date;Voltage (V);Intensity (A);Power (W);Energy (Wh)\n"
+                 + "".join(f"{local(T0 + i).strftime('%Y-%m-%d %H:%M:%S')};5.1;0.5;2.55;0.1\n" for i in range(21)),
+    }
+    expected_w = {"generic": 4.5, "ptdaemon": 45.5, "monsoon": 5.0, "um25c": 2.55}
+    for name, text in logs.items():
+        path = tmp_path / f"{name}.csv"
+        path.write_text(text)
+        fmt = detect_format(path)
+        assert fmt.name == name
+        samples = parse_log(path, fmt, start_s=T0 if name == "monsoon" else None)
+        run = Window("run", T0 + 2.0, T0 + 12.0, 0.0, 10.0)
+        assert window_energy(samples, run, ["power"], "csv").power_w == pytest.approx(expected_w[name], rel=0.01)
+    assert datetime.now(timezone.utc)  # local-time presets above went through the host's zone
+
+
+def test_ptdaemon_day_first_and_clock_offset(tmp_path):
+    from datetime import datetime
+
+    text = "".join(f"Time,{datetime.fromtimestamp(T0 + i).strftime('%d-%m-%Y %H:%M:%S')}.000,Watts,10.0\n"
+                   for i in range(20))
+    path = tmp_path / "pt.csv"
+    path.write_text(text)
+    samples = parse_log(path, PRESETS["ptdaemon-dmy"], offset_s=100.0)
+    assert samples.times_s[0] == pytest.approx(T0 + 100.0)
+
+
+def test_cumulative_energy_column_via_a_format_file(tmp_path):
+    from sg2vec_edge.meters.csvlog import load_format
+
+    spec = tmp_path / "meter.toml"
+    spec.write_text('time_column = "t_ms"\ntime_format = "epoch_ms"\nenergy_column = "mWh"\nenergy_unit = "mWh"\n')
+    path = tmp_path / "log.csv"
+    # 36 W: 10 mWh per second.
+    path.write_text("t_ms,mWh\n" + "".join(f"{int((T0 + i * 0.1) * 1000)},{i:.1f}\n" for i in range(200)))
+    samples = parse_log(path, load_format(str(spec)))
+    run = Window("run", T0 + 2.0, T0 + 12.0, 0.0, 10.0)
+    assert window_energy(samples, run, ["energy"], "csv").power_w == pytest.approx(36.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("text,message", [
+    ("", "is empty"),
+    ("timestamp,power\n", "no data rows"),
+    ("timestamp,power\n1.0,abc\n", "row 2 is malformed"),
+    ("when,watts\n1,2\n", "matches no known log layout"),
+])
+def test_bad_logs(tmp_path, text, message):
+    path = tmp_path / "log.csv"
+    path.write_text(text)
+    from sg2vec_edge.energy import MeterDataError
+
+    with pytest.raises(MeterDataError, match=message):
+        CsvMeter(path).stop()
+
+
+# --- the registry ---------------------------------------------------------------------------
+
+def test_auto_takes_the_first_available_meter_of_the_target_and_says_why(tmp_path):
+    make_rapl_tree(tmp_path, 10**9)
+    meter, reason = choose("auto", ("tegrastats", "rapl"), MeterOptions(rapl_root=str(tmp_path)))
+    if TegrastatsMeter().unavailable():
+        assert meter.name == "rapl" and "tegrastats: 'tegrastats' is not on PATH" in reason
+    none, why = choose("auto", ("rapl",), MeterOptions(rapl_root=str(tmp_path / "nothing")))
+    assert none.name == "none" and "no powercap tree" in why
+
+
+def test_unknown_and_unusable_meters():
+    with pytest.raises(MeterError, match="unknown meter 'joulemeter': choose auto, none, rapl, tegrastats"):
+        choose("joulemeter", (), MeterOptions())
+    with pytest.raises(MeterError, match="meter rapl cannot be used: no powercap tree"):
+        choose("rapl", (), MeterOptions(rapl_root="/nonexistent"))

@@ -1,0 +1,276 @@
+"""``sg2vec-edge profile``, ``table`` and ``energy`` as a user runs them."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO, assert_user_error, run_cli
+
+DATA = Path(__file__).parent / "data" / "tegrastats"
+QUICK = ("--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20")
+
+
+@pytest.fixture(scope="session")
+def artifacts(tmp_path_factory):
+    out = tmp_path_factory.mktemp("artifacts") / "export"
+    result = run_cli("export", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+def profiles_in(folder: Path) -> list[dict]:
+    return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.exists() else []
+
+
+def run_with_path(args, bin_dir: Path | None = None, **env):
+    environment = {**os.environ, **env}
+    if bin_dir:
+        environment["PATH"] = f"{bin_dir}{os.pathsep}{environment['PATH']}"
+    return subprocess.run([sys.executable, "-m", "sg2vec_edge", *args], capture_output=True, text=True, cwd=REPO,
+                          env=environment, timeout=600)
+
+
+@pytest.fixture
+def tegrastats_bin(tmp_path):
+    """A stand-in tegrastats; the lines it prints come from $FAKE_TEGRASTATS_LINES."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    script = bin_dir / "tegrastats"
+    script.write_text(f"""#!{sys.executable}
+import os, sys, time
+interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
+lines = [l.rstrip("\\n") for l in open(os.environ["FAKE_TEGRASTATS_LINES"]) if l.strip() and not l.startswith("#")]
+i = 0
+while True:
+    print(lines[i % len(lines)], flush=True)
+    i += 1
+    time.sleep(interval)
+""")
+    script.chmod(0o755)
+    return bin_dir
+
+
+def lines_file(tmp_path: Path, board: str, index: int) -> Path:
+    lines = [l for l in (DATA / f"{board}.txt").read_text().splitlines() if l.strip() and not l.startswith("#")]
+    path = tmp_path / f"{board}-{index}.txt"
+    path.write_text(lines[index] + "\n")
+    return path
+
+
+def test_host_profile_without_a_meter(artifacts, tmp_path):
+    out = tmp_path / "profiles"
+    result = run_cli("profile", "--target", "host", "--meter", "none", "--artifacts", str(artifacts),
+                     "--out", str(out), *QUICK)
+    assert result.returncode == 0, result.stderr
+    written = profiles_in(out)
+    assert sorted(p["model"] for p in written) == ["dpm", "sg2vec"]
+    for profile in written:
+        assert profile["schema"] == "sg2vec-edge.profile/1"
+        assert profile["batch_size"] == 1 and profile["runtime"] == "onnxruntime" and profile["target"] == "host"
+        ait = profile["ait_ms"]
+        assert ait["n"] >= 20 and ait["n"] == len(profile["latencies_ns"])
+        assert ait["p50"] <= ait["p90"] <= ait["p99"]
+        assert ait["mean"] == pytest.approx(sum(profile["latencies_ns"]) / ait["n"] / 1e6)
+        assert profile["warmup"]["queries"] == 5 and len(profile["warmup"]["latencies_ns"]) == 5
+        assert profile["windows"]["run"]["end"] - profile["windows"]["run"]["start"] >= 1.0
+        assert profile["windows"]["idle"]["end"] <= profile["windows"]["run"]["start"]
+        assert profile["power_w"] is None and profile["energy_per_frame_mj"] is None and profile["meter"] is None
+        assert profile["size_kb"] == profile["artifact"]["bytes"] / 1000
+        assert profile["host"]["versions"]["onnxruntime"]
+        assert profile["timing"]["intra_op_threads"] == 1
+        assert "synthetic" in profile["inputs"]["source"]
+    assert {p["params"] for p in written} == {73_949, 688_616}
+    assert "| sg2vec | measured" in result.stdout and "| sg2vec | paper" in result.stdout
+
+
+@pytest.mark.parametrize("runtime", ["torchscript", "eager"])
+def test_other_runtimes(artifacts, tmp_path, runtime):
+    out = tmp_path / "profiles"
+    result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--runtime", runtime, "--meter", "none",
+                     "--artifacts", str(artifacts), "--out", str(out), *QUICK)
+    assert result.returncode == 0, result.stderr
+    (profile,) = profiles_in(out)
+    assert profile["runtime"] == runtime and profile["artifact"]["path"].endswith(".torchscript.pt")
+
+
+def test_profiles_are_never_overwritten(artifacts, tmp_path):
+    out = tmp_path / "profiles"
+    for _ in range(2):
+        result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--artifacts",
+                         str(artifacts), "--out", str(out), "--duration", "0.2", "--idle", "0.1", "--warmup", "1",
+                         "--min-queries", "5")
+        assert result.returncode == 0, result.stderr
+    assert len(list(out.glob("*.json"))) == 2
+
+
+@pytest.mark.parametrize("board,index,target,rail,watts", [
+    ("XAVIER_NX", 0, "xavier-nx", None, 6.140),
+    ("XAVIER_NX", 1, "xavier-nx", None, 2.763),
+    ("NANO", 0, "nano", None, 0.920),
+    ("ORIN_NANO", 0, "orin-nano", None, 12.479),
+    ("TX1", 0, "px2", "VDD_IN", 2.532),
+])
+def test_tegra_profiles_through_a_stand_in_tegrastats(artifacts, tmp_path, tegrastats_bin, board, index, target,
+                                                      rail, watts):
+    out = tmp_path / "profiles"
+    args = ["profile", "--target", target, "--model", "sg2vec", "--artifacts", str(artifacts), "--out", str(out),
+            "--tegrastats-interval", "50", *QUICK] + (["--rail", rail] if rail else [])
+    result = run_with_path(args, tegrastats_bin, FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, board, index)))
+    assert result.returncode == 0, result.stderr
+    assert "meter tegrastats" in result.stdout
+    assert "warning:" in result.stderr  # an aarch64 board profiled from this x86 host
+    (profile,) = profiles_in(out)
+    assert profile["target_matches_host"] is False
+    assert profile["power_w"]["run"] == pytest.approx(watts, rel=0.01)
+    assert profile["power_w"]["idle"] == pytest.approx(watts, rel=0.01)
+    assert profile["power_w"]["net"] == pytest.approx(0.0, abs=1e-9)  # constant load: no net power
+    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(profile["power_w"]["run"]
+                                                                    * profile["ait_ms"]["mean"])
+    assert profile["energy_per_frame_mj"]["net"] == pytest.approx(0.0, abs=1e-9)
+    assert profile["meter"]["samples"]["idle"] >= 5 and profile["meter"]["samples"]["run"] >= 5
+    assert profile["meter"]["rails"] == [rail or profile["meter"]["rails"][0]]
+
+
+def test_px2_without_rail_asks_for_it_and_writes_nothing(artifacts, tmp_path, tegrastats_bin):
+    out = tmp_path / "profiles"
+    result = run_with_path(["profile", "--target", "px2", "--model", "sg2vec", "--artifacts", str(artifacts),
+                            "--out", str(out), "--tegrastats-interval", "50", *QUICK], tegrastats_bin,
+                           FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "TX1", 0)))
+    assert result.returncode == 2
+    assert "name the rails to count with --rail" in result.stderr.strip().splitlines()[-1]
+    assert "Traceback" not in result.stderr
+    assert profiles_in(out) == []
+
+
+def test_a_rail_that_does_not_exist(artifacts, tmp_path, tegrastats_bin):
+    out = tmp_path / "profiles"
+    result = run_with_path(["profile", "--target", "xavier-nx", "--model", "dpm", "--rail", "VDD_GPU",
+                            "--artifacts", str(artifacts), "--out", str(out), "--tegrastats-interval", "50", *QUICK],
+                           tegrastats_bin, FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "XAVIER_NX", 0)))
+    assert result.returncode == 2
+    assert "rail VDD_GPU is not in the tegrastats output (rails: VDD_IN, VDD_CPU_GPU_CV, VDD_SOC)" in result.stderr
+    assert profiles_in(out) == []
+
+
+def test_a_live_external_meter_log(artifacts, tmp_path):
+    log = tmp_path / "meter.csv"
+    stop = threading.Event()
+
+    def meter():  # an external meter logging 7.5 W at 20 Hz while the profile runs
+        with open(log, "w") as handle:
+            handle.write("timestamp,power\n")
+            while not stop.is_set():
+                handle.write(f"{time.time():.3f},7.5\n")
+                handle.flush()
+                time.sleep(0.05)
+
+    writer = threading.Thread(target=meter)
+    writer.start()
+    try:
+        out = tmp_path / "profiles"
+        result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}",
+                         "--artifacts", str(artifacts), "--out", str(out), *QUICK)
+    finally:
+        stop.set()
+        writer.join()
+    assert result.returncode == 0, result.stderr
+    (profile,) = profiles_in(out)
+    assert profile["meter"]["kind"] == "csv" and profile["meter"]["format"] == "generic"
+    assert profile["power_w"]["run"] == pytest.approx(7.5)
+    assert profile["power_w"]["net"] == pytest.approx(0.0, abs=1e-9)
+    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(7.5 * profile["ait_ms"]["mean"])
+
+
+def test_energy_fills_a_finished_profile_from_a_later_log(artifacts, tmp_path):
+    out = tmp_path / "profiles"
+    result = run_cli("profile", "--target", "host", "--model", "dpm", "--meter", "none", "--artifacts",
+                     str(artifacts), "--out", str(out), *QUICK)
+    assert result.returncode == 0, result.stderr
+    (path,) = out.glob("*.json")
+    windows = json.loads(path.read_text())["windows"]
+    # A log collected afterwards, its clock 30 s behind: 3 W during idle, 5 W during the run.
+    log = tmp_path / "later.csv"
+    rows, t = ["timestamp,power"], windows["idle"]["start"] - 1.0
+    while t < windows["run"]["end"] + 1.0:
+        rows.append(f"{t - 30.0:.3f},{5.0 if t >= windows['run']['start'] else 3.0}")
+        t += 0.02
+    log.write_text("\n".join(rows) + "\n")
+    result = run_cli("energy", str(path), "--meter", f"csv:{log}", "--csv-offset", "30")
+    assert result.returncode == 0, result.stderr
+    profile = json.loads(path.read_text())
+    assert profile["power_w"]["idle"] == pytest.approx(3.0, rel=0.01)
+    assert profile["power_w"]["run"] == pytest.approx(5.0, rel=0.01)
+    assert profile["power_w"]["net"] == pytest.approx(2.0, rel=0.02)
+    assert profile["energy_per_frame_mj"]["net"] == pytest.approx(profile["power_w"]["net"]
+                                                                  * profile["ait_ms"]["mean"])
+    assert_user_error(run_cli("energy", str(path), "--meter", f"csv:{log}"), "already has power figures")
+
+
+@pytest.mark.parametrize("log_text,fragment", [
+    ("", "is empty"),
+    ("timestamp,power\n1,abc\n", "row 2 is malformed"),
+    ("timestamp,power\n1.0,3\n2.0,3\n", "do not cover the idle window"),
+])
+def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment):
+    log = tmp_path / "meter.csv"
+    log.write_text(log_text)
+    out = tmp_path / "profiles"
+    result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}",
+                     "--artifacts", str(artifacts), "--out", str(out), *QUICK)
+    assert_user_error(result, fragment)
+    assert profiles_in(out) == []
+
+
+@pytest.mark.parametrize("args,fragment", [
+    (["--meter", "joulemeter"], "unknown meter 'joulemeter'"),
+    (["--meter", "rapl", "--rapl-root", "/nonexistent"], "no powercap tree at /nonexistent"),
+    (["--meter", "tegrastats"], "'tegrastats' is not on PATH"),
+    (["--target", "tx9000"], "unknown target 'tx9000'"),
+    (["--duration", "0"], "must be more than 0"),
+    (["--idle", "-1"], "must be more than 0"),
+    (["--duration", "soon"], "is not a number of seconds"),
+    (["--min-queries", "0"], "must be at least 1"),
+])
+def test_bad_profile_arguments(artifacts, tmp_path, args, fragment):
+    out = tmp_path / "profiles"
+    base = ["profile", "--target", "host", "--artifacts", str(artifacts), "--out", str(out), *QUICK]
+    result = run_with_path(base + args, None, PATH="/usr/bin:/bin" if "tegrastats" in args else os.environ["PATH"])
+    assert_user_error(result, fragment)
+    assert profiles_in(out) == []
+
+
+def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp_path):
+    out = tmp_path / "profiles"
+    process = subprocess.Popen([sys.executable, "-m", "sg2vec_edge", "profile", "--target", "host", "--meter", "none",
+                                "--artifacts", str(artifacts), "--out", str(out), "--duration", "1", "--idle", "0.5",
+                                "--warmup", "1", "--min-queries", "5", "--model", "all"],
+                               cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 120
+    while time.time() < deadline and not list(out.glob("sg2vec-*.json")):
+        time.sleep(0.05)
+    time.sleep(0.5)  # into the DPM run
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130, stderr
+    assert "Traceback" not in stderr
+    assert [p.name.split("-")[0] for p in out.glob("*.json")] == ["sg2vec"]
+    assert json.loads(next(out.glob("*.json")).read_text())["model"] == "sg2vec"
+    assert not list(out.glob(".profile-*"))
+
+
+def test_profile_exports_first_when_artifacts_are_missing(tmp_path):
+    artifacts, out = tmp_path / "export", tmp_path / "profiles"
+    result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--artifacts",
+                     str(artifacts), "--out", str(out), *QUICK)
+    assert result.returncode == 0, result.stderr
+    assert "exporting them first" in result.stdout
+    assert (artifacts / "sg2vec.onnx").is_file() and len(profiles_in(out)) == 1
