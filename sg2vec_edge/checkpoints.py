@@ -130,7 +130,9 @@ def load_sg2vec(path: Path, pooling_ratio: float) -> Weights:
     notices = []
     unused = sorted(k for k in state if k.startswith(_SG2VEC_UNUSED))
     if unused:
-        notices.append(f"ignored {len(unused)} tensors of modules the public sg2vec code never uses (attn, lstm_decoder)")
+        notices.append(
+            f"ignored {len(unused)} tensors of modules the public sg2vec code never uses (attn, lstm_decoder)"
+        )
     state = {k: v for k, v in state.items() if k not in unused}
     if not any(k.startswith("conv.") for k in state):
         raise CheckpointError(f"{path} {_SG2VEC_CONV_BUG}")

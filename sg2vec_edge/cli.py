@@ -10,6 +10,7 @@ from .errors import UserError
 from .padding import DEFAULT_MAX_NODES
 
 PROG = "sg2vec-edge"
+MAX_NODES_LIMIT = 512
 
 
 class _Parser(argparse.ArgumentParser):
@@ -24,6 +25,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _max_nodes(text: str) -> int:
+    value = _positive_int(text)
+    if value > MAX_NODES_LIMIT:
+        raise argparse.ArgumentTypeError(
+            f"{value} is more than {MAX_NODES_LIMIT}: the dense adjacency [1, R, N_max, N_max] would exceed "
+            f"{12 * MAX_NODES_LIMIT**2 * 4 // 10**6} MB per frame"
+        )
     return value
 
 
@@ -43,38 +54,72 @@ def build_parser() -> argparse.ArgumentParser:
 
     export = commands.add_parser("export", help="write TorchScript and ONNX artifacts and manifest.json")
     export.add_argument("--model", choices=("sg2vec", "dpm", "all"), default="all")
-    export.add_argument("--checkpoint", type=Path, help="a state_dict (this project's or the public PyG layout); "
-                        "needs --model sg2vec or dpm")
-    export.add_argument("--max-nodes", type=_positive_int, default=DEFAULT_MAX_NODES,
-                        help=f"N_max, the node slots of the padded sg2vec inputs (default {DEFAULT_MAX_NODES})")
-    export.add_argument("--pooling-ratio", type=_ratio, default=0.25,
-                        help="SAGPool ratio of sg2vec (default 0.25, the paper's; the public code's default is 0.5)")
-    export.add_argument("--target", default="host", help="a target name from targets/ or a target .toml path "
-                        "(default host)")
+    export.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="a state_dict (this project's or the public PyG layout); needs --model sg2vec or dpm",
+    )
+    export.add_argument(
+        "--max-nodes",
+        type=_max_nodes,
+        default=DEFAULT_MAX_NODES,
+        help=f"N_max, the node slots of the padded sg2vec inputs (default {DEFAULT_MAX_NODES})",
+    )
+    export.add_argument(
+        "--pooling-ratio",
+        type=_ratio,
+        default=0.25,
+        help="SAGPool ratio of sg2vec (default 0.25, the paper's; the public code's default is 0.5)",
+    )
+    export.add_argument(
+        "--target", default="host", help="a target name from targets/ or a target .toml path (default host)"
+    )
     export.add_argument("--out", type=Path, default=Path("export"), help="output folder (default export/)")
     export.set_defaults(handler=_export)
 
     profile = commands.add_parser("profile", help="measure AIT, size, power and energy per frame of the artifacts")
     profile.add_argument("--target", required=True, help="a target name from targets/ or a target .toml path")
     profile.add_argument("--model", choices=("sg2vec", "dpm", "all"), default="all")
-    profile.add_argument("--runtime", choices=("onnxruntime", "torchscript", "eager"), default="onnxruntime",
-                         help="onnxruntime (default), torchscript, or eager PyTorch with the exported weights")
-    profile.add_argument("--meter", default="auto", help="auto (default), none, rapl, tegrastats, ina3221, nvml, "
-                         "or csv:PATH (an external meter's log, written during the run)")
-    profile.add_argument("--rail", action="append", default=[], help="a tegrastats / INA3221 rail to count "
-                         "(repeatable); default: the target's module-input rail")
-    profile.add_argument("--duration", type=_seconds, default=10.0, help="the measured run window per model, s "
-                         "(default 10)")
+    profile.add_argument(
+        "--runtime",
+        choices=("onnxruntime", "torchscript", "eager"),
+        default="onnxruntime",
+        help="onnxruntime (default), torchscript, or eager PyTorch with the exported weights",
+    )
+    profile.add_argument(
+        "--meter",
+        default="auto",
+        help="auto (default), none, rapl, tegrastats, ina3221, nvml, "
+        "or csv:PATH (an external meter's log, written during the run)",
+    )
+    profile.add_argument(
+        "--rail",
+        action="append",
+        default=[],
+        help="a tegrastats / INA3221 rail to count (repeatable); default: the target's module-input rail",
+    )
+    profile.add_argument(
+        "--duration", type=_seconds, default=10.0, help="the measured run window per model, s (default 10)"
+    )
     profile.add_argument("--idle", type=_seconds, default=5.0, help="the idle window before it, s (default 5)")
     profile.add_argument("--warmup", type=_count, default=100, help="warm-up queries, excluded (default 100)")
-    profile.add_argument("--min-queries", type=_positive_int, default=1024,
-                         help="timed queries at least (default 1024, MLPerf's SingleStream minimum)")
+    profile.add_argument(
+        "--min-queries",
+        type=_positive_int,
+        default=1024,
+        help="timed queries at least (default 1024, MLPerf's SingleStream minimum)",
+    )
     profile.add_argument("--threads", type=_positive_int, default=1, help="intra-op threads (default 1)")
     profile.add_argument("--cpus", type=_cpu_list, help="pin to these CPUs, e.g. 0 or 2,3")
-    profile.add_argument("--artifacts", type=Path, default=Path("export"), help="folder of the exported artifacts "
-                         "(default export/; exported first if missing)")
-    profile.add_argument("--out", type=Path, default=Path("profiles"), help="folder for profile files "
-                         "(default profiles/)")
+    profile.add_argument(
+        "--artifacts",
+        type=Path,
+        default=Path("export"),
+        help="folder of the exported artifacts (default export/; exported first if missing)",
+    )
+    profile.add_argument(
+        "--out", type=Path, default=Path("profiles"), help="folder for profile files (default profiles/)"
+    )
     _add_meter_options(profile)
     profile.set_defaults(handler=_profile)
 
@@ -123,8 +168,11 @@ def _cpu_list(text: str) -> tuple[int, ...]:
 
 def _add_meter_options(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("meter options")
-    group.add_argument("--csv-format", help="the log's layout: generic, ptdaemon, ptdaemon-dmy, monsoon, um25c, "
-                       "or a format .toml file (default: detected from the first line)")
+    group.add_argument(
+        "--csv-format",
+        help="the log's layout: generic, ptdaemon, ptdaemon-dmy, monsoon, um25c, "
+        "or a format .toml file (default: detected from the first line)",
+    )
     group.add_argument("--csv-offset", type=float, default=0.0, help="seconds to add to the meter's clock")
     group.add_argument("--csv-start", type=float, help="Unix time of the log's start (Monsoon's ms-since-start)")
     group.add_argument("--tegrastats-interval", type=_positive_int, default=100, help="ms (default 100)")
@@ -137,10 +185,17 @@ def _meter_options(args, target=None):
     from .meters import MeterOptions
 
     totals = target.power.total_rails if target else ("VDD_IN", "POM_5V_IN")
-    return MeterOptions(rails=tuple(args.rail), total_rails=tuple(totals),
-                        tegrastats_interval_ms=getattr(args, "tegrastats_interval", 100), rapl_root=args.rapl_root,
-                        rapl_dram=args.rapl_dram, ina3221_root=args.ina3221_root, csv_format=args.csv_format,
-                        csv_offset_s=args.csv_offset, csv_start_s=args.csv_start)
+    return MeterOptions(
+        rails=tuple(args.rail),
+        total_rails=tuple(totals),
+        tegrastats_interval_ms=getattr(args, "tegrastats_interval", 100),
+        rapl_root=args.rapl_root,
+        rapl_dram=args.rapl_dram,
+        ina3221_root=args.ina3221_root,
+        csv_format=args.csv_format,
+        csv_offset_s=args.csv_offset,
+        csv_start_s=args.csv_start,
+    )
 
 
 def _err(message: str) -> None:
@@ -158,27 +213,47 @@ def _profile(args) -> int:
     missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
     if missing:
         print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
-        _export(argparse.Namespace(model=missing[0] if len(missing) == 1 else "all", checkpoint=None,
-                                   max_nodes=DEFAULT_MAX_NODES, pooling_ratio=0.25, target=args.target,
-                                   out=args.artifacts))
+        _export(
+            argparse.Namespace(
+                model=missing[0] if len(missing) == 1 else "all",
+                checkpoint=None,
+                max_nodes=DEFAULT_MAX_NODES,
+                pooling_ratio=0.25,
+                target=args.target,
+                out=args.artifacts,
+            )
+        )
     mismatch = host_mismatch(target)
     if mismatch:
         _err(f"warning: {mismatch}")
     meter, reason = choose(args.meter, target.power.meters, _meter_options(args, target))
     print(reason)
-    timing = TimingSettings(duration_s=args.duration, idle_s=args.idle, warmup_queries=args.warmup,
-                            min_queries=args.min_queries, threads=args.threads, cpus=args.cpus)
+    timing = TimingSettings(
+        duration_s=args.duration,
+        idle_s=args.idle,
+        warmup_queries=args.warmup,
+        min_queries=args.min_queries,
+        threads=args.threads,
+        cpus=args.cpus,
+    )
     written = []
     for name in names:
-        profile = profile_model(name, args.runtime, args.artifacts, target, meter, reason, timing,
-                                lambda message: print(message, flush=True))
+        profile = profile_model(
+            name,
+            args.runtime,
+            args.artifacts,
+            target,
+            meter,
+            reason,
+            timing,
+            lambda message: print(message, flush=True),
+        )
         path = write_profile(profile, args.out)
         written.append(path)
         ait = profile["ait_ms"]
         line = f"{name}: AIT {ait['mean']:.4f} ms (p90 {ait['p90']:.4f}, n {ait['n']}), {profile['size_kb']:.0f} KB"
         if profile["power_w"]:
-            line += (f", {profile['power_w']['net']:.3f} W net, "
-                     f"{profile['energy_per_frame_mj']['net']:.3f} mJ/frame net")
+            line += f", {profile['power_w']['net']:.3f} W net, {profile['energy_per_frame_mj']['net']:.3f} mJ/frame net"
         print(f"{line} -> {path}")
         for warning in profile["warnings"]:
             _err(f"warning: {name}: {warning}")
@@ -218,14 +293,17 @@ def _energy(args) -> int:
     windows = profile["windows"]
     meter, _ = choose(args.meter, (), _meter_options(args))
     samples = meter.read()
-    figures = power_figures(meter, samples, {w: Window.from_dict(w, windows[w]) for w in ("idle", "run")},
-                            profile["ait_ms"]["mean"])
+    figures = power_figures(
+        meter, samples, {w: Window.from_dict(w, windows[w]) for w in ("idle", "run")}, profile["ait_ms"]["mean"]
+    )
     profile.update(figures)
     profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
     destination = args.out or args.profile
     write_updated(profile, destination)
-    print(f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
-          f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}")
+    print(
+        f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
+        f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}"
+    )
     return 0
 
 
@@ -247,15 +325,19 @@ def _export(args) -> int:
         for notice in w.notices:
             print(f"{w.model}: {notice}")
         if w.source["kind"] == "untrained":
-            print(f"{w.model}: no --checkpoint given, exporting UNTRAINED seeded weights "
-                  f"(seed {w.source['seed']}); its predictions mean nothing")
+            print(
+                f"{w.model}: no --checkpoint given, exporting UNTRAINED seeded weights "
+                f"(seed {w.source['seed']}); its predictions mean nothing"
+            )
     request = ExportRequest(weights=weights, target=target, out_dir=args.out, max_nodes=args.max_nodes)
     manifest = run_export(request, progress=print)
     for artifact in manifest["artifacts"]:
         if artifact["model"] in names:
             print(f"wrote {args.out / artifact['file']} ({artifact['bytes'] / 1000:.1f} KB)")
     for name in names:
-        worst = max(d for runtime in manifest["models"][name]["parity"]["max_abs_diff"].values() for d in runtime.values())
+        worst = max(
+            d for runtime in manifest["models"][name]["parity"]["max_abs_diff"].values() for d in runtime.values()
+        )
         print(f"{name}: parity with PyTorch: worst |diff| {worst:.2e} (tolerance 1e-05)")
     print(f"wrote {args.out / 'manifest.json'} (target {target.name})")
     return 0

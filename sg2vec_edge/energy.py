@@ -36,8 +36,13 @@ class Window:
         return self.end_s - self.start_s
 
     def as_dict(self) -> dict:
-        return {"start": self.start_s, "end": self.end_s, "start_monotonic": self.start_monotonic_s,
-                "end_monotonic": self.end_monotonic_s, "duration_s": self.duration_s}
+        return {
+            "start": self.start_s,
+            "end": self.end_s,
+            "start_monotonic": self.start_monotonic_s,
+            "end_monotonic": self.end_monotonic_s,
+            "duration_s": self.duration_s,
+        }
 
     @classmethod
     def from_dict(cls, name: str, d: dict) -> "Window":

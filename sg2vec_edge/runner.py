@@ -56,7 +56,7 @@ class ClipRunner:
         for t, frame in enumerate(frames):
             if mode == "window":
                 self.reset()
-                for earlier in frames[max(0, t - WINDOW_FRAMES + 1):t]:
+                for earlier in frames[max(0, t - WINDOW_FRAMES + 1) : t]:
                     self.step(earlier)
             rows.append(self.step(frame))
         return np.stack(rows)

@@ -49,8 +49,13 @@ def random_frame(rng: np.random.Generator, num_users: int, extra_columns: int = 
                 break
         if types[v] == CAR and d <= 16:
             angle = abs(math.degrees(math.atan2(y, x)))
-            relation = AT_D_REAR_OF if angle <= 45 else AT_S_REAR_OF if angle <= 90 else (
-                IN_S_FRONT_OF if angle <= 135 else IN_D_FRONT_OF)
+            relation = (
+                AT_D_REAR_OF
+                if angle <= 45
+                else AT_S_REAR_OF
+                if angle <= 90
+                else (IN_S_FRONT_OF if angle <= 135 else IN_D_FRONT_OF)
+            )
             edges.extend([(ego, v, relation), (v, ego, relation)])
         if y < -6:
             edges.append((v, ego, TO_LEFT_OF))
@@ -76,8 +81,9 @@ def synthetic_frames(rng: np.random.Generator, count: int, size: int = 64) -> np
     rows, cols = np.mgrid[0:size, 0:size]
     base = np.where(np.abs(cols - size / 2) < (rows + 8) * 0.5, 70.0, 140.0)  # road trapezoid on verge
     base[(np.abs(cols - size / 2) < 1) & (rows % 8 < 4)] = 230.0  # centre line
-    vehicles = [(rng.uniform(0, size / 3), rng.uniform(size / 3, 2 * size / 3), rng.uniform(0.5, 1.5))
-                for _ in range(3)]
+    vehicles = [
+        (rng.uniform(0, size / 3), rng.uniform(size / 3, 2 * size / 3), rng.uniform(0.5, 1.5)) for _ in range(3)
+    ]
     frames = np.empty((count, size, size), np.float32)
     for t in range(count):
         frame = base.copy()

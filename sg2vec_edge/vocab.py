@@ -31,8 +31,18 @@ class Vocabulary:
 
 
 _SG_RELATIONS = (
-    "isIn", "near_coll", "super_near", "very_near", "near", "visible",
-    "inDFrontOf", "inSFrontOf", "atDRearOf", "atSRearOf", "toLeftOf", "toRightOf",
+    "isIn",
+    "near_coll",
+    "super_near",
+    "very_near",
+    "near",
+    "visible",
+    "inDFrontOf",
+    "inSFrontOf",
+    "atDRearOf",
+    "atSRearOf",
+    "toLeftOf",
+    "toRightOf",
 )
 _SG_NODE_TYPES = ("car", "moto", "bicycle", "ped", "lane", "light", "sign", "road")
 
@@ -47,8 +57,18 @@ SG_COLLISION_F12 = Vocabulary(
 ROADSCENE2VEC = Vocabulary(
     "roadscene2vec",
     (
-        "isIn", "inDFrontOf", "inSFrontOf", "atDRearOf", "atSRearOf", "toLeftOf",
-        "toRightOf", "near_coll", "super_near", "very_near", "near", "visible",
+        "isIn",
+        "inDFrontOf",
+        "inSFrontOf",
+        "atDRearOf",
+        "atSRearOf",
+        "toLeftOf",
+        "toRightOf",
+        "near_coll",
+        "super_near",
+        "very_near",
+        "near",
+        "visible",
     ),
     ("ego_car", "car", "moto", "bicycle", "ped", "lane", "light", "sign", "road"),
 )

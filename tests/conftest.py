@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -16,8 +17,9 @@ REPO = Path(__file__).resolve().parent.parent
 
 def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """``sg2vec-edge ARGS`` in a fresh interpreter: exit code, stdout, stderr."""
-    return subprocess.run([sys.executable, "-m", "sg2vec_edge", *args], capture_output=True, text=True,
-                          cwd=cwd or REPO, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "sg2vec_edge", *args], capture_output=True, text=True, cwd=cwd or REPO, timeout=600
+    )
 
 
 def assert_user_error(result: subprocess.CompletedProcess, *fragments: str) -> None:
@@ -45,3 +47,47 @@ def pyg_checkpoints(tmp_path_factory) -> dict[int, Path]:
         torch.save(public_reference(num_features).state_dict(), path)
         paths[num_features] = path
     return paths
+
+
+def export(out: Path, *args: str) -> Path:
+    """``sg2vec-edge export --out OUT ARGS``, which must succeed."""
+    result = run_cli("export", "--out", str(out), *args)
+    assert result.returncode == 0, result.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def pyg_exports(tmp_path_factory, pyg_checkpoints) -> dict[int, Path]:
+    """Export folders of sg2vec from the public-layout checkpoints, F = 8 and 12."""
+    return {
+        num_features: export(
+            tmp_path_factory.mktemp(f"pyg{num_features}") / "export", "--model", "sg2vec", "--checkpoint", str(path)
+        )
+        for num_features, path in pyg_checkpoints.items()
+    }
+
+
+@pytest.fixture
+def tegrastats_bin(tmp_path) -> Path:
+    """A folder holding a stand-in ``tegrastats``: it prints the lines of the file named
+    by $FAKE_TEGRASTATS_LINES (blank and # lines skipped), one per --interval ms, until
+    it is stopped, as the real one does."""
+    bin_dir = tmp_path / "bin"
+    bin_dir.mkdir()
+    script = bin_dir / "tegrastats"
+    script.write_text(f"""#!{sys.executable}
+import os, sys, time
+interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
+lines = [l.rstrip("\\n") for l in open(os.environ["FAKE_TEGRASTATS_LINES"]) if l.strip() and not l.startswith("#")]
+i = 0
+while True:
+    print(lines[i % len(lines)], flush=True)
+    i += 1
+    time.sleep(interval)
+""")
+    script.chmod(0o755)
+    return bin_dir
+
+
+def with_path(bin_dir: Path) -> str:
+    return f"{bin_dir}{os.pathsep}{os.environ['PATH']}"

@@ -48,10 +48,16 @@ class PublicMRGCN(nn.Module):
 
     def forward(self, clip) -> torch.Tensor:
         """log-probabilities [T, 2] for a clip (list of SceneGraph), state carried."""
-        batch = Batch.from_data_list([
-            Data(x=torch.from_numpy(g.node_features), edge_index=torch.from_numpy(g.edge_index),
-                 edge_attr=torch.from_numpy(g.edge_type)) for g in clip
-        ])
+        batch = Batch.from_data_list(
+            [
+                Data(
+                    x=torch.from_numpy(g.node_features),
+                    edge_index=torch.from_numpy(g.edge_index),
+                    edge_attr=torch.from_numpy(g.edge_type),
+                )
+                for g in clip
+            ]
+        )
         x, outputs = batch.x, []
         for conv in self.conv:
             x = F.relu(conv(x, batch.edge_index, batch.edge_attr))

@@ -47,8 +47,12 @@ def test_wrong_shapes_are_all_listed(tmp_path, out):
     state["fc2.bias"] = torch.zeros(3)
     del state["lstm.bias_hh_l0"]
     result = export_into(out, "--model", "sg2vec", "--checkpoint", str(save(tmp_path, "shapes.pt", state)))
-    assert_user_error(result, "missing lstm.bias_hh_l0", "fc1.weight is [50, 100], expected [50, 128]",
-                      "fc2.bias is [3], expected [2]")
+    assert_user_error(
+        result,
+        "missing lstm.bias_hh_l0",
+        "fc1.weight is [50, 100], expected [50, 128]",
+        "fc2.bias is [3], expected [2]",
+    )
     assert_nothing_written(out)
 
 
@@ -98,13 +102,18 @@ def test_non_state_dicts(tmp_path, out):
 
 
 def test_missing_checkpoint(tmp_path, out):
-    assert_user_error(export_into(out, "--model", "sg2vec", "--checkpoint", str(tmp_path / "nope.pt")),
-                      "does not exist")
+    assert_user_error(
+        export_into(out, "--model", "sg2vec", "--checkpoint", str(tmp_path / "nope.pt")), "does not exist"
+    )
 
 
 def test_public_dpm_checkpoint_without_its_convlstm_stack(tmp_path, out):
-    state = {"linear1.weight": torch.zeros(64, 10240), "linear1.bias": torch.zeros(64),
-             "linear2.weight": torch.zeros(2, 64), "linear2.bias": torch.zeros(2)}
+    state = {
+        "linear1.weight": torch.zeros(64, 10240),
+        "linear1.bias": torch.zeros(64),
+        "linear2.weight": torch.zeros(2, 64),
+        "linear2.bias": torch.zeros(2),
+    }
     result = export_into(out, "--model", "dpm", "--checkpoint", str(save(tmp_path, "dpm.pt", state)))
     assert_user_error(result, "no ConvLSTM weights", "plain Python list")
 
@@ -122,9 +131,13 @@ def test_checkpoint_needs_one_model(pyg_checkpoints, out):
 @pytest.mark.parametrize(
     "args,fragment",
     [
-        (["--target", "tx9000"], "unknown target 'tx9000': choose one of host, jetson-trt8, px2"),
+        (
+            ["--target", "tx9000"],
+            "unknown target 'tx9000': choose one of agx-orin, agx-xavier, host, jetson-trt8, nano, orin-nano, orin-nx, px2, tx2, xavier-nx",
+        ),
         (["--max-nodes", "0"], "must be at least 1"),
         (["--max-nodes", "many"], "not a whole number"),
+        (["--max-nodes", "4096"], "4096 is more than 512"),
         (["--pooling-ratio", "1.5"], "must be in (0, 1]"),
         (["--model", "resnet"], "invalid choice: 'resnet'"),
     ],
@@ -136,8 +149,9 @@ def test_bad_arguments(out, args, fragment):
 
 def test_a_target_file_with_an_unknown_key_is_refused(tmp_path, out):
     target = tmp_path / "myboard.toml"
-    target.write_text('name = "myboard"\ndescription = "x"\narch = "aarch64"\nopset = 13\n'
-                      '[onnx]\nexporter = "legacy"\nopset = 13\n')
+    target.write_text(
+        'name = "myboard"\ndescription = "x"\narch = "aarch64"\nopset = 13\n[onnx]\nexporter = "legacy"\nopset = 13\n'
+    )
     assert_user_error(export_into(out, "--target", str(target)), "unknown key(s) opset")
 
 
@@ -146,8 +160,10 @@ def test_an_export_that_fails_validation_writes_nothing_and_keeps_earlier_files(
     out.mkdir()
     (out / "sg2vec.onnx").write_bytes(b"earlier artifact")
     target = tmp_path / "strict.toml"
-    target.write_text('name = "strict"\ndescription = "a board that imports Add only"\narch = "any"\n'
-                      '[onnx]\nexporter = "legacy"\nopset = 13\nallowed_ops = ["Add"]\n')
+    target.write_text(
+        'name = "strict"\ndescription = "a board that imports Add only"\narch = "any"\n'
+        '[onnx]\nexporter = "legacy"\nopset = 13\nallowed_ops = ["Add"]\n'
+    )
     result = export_into(out, "--model", "sg2vec", "--target", str(target))
     assert_user_error(result, "sg2vec failed validation, nothing was written", "ops the target cannot import")
     assert sorted(p.name for p in out.iterdir()) == ["sg2vec.onnx"]

@@ -7,8 +7,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sg2vec_edge.energy import (MeterDataError, Samples, Window, WindowEnergy, counter_energy_j, integrate_power_j,
-                                summarize, unwrap_counter, window_energy)
+from sg2vec_edge.energy import (
+    MeterDataError,
+    Samples,
+    Window,
+    WindowEnergy,
+    counter_energy_j,
+    integrate_power_j,
+    summarize,
+    unwrap_counter,
+    window_energy,
+)
 
 
 def window(start, end, name="run"):

@@ -13,7 +13,7 @@ import onnx
 import pytest
 import torch
 
-from conftest import public_reference, run_cli
+from conftest import export, public_reference, run_cli
 from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.artifacts import read_facts
 from sg2vec_edge.padding import pad_graph
@@ -25,27 +25,12 @@ FILES = ("sg2vec.onnx", "sg2vec.torchscript.pt", "dpm.onnx", "dpm.torchscript.pt
 SG2VEC_IO = (["node_features", "node_mask", "adjacency", "h0", "c0"], ["log_probs", "h1", "c1"])
 
 
-def export(out: Path, *args: str) -> Path:
-    result = run_cli("export", "--out", str(out), *args)
-    assert result.returncode == 0, result.stderr
-    return out
-
-
 @pytest.fixture(scope="session")
 def default_export(tmp_path_factory):
     out = tmp_path_factory.mktemp("default") / "export"
     result = run_cli("export", "--out", str(out))
     assert result.returncode == 0, result.stderr
     return out, result
-
-
-@pytest.fixture(scope="session")
-def pyg_exports(tmp_path_factory, pyg_checkpoints):
-    folders = {}
-    for num_features, path in pyg_checkpoints.items():
-        folders[num_features] = export(tmp_path_factory.mktemp(f"pyg{num_features}") / "export",
-                                       "--model", "sg2vec", "--checkpoint", str(path))
-    return folders
 
 
 def sha256(path: Path) -> str:
@@ -74,7 +59,10 @@ def test_default_export_writes_every_artifact_and_says_untrained(default_export)
     for model in manifest["models"].values():
         assert model["parity"]["failures"] == []
         assert set(model["parity"]["max_abs_diff"]) == {
-            "torchscript", "onnxruntime (optimizations off)", "onnxruntime (all optimizations)"}
+            "torchscript",
+            "onnxruntime (optimizations off)",
+            "onnxruntime (all optimizations)",
+        }
 
 
 def test_artifact_sizes_are_near_the_papers_size_column(default_export):
@@ -95,10 +83,17 @@ def test_onnx_files_pass_the_checker_and_load_in_onnx_runtime(default_export):
         assert model.opset_import[0].version == 18
         assert not any(i.data_location == onnx.TensorProto.EXTERNAL for i in model.graph.initializer)
         OnnxRuntime(out / name)
-    inputs = [(i.name, [d.dim_value for d in i.type.tensor_type.shape.dim])
-              for i in onnx.load(str(out / "sg2vec.onnx")).graph.input]
-    assert inputs == [("node_features", [1, 32, 8]), ("node_mask", [1, 32]), ("adjacency", [1, 12, 32, 32]),
-                      ("h0", [1, 1, 20]), ("c0", [1, 1, 20])]
+    inputs = [
+        (i.name, [d.dim_value for d in i.type.tensor_type.shape.dim])
+        for i in onnx.load(str(out / "sg2vec.onnx")).graph.input
+    ]
+    assert inputs == [
+        ("node_features", [1, 32, 8]),
+        ("node_mask", [1, 32]),
+        ("adjacency", [1, 12, 32, 32]),
+        ("h0", [1, 1, 20]),
+        ("c0", [1, 1, 20]),
+    ]
 
 
 def test_every_artifact_carries_the_manifest_facts(default_export):
@@ -133,7 +128,9 @@ def test_exported_files_equal_the_public_pyg_model(pyg_exports, num_features, ar
 @pytest.mark.parametrize("artifact", ["sg2vec.onnx", "sg2vec.torchscript.pt"])
 def test_garbage_in_padded_slots_of_the_files_changes_nothing(pyg_exports, artifact):
     path = pyg_exports[8] / artifact
-    runtime = OnnxRuntime(path) if artifact.endswith(".onnx") else TorchModuleRuntime(load_torchscript(path), *SG2VEC_IO)
+    runtime = (
+        OnnxRuntime(path) if artifact.endswith(".onnx") else TorchModuleRuntime(load_torchscript(path), *SG2VEC_IO)
+    )
     reference = public_reference(8)
     rng = np.random.default_rng(9)
     clip = random_clip(rng, frames=8, max_users=27)
@@ -160,7 +157,11 @@ def test_checkpoint_export_records_its_source_and_ignores_unused_modules(pyg_che
     assert manifest["models"]["sg2vec"]["F"] == 12
     assert manifest["models"]["sg2vec"]["params"] == 77_277
     assert manifest["models"]["sg2vec"]["vocabulary"]["extra_features"] == [
-        "relative_x", "relative_y", "relative_z", "distance"]
+        "relative_x",
+        "relative_y",
+        "relative_z",
+        "distance",
+    ]
 
 
 def test_unused_module_notice_is_one_line(pyg_checkpoints, tmp_path):
@@ -251,8 +252,10 @@ def test_dpm_files_equal_the_public_dpm_structure(tmp_path):
     with torch.no_grad():
         expected = [reference(torch.from_numpy(f)).numpy() for f in frames]
     assert np.ptp([e[0, 1] for e in expected]) > 1e-3  # the check is not on a constant
-    for runtime in (OnnxRuntime(out / "dpm.onnx"),
-                    TorchModuleRuntime(load_torchscript(out / "dpm.torchscript.pt"), ["frames"], ["probs"])):
+    for runtime in (
+        OnnxRuntime(out / "dpm.onnx"),
+        TorchModuleRuntime(load_torchscript(out / "dpm.torchscript.pt"), ["frames"], ["probs"]),
+    ):
         for f, want in zip(frames, expected):
             np.testing.assert_allclose(runtime.run({"frames": f})["probs"], want, atol=1e-5, rtol=0)
 

@@ -9,9 +9,9 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
+from conftest import with_path
 from sg2vec_edge.energy import Window, window_energy
 from sg2vec_edge.meters import MeterError, MeterOptions, choose
 from sg2vec_edge.meters.csvlog import PRESETS, CsvMeter, detect_format, parse_log
@@ -25,11 +25,15 @@ DATA = Path(__file__).parent / "data" / "tegrastats"
 
 
 def real_lines(board: str) -> list[str]:
-    return [line.rstrip("\n") for line in (DATA / f"{board}.txt").read_text().splitlines()
-            if line.strip() and not line.startswith("#")]
+    return [
+        line.rstrip("\n")
+        for line in (DATA / f"{board}.txt").read_text().splitlines()
+        if line.strip() and not line.startswith("#")
+    ]
 
 
 # --- tegrastats -------------------------------------------------------------------
+
 
 def test_parser_reads_the_instantaneous_value_of_every_generation():
     nano = real_lines("NANO")[0]  # L4T 32, no units
@@ -39,8 +43,7 @@ def test_parser_reads_the_instantaneous_value_of_every_generation():
     xavier = real_lines("XAVIER_NX")[-4]  # JetPack 5, running average lagging far behind
     assert parse_rails(xavier)["VDD_IN"] == 13.353
     # JetPack 7 cur/avg/max triples (a constructed line in that documented form).
-    assert parse_rails("VDD_IN 5120mW/4800mW/6100mW VDD_SOC 1200mW/1100mW/1300mW") == {"VDD_IN": 5.12,
-                                                                                       "VDD_SOC": 1.2}
+    assert parse_rails("VDD_IN 5120mW/4800mW/6100mW VDD_SOC 1200mW/1100mW/1300mW") == {"VDD_IN": 5.12, "VDD_SOC": 1.2}
 
 
 def test_parser_ignores_memory_counters_and_lines_without_rails():
@@ -52,23 +55,9 @@ def test_parser_ignores_memory_counters_and_lines_without_rails():
 
 
 @pytest.fixture
-def fake_tegrastats(tmp_path, monkeypatch):
-    """A stand-in ``tegrastats`` on PATH printing given lines at the asked interval."""
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    script = bin_dir / "tegrastats"
-    script.write_text(f"""#!{sys.executable}
-import os, sys, time
-interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
-lines = [l.rstrip("\\n") for l in open(os.environ["FAKE_TEGRASTATS_LINES"]) if l.strip()]
-i = 0
-while True:
-    print(lines[i % len(lines)], flush=True)
-    i += 1
-    time.sleep(interval)
-""")
-    script.chmod(0o755)
-    monkeypatch.setenv("PATH", f"{bin_dir}{os.pathsep}{os.environ['PATH']}")
+def fake_tegrastats(tegrastats_bin, tmp_path, monkeypatch):
+    """Puts the stand-in tegrastats on PATH; ``use(lines)`` sets what it prints."""
+    monkeypatch.setenv("PATH", with_path(tegrastats_bin))
 
     def use(lines: list[str]) -> Path:
         path = tmp_path / "lines.txt"
@@ -126,8 +115,12 @@ def test_tegrastats_named_rails_and_their_errors(fake_tegrastats):
 
 def test_a_board_without_a_module_input_rail_needs_rail(fake_tegrastats):
     # AGX Orin rail names, in a constructed JetPack 6 line.
-    fake_tegrastats(["VDD_GPU_SOC 3041mW/3041mW VDD_CPU_CV 812mW/812mW VIN_SYS_5V0 3420mW/3420mW "
-                     "NC 0mW/0mW VDDQ_VDD2_1V8AO 402mW/402mW"])
+    fake_tegrastats(
+        [
+            "VDD_GPU_SOC 3041mW/3041mW VDD_CPU_CV 812mW/812mW VIN_SYS_5V0 3420mW/3420mW "
+            "NC 0mW/0mW VDDQ_VDD2_1V8AO 402mW/402mW"
+        ]
+    )
     meter = TegrastatsMeter(interval_ms=20)
     samples, _, _ = measure(meter, 0.2, 0.2)
     assert "NC" not in samples.channels
@@ -153,9 +146,9 @@ def test_no_tegrastats_on_path(monkeypatch, tmp_path):
 
 # --- RAPL ---------------------------------------------------------------------------
 
+
 def make_rapl_tree(root: Path, max_range_uj: int) -> dict[str, Path]:
-    zones = {"intel-rapl:0": "package-0", "intel-rapl:0:0": "core", "intel-rapl:0:1": "dram",
-             "intel-rapl:1": "psys"}
+    zones = {"intel-rapl:0": "package-0", "intel-rapl:0:0": "core", "intel-rapl:0:1": "dram", "intel-rapl:1": "psys"}
     files = {}
     for folder, name in zones.items():
         (root / folder).mkdir(parents=True)
@@ -210,6 +203,7 @@ def test_rapl_unavailable_reasons(tmp_path):
 
 # --- INA3221 sysfs --------------------------------------------------------------------
 
+
 def test_ina3221_iio_layout_of_jetpack_4(tmp_path):
     device = tmp_path / "ina3221x" / "6-0040" / "iio:device0"
     device.mkdir(parents=True)
@@ -226,8 +220,9 @@ def test_ina3221_iio_layout_of_jetpack_4(tmp_path):
 def test_ina3221_hwmon_layout_of_jetpack_5(tmp_path):
     hwmon = tmp_path / "ina3221" / "1-0040" / "hwmon" / "hwmon3"
     hwmon.mkdir(parents=True)
-    for channel, (name, mv, ma) in enumerate([("VDD_IN", 5000, 1108), ("VDD_CPU_GPU_CV", 5000, 300),
-                                              ("VDD_SOC", 5000, 250)], start=1):
+    for channel, (name, mv, ma) in enumerate(
+        [("VDD_IN", 5000, 1108), ("VDD_CPU_GPU_CV", 5000, 300), ("VDD_SOC", 5000, 250)], start=1
+    ):
         (hwmon / f"in{channel}_label").write_text(name + "\n")
         (hwmon / f"in{channel}_input").write_text(f"{mv}\n")
         (hwmon / f"curr{channel}_input").write_text(f"{ma}\n")
@@ -238,6 +233,7 @@ def test_ina3221_hwmon_layout_of_jetpack_5(tmp_path):
 
 
 # --- NVML -------------------------------------------------------------------------------
+
 
 class FakeNvml:
     """The subset of pynvml the meter calls, with a GPU drawing 50 W."""
@@ -287,12 +283,15 @@ def test_every_preset_is_detected_and_gives_the_hand_computed_power(tmp_path):
 
     logs = {
         "generic": "timestamp,power\n" + "".join(f"{T0 + i * 0.5},{4.0 + (i % 2)}\n" for i in range(41)),
-        "ptdaemon": "".join(f"Time,{local(T0 + i).strftime('%m-%d-%Y %H:%M:%S.%f')[:-3]},Watts,45.5,Volts,230.0,"
-                            f"Amps,0.2,PF,0.99,Mark,run\n" for i in range(21)),
+        "ptdaemon": "".join(
+            f"Time,{local(T0 + i).strftime('%m-%d-%Y %H:%M:%S.%f')[:-3]},Watts,45.5,Volts,230.0,"
+            f"Amps,0.2,PF,0.99,Mark,run\n"
+            for i in range(21)
+        ),
         "monsoon": "Time(ms),Main(mA),USB(mA),Aux(mA),Main Voltage(V),USB Voltage(V)\n"
-                   + "".join(f"{i * 200},1250.0,0,0,4.0,0\n" for i in range(101)),
+        + "".join(f"{i * 200},1250.0,0,0,4.0,0\n" for i in range(101)),
         "um25c": "Date;Voltage (V);Intensity (A);Power (W);Energy (Wh)\n"
-                 + "".join(f"{local(T0 + i).strftime('%Y-%m-%d %H:%M:%S')};5.1;0.5;2.55;0.1\n" for i in range(21)),
+        + "".join(f"{local(T0 + i).strftime('%Y-%m-%d %H:%M:%S')};5.1;0.5;2.55;0.1\n" for i in range(21)),
     }
     expected_w = {"generic": 4.5, "ptdaemon": 45.5, "monsoon": 5.0, "um25c": 2.55}
     for name, text in logs.items():
@@ -309,8 +308,9 @@ def test_every_preset_is_detected_and_gives_the_hand_computed_power(tmp_path):
 def test_ptdaemon_day_first_and_clock_offset(tmp_path):
     from datetime import datetime
 
-    text = "".join(f"Time,{datetime.fromtimestamp(T0 + i).strftime('%d-%m-%Y %H:%M:%S')}.000,Watts,10.0\n"
-                   for i in range(20))
+    text = "".join(
+        f"Time,{datetime.fromtimestamp(T0 + i).strftime('%d-%m-%Y %H:%M:%S')}.000,Watts,10.0\n" for i in range(20)
+    )
     path = tmp_path / "pt.csv"
     path.write_text(text)
     samples = parse_log(path, PRESETS["ptdaemon-dmy"], offset_s=100.0)
@@ -330,12 +330,15 @@ def test_cumulative_energy_column_via_a_format_file(tmp_path):
     assert window_energy(samples, run, ["energy"], "csv").power_w == pytest.approx(36.0, rel=1e-6)
 
 
-@pytest.mark.parametrize("text,message", [
-    ("", "is empty"),
-    ("timestamp,power\n", "no data rows"),
-    ("timestamp,power\n1.0,abc\n", "row 2 is malformed"),
-    ("when,watts\n1,2\n", "matches no known log layout"),
-])
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("", "is empty"),
+        ("timestamp,power\n", "no data rows"),
+        ("timestamp,power\n1.0,abc\n", "row 2 is malformed"),
+        ("when,watts\n1,2\n", "matches no known log layout"),
+    ],
+)
 def test_bad_logs(tmp_path, text, message):
     path = tmp_path / "log.csv"
     path.write_text(text)
@@ -346,6 +349,7 @@ def test_bad_logs(tmp_path, text, message):
 
 
 # --- the registry ---------------------------------------------------------------------------
+
 
 def test_auto_takes_the_first_available_meter_of_the_target_and_says_why(tmp_path):
     make_rapl_tree(tmp_path, 10**9)

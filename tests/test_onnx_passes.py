@@ -20,10 +20,15 @@ def shape_arithmetic_model() -> onnx.ModelProto:
         helper.make_node("Add", ["x", "r"], ["y"]),
     ]
     graph = helper.make_graph(
-        nodes, "g", [helper.make_tensor_value_info("x", TensorProto.FLOAT, [2, 4])],
+        nodes,
+        "g",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [2, 4])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, [2, 4])],
-        [numpy_helper.from_array(np.array(1, np.int64), "one"), numpy_helper.from_array(np.array(0.0, np.float32), "zero"),
-         numpy_helper.from_array(np.array(1.0, np.float32), "step")],
+        [
+            numpy_helper.from_array(np.array(1, np.int64), "one"),
+            numpy_helper.from_array(np.array(0.0, np.float32), "zero"),
+            numpy_helper.from_array(np.array(1.0, np.float32), "step"),
+        ],
     )
     graph.node[0].doc_string = "/home/someone/model.py:12"
     return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 13)])

@@ -19,8 +19,12 @@ MODEL = Sg2vec().eval()
 
 def run(padded, h, c):
     with torch.no_grad():
-        return [t.numpy() for t in MODEL(*(torch.from_numpy(a) for a in
-                                           (padded.node_features, padded.node_mask, padded.adjacency)), h, c)]
+        return [
+            t.numpy()
+            for t in MODEL(
+                *(torch.from_numpy(a) for a in (padded.node_features, padded.node_mask, padded.adjacency)), h, c
+            )
+        ]
 
 
 @settings(max_examples=60, deadline=None)

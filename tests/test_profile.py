@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO, assert_user_error, run_cli
+from conftest import REPO, assert_user_error, run_cli, with_path
 
 DATA = Path(__file__).parent / "data" / "tegrastats"
 QUICK = ("--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20")
@@ -34,33 +34,21 @@ def profiles_in(folder: Path) -> list[dict]:
 def run_with_path(args, bin_dir: Path | None = None, **env):
     environment = {**os.environ, **env}
     if bin_dir:
-        environment["PATH"] = f"{bin_dir}{os.pathsep}{environment['PATH']}"
-    return subprocess.run([sys.executable, "-m", "sg2vec_edge", *args], capture_output=True, text=True, cwd=REPO,
-                          env=environment, timeout=600)
-
-
-@pytest.fixture
-def tegrastats_bin(tmp_path):
-    """A stand-in tegrastats; the lines it prints come from $FAKE_TEGRASTATS_LINES."""
-    bin_dir = tmp_path / "bin"
-    bin_dir.mkdir()
-    script = bin_dir / "tegrastats"
-    script.write_text(f"""#!{sys.executable}
-import os, sys, time
-interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
-lines = [l.rstrip("\\n") for l in open(os.environ["FAKE_TEGRASTATS_LINES"]) if l.strip() and not l.startswith("#")]
-i = 0
-while True:
-    print(lines[i % len(lines)], flush=True)
-    i += 1
-    time.sleep(interval)
-""")
-    script.chmod(0o755)
-    return bin_dir
+        environment["PATH"] = with_path(bin_dir)
+    return subprocess.run(
+        [sys.executable, "-m", "sg2vec_edge", *args],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=environment,
+        timeout=600,
+    )
 
 
 def lines_file(tmp_path: Path, board: str, index: int) -> Path:
-    lines = [l for l in (DATA / f"{board}.txt").read_text().splitlines() if l.strip() and not l.startswith("#")]
+    lines = [
+        text for text in (DATA / f"{board}.txt").read_text().splitlines() if text.strip() and not text.startswith("#")
+    ]
     path = tmp_path / f"{board}-{index}.txt"
     path.write_text(lines[index] + "\n")
     return path
@@ -68,8 +56,9 @@ def lines_file(tmp_path: Path, board: str, index: int) -> Path:
 
 def test_host_profile_without_a_meter(artifacts, tmp_path):
     out = tmp_path / "profiles"
-    result = run_cli("profile", "--target", "host", "--meter", "none", "--artifacts", str(artifacts),
-                     "--out", str(out), *QUICK)
+    result = run_cli(
+        "profile", "--target", "host", "--meter", "none", "--artifacts", str(artifacts), "--out", str(out), *QUICK
+    )
     assert result.returncode == 0, result.stderr
     written = profiles_in(out)
     assert sorted(p["model"] for p in written) == ["dpm", "sg2vec"]
@@ -95,8 +84,22 @@ def test_host_profile_without_a_meter(artifacts, tmp_path):
 @pytest.mark.parametrize("runtime", ["torchscript", "eager"])
 def test_other_runtimes(artifacts, tmp_path, runtime):
     out = tmp_path / "profiles"
-    result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--runtime", runtime, "--meter", "none",
-                     "--artifacts", str(artifacts), "--out", str(out), *QUICK)
+    result = run_cli(
+        "profile",
+        "--target",
+        "host",
+        "--model",
+        "sg2vec",
+        "--runtime",
+        runtime,
+        "--meter",
+        "none",
+        "--artifacts",
+        str(artifacts),
+        "--out",
+        str(out),
+        *QUICK,
+    )
     assert result.returncode == 0, result.stderr
     (profile,) = profiles_in(out)
     assert profile["runtime"] == runtime and profile["artifact"]["path"].endswith(".torchscript.pt")
@@ -105,25 +108,59 @@ def test_other_runtimes(artifacts, tmp_path, runtime):
 def test_profiles_are_never_overwritten(artifacts, tmp_path):
     out = tmp_path / "profiles"
     for _ in range(2):
-        result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--artifacts",
-                         str(artifacts), "--out", str(out), "--duration", "0.2", "--idle", "0.1", "--warmup", "1",
-                         "--min-queries", "5")
+        result = run_cli(
+            "profile",
+            "--target",
+            "host",
+            "--model",
+            "sg2vec",
+            "--meter",
+            "none",
+            "--artifacts",
+            str(artifacts),
+            "--out",
+            str(out),
+            "--duration",
+            "0.2",
+            "--idle",
+            "0.1",
+            "--warmup",
+            "1",
+            "--min-queries",
+            "5",
+        )
         assert result.returncode == 0, result.stderr
     assert len(list(out.glob("*.json"))) == 2
 
 
-@pytest.mark.parametrize("board,index,target,rail,watts", [
-    ("XAVIER_NX", 0, "xavier-nx", None, 6.140),
-    ("XAVIER_NX", 1, "xavier-nx", None, 2.763),
-    ("NANO", 0, "nano", None, 0.920),
-    ("ORIN_NANO", 0, "orin-nano", None, 12.479),
-    ("TX1", 0, "px2", "VDD_IN", 2.532),
-])
-def test_tegra_profiles_through_a_stand_in_tegrastats(artifacts, tmp_path, tegrastats_bin, board, index, target,
-                                                      rail, watts):
+@pytest.mark.parametrize(
+    "board,index,target,rail,watts",
+    [
+        ("XAVIER_NX", 0, "xavier-nx", None, 6.140),
+        ("XAVIER_NX", 1, "xavier-nx", None, 2.763),
+        ("NANO", 0, "nano", None, 0.920),
+        ("ORIN_NANO", 0, "orin-nano", None, 12.479),
+        ("TX1", 0, "px2", "VDD_IN", 2.532),
+    ],
+)
+def test_tegra_profiles_through_a_stand_in_tegrastats(
+    artifacts, tmp_path, tegrastats_bin, board, index, target, rail, watts
+):
     out = tmp_path / "profiles"
-    args = ["profile", "--target", target, "--model", "sg2vec", "--artifacts", str(artifacts), "--out", str(out),
-            "--tegrastats-interval", "50", *QUICK] + (["--rail", rail] if rail else [])
+    args = [
+        "profile",
+        "--target",
+        target,
+        "--model",
+        "sg2vec",
+        "--artifacts",
+        str(artifacts),
+        "--out",
+        str(out),
+        "--tegrastats-interval",
+        "50",
+        *QUICK,
+    ] + (["--rail", rail] if rail else [])
     result = run_with_path(args, tegrastats_bin, FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, board, index)))
     assert result.returncode == 0, result.stderr
     assert "meter tegrastats" in result.stdout
@@ -133,8 +170,9 @@ def test_tegra_profiles_through_a_stand_in_tegrastats(artifacts, tmp_path, tegra
     assert profile["power_w"]["run"] == pytest.approx(watts, rel=0.01)
     assert profile["power_w"]["idle"] == pytest.approx(watts, rel=0.01)
     assert profile["power_w"]["net"] == pytest.approx(0.0, abs=1e-9)  # constant load: no net power
-    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(profile["power_w"]["run"]
-                                                                    * profile["ait_ms"]["mean"])
+    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(
+        profile["power_w"]["run"] * profile["ait_ms"]["mean"]
+    )
     assert profile["energy_per_frame_mj"]["net"] == pytest.approx(0.0, abs=1e-9)
     assert profile["meter"]["samples"]["idle"] >= 5 and profile["meter"]["samples"]["run"] >= 5
     assert profile["meter"]["rails"] == [rail or profile["meter"]["rails"][0]]
@@ -142,9 +180,24 @@ def test_tegra_profiles_through_a_stand_in_tegrastats(artifacts, tmp_path, tegra
 
 def test_px2_without_rail_asks_for_it_and_writes_nothing(artifacts, tmp_path, tegrastats_bin):
     out = tmp_path / "profiles"
-    result = run_with_path(["profile", "--target", "px2", "--model", "sg2vec", "--artifacts", str(artifacts),
-                            "--out", str(out), "--tegrastats-interval", "50", *QUICK], tegrastats_bin,
-                           FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "TX1", 0)))
+    result = run_with_path(
+        [
+            "profile",
+            "--target",
+            "px2",
+            "--model",
+            "sg2vec",
+            "--artifacts",
+            str(artifacts),
+            "--out",
+            str(out),
+            "--tegrastats-interval",
+            "50",
+            *QUICK,
+        ],
+        tegrastats_bin,
+        FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "TX1", 0)),
+    )
     assert result.returncode == 2
     assert "name the rails to count with --rail" in result.stderr.strip().splitlines()[-1]
     assert "Traceback" not in result.stderr
@@ -153,9 +206,26 @@ def test_px2_without_rail_asks_for_it_and_writes_nothing(artifacts, tmp_path, te
 
 def test_a_rail_that_does_not_exist(artifacts, tmp_path, tegrastats_bin):
     out = tmp_path / "profiles"
-    result = run_with_path(["profile", "--target", "xavier-nx", "--model", "dpm", "--rail", "VDD_GPU",
-                            "--artifacts", str(artifacts), "--out", str(out), "--tegrastats-interval", "50", *QUICK],
-                           tegrastats_bin, FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "XAVIER_NX", 0)))
+    result = run_with_path(
+        [
+            "profile",
+            "--target",
+            "xavier-nx",
+            "--model",
+            "dpm",
+            "--rail",
+            "VDD_GPU",
+            "--artifacts",
+            str(artifacts),
+            "--out",
+            str(out),
+            "--tegrastats-interval",
+            "50",
+            *QUICK,
+        ],
+        tegrastats_bin,
+        FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "XAVIER_NX", 0)),
+    )
     assert result.returncode == 2
     assert "rail VDD_GPU is not in the tegrastats output (rails: VDD_IN, VDD_CPU_GPU_CV, VDD_SOC)" in result.stderr
     assert profiles_in(out) == []
@@ -177,8 +247,20 @@ def test_a_live_external_meter_log(artifacts, tmp_path):
     writer.start()
     try:
         out = tmp_path / "profiles"
-        result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}",
-                         "--artifacts", str(artifacts), "--out", str(out), *QUICK)
+        result = run_cli(
+            "profile",
+            "--target",
+            "host",
+            "--model",
+            "sg2vec",
+            "--meter",
+            f"csv:{log}",
+            "--artifacts",
+            str(artifacts),
+            "--out",
+            str(out),
+            *QUICK,
+        )
     finally:
         stop.set()
         writer.join()
@@ -192,8 +274,20 @@ def test_a_live_external_meter_log(artifacts, tmp_path):
 
 def test_energy_fills_a_finished_profile_from_a_later_log(artifacts, tmp_path):
     out = tmp_path / "profiles"
-    result = run_cli("profile", "--target", "host", "--model", "dpm", "--meter", "none", "--artifacts",
-                     str(artifacts), "--out", str(out), *QUICK)
+    result = run_cli(
+        "profile",
+        "--target",
+        "host",
+        "--model",
+        "dpm",
+        "--meter",
+        "none",
+        "--artifacts",
+        str(artifacts),
+        "--out",
+        str(out),
+        *QUICK,
+    )
     assert result.returncode == 0, result.stderr
     (path,) = out.glob("*.json")
     windows = json.loads(path.read_text())["windows"]
@@ -210,36 +304,53 @@ def test_energy_fills_a_finished_profile_from_a_later_log(artifacts, tmp_path):
     assert profile["power_w"]["idle"] == pytest.approx(3.0, rel=0.01)
     assert profile["power_w"]["run"] == pytest.approx(5.0, rel=0.01)
     assert profile["power_w"]["net"] == pytest.approx(2.0, rel=0.02)
-    assert profile["energy_per_frame_mj"]["net"] == pytest.approx(profile["power_w"]["net"]
-                                                                  * profile["ait_ms"]["mean"])
+    assert profile["energy_per_frame_mj"]["net"] == pytest.approx(profile["power_w"]["net"] * profile["ait_ms"]["mean"])
     assert_user_error(run_cli("energy", str(path), "--meter", f"csv:{log}"), "already has power figures")
 
 
-@pytest.mark.parametrize("log_text,fragment", [
-    ("", "is empty"),
-    ("timestamp,power\n1,abc\n", "row 2 is malformed"),
-    ("timestamp,power\n1.0,3\n2.0,3\n", "do not cover the idle window"),
-])
+@pytest.mark.parametrize(
+    "log_text,fragment",
+    [
+        ("", "is empty"),
+        ("timestamp,power\n1,abc\n", "row 2 is malformed"),
+        ("timestamp,power\n1.0,3\n2.0,3\n", "do not cover the idle window"),
+    ],
+)
 def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment):
     log = tmp_path / "meter.csv"
     log.write_text(log_text)
     out = tmp_path / "profiles"
-    result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}",
-                     "--artifacts", str(artifacts), "--out", str(out), *QUICK)
+    result = run_cli(
+        "profile",
+        "--target",
+        "host",
+        "--model",
+        "sg2vec",
+        "--meter",
+        f"csv:{log}",
+        "--artifacts",
+        str(artifacts),
+        "--out",
+        str(out),
+        *QUICK,
+    )
     assert_user_error(result, fragment)
     assert profiles_in(out) == []
 
 
-@pytest.mark.parametrize("args,fragment", [
-    (["--meter", "joulemeter"], "unknown meter 'joulemeter'"),
-    (["--meter", "rapl", "--rapl-root", "/nonexistent"], "no powercap tree at /nonexistent"),
-    (["--meter", "tegrastats"], "'tegrastats' is not on PATH"),
-    (["--target", "tx9000"], "unknown target 'tx9000'"),
-    (["--duration", "0"], "must be more than 0"),
-    (["--idle", "-1"], "must be more than 0"),
-    (["--duration", "soon"], "is not a number of seconds"),
-    (["--min-queries", "0"], "must be at least 1"),
-])
+@pytest.mark.parametrize(
+    "args,fragment",
+    [
+        (["--meter", "joulemeter"], "unknown meter 'joulemeter'"),
+        (["--meter", "rapl", "--rapl-root", "/nonexistent"], "no powercap tree at /nonexistent"),
+        (["--meter", "tegrastats"], "'tegrastats' is not on PATH"),
+        (["--target", "tx9000"], "unknown target 'tx9000'"),
+        (["--duration", "0"], "must be more than 0"),
+        (["--idle", "-1"], "must be more than 0"),
+        (["--duration", "soon"], "is not a number of seconds"),
+        (["--min-queries", "0"], "must be at least 1"),
+    ],
+)
 def test_bad_profile_arguments(artifacts, tmp_path, args, fragment):
     out = tmp_path / "profiles"
     base = ["profile", "--target", "host", "--artifacts", str(artifacts), "--out", str(out), *QUICK]
@@ -250,10 +361,36 @@ def test_bad_profile_arguments(artifacts, tmp_path, args, fragment):
 
 def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp_path):
     out = tmp_path / "profiles"
-    process = subprocess.Popen([sys.executable, "-m", "sg2vec_edge", "profile", "--target", "host", "--meter", "none",
-                                "--artifacts", str(artifacts), "--out", str(out), "--duration", "1", "--idle", "0.5",
-                                "--warmup", "1", "--min-queries", "5", "--model", "all"],
-                               cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    process = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sg2vec_edge",
+            "profile",
+            "--target",
+            "host",
+            "--meter",
+            "none",
+            "--artifacts",
+            str(artifacts),
+            "--out",
+            str(out),
+            "--duration",
+            "1",
+            "--idle",
+            "0.5",
+            "--warmup",
+            "1",
+            "--min-queries",
+            "5",
+            "--model",
+            "all",
+        ],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     deadline = time.time() + 120
     while time.time() < deadline and not list(out.glob("sg2vec-*.json")):
         time.sleep(0.05)
@@ -269,8 +406,20 @@ def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp
 
 def test_profile_exports_first_when_artifacts_are_missing(tmp_path):
     artifacts, out = tmp_path / "export", tmp_path / "profiles"
-    result = run_cli("profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--artifacts",
-                     str(artifacts), "--out", str(out), *QUICK)
+    result = run_cli(
+        "profile",
+        "--target",
+        "host",
+        "--model",
+        "sg2vec",
+        "--meter",
+        "none",
+        "--artifacts",
+        str(artifacts),
+        "--out",
+        str(out),
+        *QUICK,
+    )
     assert result.returncode == 0, result.stderr
     assert "exporting them first" in result.stdout
     assert (artifacts / "sg2vec.onnx").is_file() and len(profiles_in(out)) == 1

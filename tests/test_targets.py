@@ -50,5 +50,8 @@ def test_malformed_target_files(tmp_path, text, message):
 
 
 def test_unknown_target_lists_the_known_ones():
-    with pytest.raises(TargetError, match="choose one of host, jetson-trt8, px2"):
+    with pytest.raises(
+        TargetError,
+        match="choose one of agx-orin, agx-xavier, host, jetson-trt8, nano, orin-nano, orin-nx, px2, tx2, xavier-nx",
+    ):
         load_target("nope")

@@ -21,14 +21,27 @@ def _trace(module, sample: tuple, spec: ModelSpec, flavour: OnnxFlavour) -> onnx
         if flavour.exporter == "dynamo":
             logging.getLogger("torch.onnx").setLevel(logging.ERROR)
             program = torch.onnx.export(
-                module, sample, dynamo=True, opset_version=flavour.exporter_opset, external_data=False,
-                input_names=spec.input_names, output_names=spec.output_names, optimize=True, verbose=False,
+                module,
+                sample,
+                dynamo=True,
+                opset_version=flavour.exporter_opset,
+                external_data=False,
+                input_names=spec.input_names,
+                output_names=spec.output_names,
+                optimize=True,
+                verbose=False,
             )
             return program.model_proto
         buffer = io.BytesIO()
         torch.onnx.export(
-            module, sample, buffer, dynamo=False, opset_version=flavour.exporter_opset,
-            input_names=spec.input_names, output_names=spec.output_names, do_constant_folding=True,
+            module,
+            sample,
+            buffer,
+            dynamo=False,
+            opset_version=flavour.exporter_opset,
+            input_names=spec.input_names,
+            output_names=spec.output_names,
+            do_constant_folding=True,
         )
         return onnx.load_from_string(buffer.getvalue())
 

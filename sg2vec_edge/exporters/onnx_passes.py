@@ -24,8 +24,12 @@ def _evaluate(node: onnx.NodeProto, known: dict, opset_import) -> list:
     """Run one node at the model's opset (a bare node would run at the newest)."""
     names = [name for name in node.input if name]
     graph = helper.make_graph(
-        [node], "fold",
-        [helper.make_tensor_value_info(n, helper.np_dtype_to_tensor_dtype(known[n].dtype), known[n].shape) for n in names],
+        [node],
+        "fold",
+        [
+            helper.make_tensor_value_info(n, helper.np_dtype_to_tensor_dtype(known[n].dtype), known[n].shape)
+            for n in names
+        ],
         [helper.make_empty_tensor_value_info(o) for o in node.output],
     )
     model = helper.make_model(graph, opset_imports=list(opset_import))

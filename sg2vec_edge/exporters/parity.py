@@ -45,7 +45,9 @@ def check_parity(reference, candidates: dict, cases: list[dict], tolerance: floa
                 worst[runtime_name][output] = max(worst[runtime_name].get(output, 0.0), diff)
                 bound = tolerance * max(1.0, float(np.max(np.abs(value))))
                 if not diff <= bound:
-                    failures.append(f"{runtime_name} {output} differs by {diff:.3g} on case {index} (allowed {bound:.3g})")
+                    failures.append(
+                        f"{runtime_name} {output} differs by {diff:.3g} on case {index} (allowed {bound:.3g})"
+                    )
     return ParityReport(
         reference="pytorch eager",
         tolerance=tolerance,

@@ -12,7 +12,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import platform
 import shutil
 import tempfile
 from dataclasses import dataclass
@@ -21,14 +20,14 @@ from typing import Callable
 
 import numpy as np
 
-from .. import __version__
 from ..checkpoints import Weights
 from ..errors import ExportError
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 from ..targets import Target
+from ..versions import library_versions
 from ..vocab import vocabulary_for
 from .onnx_export import check_onnx, embed_metadata, export_onnx, opset_of
-from .parity import FP32_TOLERANCE, check_parity
+from .parity import check_parity
 from .specs import ModelSpec, dpm_spec, sg2vec_spec
 from .torchscript_export import save_torchscript
 
@@ -54,26 +53,6 @@ class ExportRequest:
     max_nodes: int
 
 
-def _versions(exporter: str) -> dict:
-    import onnx
-    import onnxruntime
-    import torch
-
-    versions = {
-        "sg2vec_edge": __version__,
-        "python": platform.python_version(),
-        "torch": torch.__version__,
-        "onnx": onnx.__version__,
-        "onnxruntime": onnxruntime.__version__,
-        "numpy": np.__version__,
-    }
-    if exporter == "dynamo":
-        import onnxscript
-
-        versions["onnxscript"] = onnxscript.__version__
-    return versions
-
-
 def spec_for(weights: Weights, max_nodes: int) -> ModelSpec:
     if weights.model == "dpm":
         return dpm_spec()
@@ -89,7 +68,7 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
         "params": sum(p.numel() for p in module.parameters()),
         "weights": weights.source,
         "target": target.as_dict(),
-        "versions": _versions(target.onnx.exporter),
+        "versions": library_versions(onnxscript=target.onnx.exporter == "dynamo"),
     }
     if weights.model == "sg2vec":
         config = weights.sg2vec_config
@@ -102,14 +81,21 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
             config=config.as_dict(),
             vocabulary=vocab.as_dict() if vocab else None,
             vocabulary_source=(
-                f"inferred from F={config.num_features}, R={config.num_relations}" if vocab
+                f"inferred from F={config.num_features}, R={config.num_relations}"
+                if vocab
                 else "unknown: no known vocabulary has this F and R"
             ),
             adjacency="adjacency[0, r, dst, src] = number of edges src -> dst of relation r",
         )
     else:
-        facts["frames"] = {"count": 5, "height": 64, "width": 64, "channels": 1, "order": "oldest first",
-                           "values": "raw grayscale 0-255, not normalized"}
+        facts["frames"] = {
+            "count": 5,
+            "height": 64,
+            "width": 64,
+            "channels": 1,
+            "order": "oldest first",
+            "values": "raw grayscale 0-255, not normalized",
+        }
     return facts
 
 
@@ -157,8 +143,10 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
     }
 
     def embedded(fmt: str) -> str:
-        return json.dumps({**facts, "artifact": {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()}},
-                          sort_keys=True)
+        return json.dumps(
+            {**facts, "artifact": {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()}},
+            sort_keys=True,
+        )
 
     metadata = {METADATA_KEY: embedded("onnx"), "model": weights.model, "weights": weights.source["kind"]}
     if weights.model == "sg2vec":
@@ -166,16 +154,30 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
     onnx.save(embed_metadata(onnx_model, metadata), onnx_path)
     save_torchscript(weights, ts_path, {EXTRA_FILE: embedded("torchscript")})
     # The files just rewritten must still be the ones checked.
-    final = check_parity(eager, {"onnxruntime": OnnxRuntime(onnx_path),
-                                 "torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names,
-                                                                   spec.output_names)}, cases[:1])
+    final = check_parity(
+        eager,
+        {
+            "onnxruntime": OnnxRuntime(onnx_path),
+            "torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names, spec.output_names),
+        },
+        cases[:1],
+    )
     if final.failures:
         raise ExportError(f"{weights.model}: the files with metadata differ from the checked ones: {final.failures[0]}")
 
     artifacts = []
     for fmt, path in (("onnx", onnx_path), ("torchscript", ts_path)):
-        artifacts.append({"file": path.name, "model": weights.model, "format": fmt, "sha256": _digest(path),
-                          "bytes": path.stat().st_size, **formats[fmt], **spec.signature()})
+        artifacts.append(
+            {
+                "file": path.name,
+                "model": weights.model,
+                "format": fmt,
+                "sha256": _digest(path),
+                "bytes": path.stat().st_size,
+                **formats[fmt],
+                **spec.signature(),
+            }
+        )
     return facts, artifacts
 
 
@@ -188,8 +190,13 @@ def _previous_entries(out_dir: Path, replaced: set[str]) -> tuple[dict, list]:
         return {}, []
     if not isinstance(old, dict) or old.get("schema") != MANIFEST_SCHEMA:
         return {}, []
-    artifacts = [a for a in old.get("artifacts", []) if a.get("model") not in replaced
-                 and (out_dir / a["file"]).is_file() and _digest(out_dir / a["file"]) == a.get("sha256")]
+    artifacts = [
+        a
+        for a in old.get("artifacts", [])
+        if a.get("model") not in replaced
+        and (out_dir / a["file"]).is_file()
+        and _digest(out_dir / a["file"]) == a.get("sha256")
+    ]
     kept = {a["model"] for a in artifacts}
     models = {k: v for k, v in old.get("models", {}).items() if k in kept}
     return models, artifacts

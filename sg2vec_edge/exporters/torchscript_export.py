@@ -42,17 +42,17 @@ def pin_serialization_id(path: Path) -> None:
     data[begin:end] = new_id
     old_crc, new_crc = struct.pack("<I", info.CRC), struct.pack("<I", zlib.crc32(new_id))
     crc_positions = [info.header_offset + 14]  # local header
-    descriptor = end + (4 if data[end:end + 4] == b"PK\x07\x08" else 0)
+    descriptor = end + (4 if data[end : end + 4] == b"PK\x07\x08" else 0)
     crc_positions.append(descriptor)  # data descriptor (flag bit 3)
     cursor = central
-    while data[cursor:cursor + 4] == b"PK\x01\x02":  # central directory records
+    while data[cursor : cursor + 4] == b"PK\x01\x02":  # central directory records
         n, e, c = struct.unpack_from("<HHH", data, cursor + 28)
-        if data[cursor + 46:cursor + 46 + n].decode() == info.filename:
+        if data[cursor + 46 : cursor + 46 + n].decode() == info.filename:
             crc_positions.append(cursor + 16)
         cursor += 46 + n + e + c
     for position in crc_positions:
-        if data[position:position + 4] == old_crc:
-            data[position:position + 4] = new_crc
+        if data[position : position + 4] == old_crc:
+            data[position : position + 4] = new_crc
     path.write_bytes(bytes(data))
 
 
@@ -78,11 +78,17 @@ def save_torchscript(weights: Weights, path: Path, extra_files: dict[str, str] |
         state_path = Path(scratch) / "state_dict.pt"
         torch.save(weights.state_dict, state_path)
         config = weights.sg2vec_config.as_dict() if weights.sg2vec_config else None
-        job = {"model": weights.model, "config": config, "state_dict": str(state_path), "out": str(path),
-               "extra_files": extra_files or {}}
+        job = {
+            "model": weights.model,
+            "config": config,
+            "state_dict": str(state_path),
+            "out": str(path),
+            "extra_files": extra_files or {},
+        }
         env = {**os.environ, "PYTHONHASHSEED": "0"}
-        done = subprocess.run([sys.executable, "-m", __name__], input=json.dumps(job), env=env, text=True,
-                              capture_output=True)
+        done = subprocess.run(
+            [sys.executable, "-m", __name__], input=json.dumps(job), env=env, text=True, capture_output=True
+        )
         if done.returncode != 0:
             raise RuntimeError(f"TorchScript export failed in the child interpreter:\n{done.stderr}")
 

@@ -48,8 +48,9 @@ def build(name: str, options: MeterOptions) -> Meter:
     if name == "tegrastats":
         from .tegrastats import TegrastatsMeter
 
-        return TegrastatsMeter(interval_ms=options.tegrastats_interval_ms, rails=options.rails,
-                               total_rails=options.total_rails)
+        return TegrastatsMeter(
+            interval_ms=options.tegrastats_interval_ms, rails=options.rails, total_rails=options.total_rails
+        )
     if name == "ina3221":
         from .ina3221 import Ina3221Meter
 
@@ -79,7 +80,10 @@ def choose(spec: str, target_meters: tuple[str, ...], options: MeterOptions) -> 
         reason = meter.unavailable()
         if reason is None:
             rest = f" ({'; '.join(tried)})" if tried else ""
-            return meter, f"meter {name}: the first of the target's meters ({', '.join(target_meters)}) this machine offers{rest}"
+            return (
+                meter,
+                f"meter {name}: the first of the target's meters ({', '.join(target_meters)}) this machine offers{rest}",
+            )
         tried.append(f"{name}: {reason}")
     listed = "; ".join(tried) if tried else "the target lists no meter"
     return NullMeter(), f"meter none: no meter the target lists is available here ({listed}); power is not measured"

@@ -22,8 +22,18 @@ from ..energy import MeterDataError, Samples
 from ..errors import UserError
 from .base import Meter
 
-_UNITS = {"W": 1.0, "mW": 1e-3, "V": 1.0, "mV": 1e-3, "A": 1.0, "mA": 1e-3, "J": 1.0, "mJ": 1e-3, "Wh": 3600.0,
-          "mWh": 3.6}
+_UNITS = {
+    "W": 1.0,
+    "mW": 1e-3,
+    "V": 1.0,
+    "mV": 1e-3,
+    "A": 1.0,
+    "mA": 1e-3,
+    "J": 1.0,
+    "mJ": 1e-3,
+    "Wh": 3600.0,
+    "mWh": 3.6,
+}
 
 
 @dataclass(frozen=True)
@@ -49,19 +59,42 @@ class CsvFormat:
 PRESETS = {
     "generic": CsvFormat("generic", power_column="power"),
     # SPEC PTDaemon with a Yokogawa: Time,<date time.ms>,Watts,<W>,Volts,...; date order varies.
-    "ptdaemon": CsvFormat("ptdaemon", header=False, key_value=True, time_column="Time",
-                          time_format=("%m-%d-%Y %H:%M:%S.%f", "%m-%d-%Y %H:%M:%S"), time_zone="local",
-                          power_column="Watts"),
-    "ptdaemon-dmy": CsvFormat("ptdaemon-dmy", header=False, key_value=True, time_column="Time",
-                              time_format=("%d-%m-%Y %H:%M:%S.%f", "%d-%m-%Y %H:%M:%S"), time_zone="local",
-                              power_column="Watts"),
+    "ptdaemon": CsvFormat(
+        "ptdaemon",
+        header=False,
+        key_value=True,
+        time_column="Time",
+        time_format=("%m-%d-%Y %H:%M:%S.%f", "%m-%d-%Y %H:%M:%S"),
+        time_zone="local",
+        power_column="Watts",
+    ),
+    "ptdaemon-dmy": CsvFormat(
+        "ptdaemon-dmy",
+        header=False,
+        key_value=True,
+        time_column="Time",
+        time_format=("%d-%m-%Y %H:%M:%S.%f", "%d-%m-%Y %H:%M:%S"),
+        time_zone="local",
+        power_column="Watts",
+    ),
     # Monsoon via PyMonsoon: P = Main Voltage x Main current.
-    "monsoon": CsvFormat("monsoon", time_column="Time(ms)", time_format=("ms_since_start",),
-                         voltage_column="Main Voltage(V)", current_column="Main(mA)", current_unit="mA"),
+    "monsoon": CsvFormat(
+        "monsoon",
+        time_column="Time(ms)",
+        time_format=("ms_since_start",),
+        voltage_column="Main Voltage(V)",
+        current_column="Main(mA)",
+        current_unit="mA",
+    ),
     # RDTech UM24C/UM25C via pyummeter.
-    "um25c": CsvFormat("um25c", delimiter=";", time_column="Date",
-                       time_format=("%Y-%m-%d %H:%M:%S.%f", "%Y-%m-%d %H:%M:%S"), time_zone="local",
-                       power_column="Power (W)"),
+    "um25c": CsvFormat(
+        "um25c",
+        delimiter=";",
+        time_column="Date",
+        time_format=("%Y-%m-%d %H:%M:%S.%f", "%Y-%m-%d %H:%M:%S"),
+        time_zone="local",
+        power_column="Power (W)",
+    ),
 }
 
 
@@ -71,8 +104,9 @@ def load_format(name_or_path: str) -> CsvFormat:
         return PRESETS[name_or_path]
     path = Path(name_or_path)
     if path.suffix != ".toml":
-        raise UserError(f"unknown CSV format '{name_or_path}': choose one of {', '.join(PRESETS)} "
-                        "or give a format .toml file")
+        raise UserError(
+            f"unknown CSV format '{name_or_path}': choose one of {', '.join(PRESETS)} or give a format .toml file"
+        )
     try:
         table = tomllib.loads(path.read_text())
     except (OSError, tomllib.TOMLDecodeError) as exc:
@@ -104,8 +138,10 @@ def detect_format(path: Path) -> CsvFormat:
         return PRESETS["um25c"]
     if "timestamp" in cells and "power" in cells:
         return PRESETS["generic"]
-    raise MeterDataError(f"{path}: the first line '{first[:60]}' matches no known log layout: "
-                         f"name it with --csv-format ({', '.join(PRESETS)}, or a format .toml file)")
+    raise MeterDataError(
+        f"{path}: the first line '{first[:60]}' matches no known log layout: "
+        f"name it with --csv-format ({', '.join(PRESETS)}, or a format .toml file)"
+    )
 
 
 def _zone(spec: str):
@@ -152,8 +188,10 @@ def parse_log(path: str | Path, fmt: CsvFormat, offset_s: float = 0.0, start_s: 
     """Samples (host clock = meter clock + ``offset_s``) from a whole log."""
     path = Path(path)
     if fmt.time_format[0] == "ms_since_start" and start_s is None:
-        raise UserError(f"the {fmt.name} log counts milliseconds from its start: give its start time "
-                        "with --csv-start (Unix seconds)")
+        raise UserError(
+            f"the {fmt.name} log counts milliseconds from its start: give its start time "
+            "with --csv-start (Unix seconds)"
+        )
     try:
         rows = _rows(path, fmt)
     except OSError as exc:
@@ -167,13 +205,18 @@ def parse_log(path: str | Path, fmt: CsvFormat, offset_s: float = 0.0, start_s: 
             if fmt.power_column:
                 values.append(float(row[fmt.power_column]) * _UNITS[fmt.power_unit])
             elif fmt.voltage_column and fmt.current_column:
-                values.append(float(row[fmt.voltage_column]) * _UNITS[fmt.voltage_unit]
-                              * float(row[fmt.current_column]) * _UNITS[fmt.current_unit])
+                values.append(
+                    float(row[fmt.voltage_column])
+                    * _UNITS[fmt.voltage_unit]
+                    * float(row[fmt.current_column])
+                    * _UNITS[fmt.current_unit]
+                )
             else:
                 values.append(float(row[fmt.energy_column]) * _UNITS[fmt.energy_unit])
         except KeyError as exc:
-            raise MeterDataError(f"{path} row {number} has no column {exc} (format {fmt.name}): "
-                                 "check --csv-format") from None
+            raise MeterDataError(
+                f"{path} row {number} has no column {exc} (format {fmt.name}): check --csv-format"
+            ) from None
         except (TypeError, ValueError) as exc:
             raise MeterDataError(f"{path} row {number} is malformed: {exc}") from None
     order = np.argsort(np.array(times), kind="stable")
@@ -190,8 +233,9 @@ class CsvMeter(Meter):
 
     name = "csv"
 
-    def __init__(self, path: str | Path, fmt: CsvFormat | None = None, offset_s: float = 0.0,
-                 start_s: float | None = None):
+    def __init__(
+        self, path: str | Path, fmt: CsvFormat | None = None, offset_s: float = 0.0, start_s: float | None = None
+    ):
         self.path, self.fmt, self.offset_s, self.start_s = Path(path), fmt, offset_s, start_s
 
     def unavailable(self) -> str | None:
@@ -224,5 +268,11 @@ class CsvMeter(Meter):
             time.sleep(0.05)
 
     def describe(self, samples: Samples) -> dict:
-        return {"kind": "csv", "rails": list(samples.channels), "path": str(self.path), "format": self.fmt.name,
-                "offset_s": self.offset_s, "start_s": self.start_s}
+        return {
+            "kind": "csv",
+            "rails": list(samples.channels),
+            "path": str(self.path),
+            "format": self.fmt.name,
+            "offset_s": self.offset_s,
+            "start_s": self.start_s,
+        }

@@ -17,12 +17,12 @@ def discover(root: Path) -> dict[str, tuple]:
     with ``in<N>_input`` (mV) and ``curr<N>_input`` (mA)."""
     rails = {}
     for power in sorted(root.glob("ina3221x/*/iio:device*/in_power*_input")):
-        channel = power.name[len("in_power"):-len("_input")]
+        channel = power.name[len("in_power") : -len("_input")]
         label = power.parent / f"rail_name_{channel}"
         if label.is_file():
             rails[label.read_text().strip()] = ("power_mw", power)
     for label in sorted(root.glob("ina3221/*/hwmon/hwmon*/in*_label")):
-        channel = label.name[len("in"):-len("_label")]
+        channel = label.name[len("in") : -len("_label")]
         voltage, current = label.parent / f"in{channel}_input", label.parent / f"curr{channel}_input"
         name = label.read_text().strip()
         if voltage.is_file() and current.is_file() and name not in ("NC", "sum of shunt voltages"):
@@ -40,9 +40,19 @@ def _read(how: tuple) -> float:
 class Ina3221Meter(Meter):
     name = "ina3221"
 
-    def __init__(self, root: str | Path = DEFAULT_ROOT, rails: tuple[str, ...] = (),
-                 total_rails: tuple[str, ...] = TOTAL_RAILS, interval_s: float = 0.1):
-        self.root, self.rails, self.total_rails, self.interval_s = Path(root), tuple(rails), tuple(total_rails), interval_s
+    def __init__(
+        self,
+        root: str | Path = DEFAULT_ROOT,
+        rails: tuple[str, ...] = (),
+        total_rails: tuple[str, ...] = TOTAL_RAILS,
+        interval_s: float = 0.1,
+    ):
+        self.root, self.rails, self.total_rails, self.interval_s = (
+            Path(root),
+            tuple(rails),
+            tuple(total_rails),
+            interval_s,
+        )
 
     def unavailable(self) -> str | None:
         rails = discover(self.root)
@@ -70,5 +80,9 @@ class Ina3221Meter(Meter):
         return select_rails(list(samples.channels), self.rails, self.total_rails, "INA3221 sysfs")
 
     def describe(self, samples: Samples) -> dict:
-        return {"kind": self.name, "rails": self.channels(samples), "available_rails": list(samples.channels),
-                "root": str(self.root)}
+        return {
+            "kind": self.name,
+            "rails": self.channels(samples),
+            "available_rails": list(samples.channels),
+            "root": str(self.root),
+        }

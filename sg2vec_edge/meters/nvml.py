@@ -11,6 +11,7 @@ def _import_nvml():
 
     return pynvml
 
+
 class NvmlMeter(Meter):
     """The GPU's total-energy counter (Volta and newer, mJ) where it has one, else
     its power reading (mW) polled every ``interval_s``. Only the GPU: add the CPU

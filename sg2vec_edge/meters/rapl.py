@@ -46,8 +46,10 @@ class RaplMeter(Meter):
 
     def unavailable(self) -> str | None:
         if not self.root.is_dir():
-            return (f"no powercap tree at {self.root}: RAPL needs Linux powercap with intel_rapl on bare metal "
-                    "(virtual machines expose none); use --meter csv:PATH with an external meter")
+            return (
+                f"no powercap tree at {self.root}: RAPL needs Linux powercap with intel_rapl on bare metal "
+                "(virtual machines expose none); use --meter csv:PATH with an external meter"
+            )
         zones = self.zones()
         if not self._counted(zones):
             return f"no RAPL package zone under {self.root}: use --meter csv:PATH with an external meter"
@@ -55,9 +57,11 @@ class RaplMeter(Meter):
             try:
                 int((folder / "energy_uj").read_text())
             except PermissionError:
-                return (f"{folder / 'energy_uj'} is readable by root only (kernels since the CVE-2020-8694 fix): "
-                        "run as root, or grant read access with 'sudo chmod o+r "
-                        f"{self.root}/intel-rapl:*/energy_uj'")
+                return (
+                    f"{folder / 'energy_uj'} is readable by root only (kernels since the CVE-2020-8694 fix): "
+                    "run as root, or grant read access with 'sudo chmod o+r "
+                    f"{self.root}/intel-rapl:*/energy_uj'"
+                )
             except (OSError, ValueError) as exc:
                 return f"cannot read {folder / 'energy_uj'}: {exc}"
         return None
@@ -65,8 +69,9 @@ class RaplMeter(Meter):
     def start(self) -> None:
         zones = self.zones()
         self._ranges = {z: float((p / "max_energy_range_uj").read_text()) for z, p in zones.items()}
-        self._poller = Poller(lambda: {z: int((p / "energy_uj").read_text()) for z, p in zones.items()},
-                              self.interval_s)
+        self._poller = Poller(
+            lambda: {z: int((p / "energy_uj").read_text()) for z, p in zones.items()}, self.interval_s
+        )
         self._poller.start()
 
     def stop(self) -> Samples:
@@ -77,5 +82,9 @@ class RaplMeter(Meter):
         return self._counted(samples.channels)
 
     def describe(self, samples: Samples) -> dict:
-        return {"kind": self.name, "rails": self.channels(samples), "root": str(self.root),
-                "reported_separately": [z for z in samples.channels if z == "psys"]}
+        return {
+            "kind": self.name,
+            "rails": self.channels(samples),
+            "root": str(self.root),
+            "reported_separately": [z for z in samples.channels if z == "psys"],
+        }

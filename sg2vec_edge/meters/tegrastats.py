@@ -37,8 +37,13 @@ class TegrastatsMeter(Meter):
 
     name = "tegrastats"
 
-    def __init__(self, command: str = "tegrastats", interval_ms: int = 100, rails: tuple[str, ...] = (),
-                 total_rails: tuple[str, ...] = TOTAL_RAILS):
+    def __init__(
+        self,
+        command: str = "tegrastats",
+        interval_ms: int = 100,
+        rails: tuple[str, ...] = (),
+        total_rails: tuple[str, ...] = TOTAL_RAILS,
+    ):
         self.command = command
         self.interval_ms = interval_ms
         self.rails = tuple(rails)
@@ -47,8 +52,10 @@ class TegrastatsMeter(Meter):
 
     def unavailable(self) -> str | None:
         if shutil.which(self.command) is None:
-            return (f"'{self.command}' is not on PATH: it ships with L4T / JetPack on Jetson and DRIVE boards; "
-                    "elsewhere use --meter rapl or an external meter (--meter csv:PATH)")
+            return (
+                f"'{self.command}' is not on PATH: it ships with L4T / JetPack on Jetson and DRIVE boards; "
+                "elsewhere use --meter rapl or an external meter (--meter csv:PATH)"
+            )
         return None
 
     def _read(self) -> None:
@@ -57,8 +64,13 @@ class TegrastatsMeter(Meter):
 
     def start(self) -> None:
         self._lines = []
-        self._process = subprocess.Popen([self.command, "--interval", str(self.interval_ms)],
-                                         stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, bufsize=1)
+        self._process = subprocess.Popen(
+            [self.command, "--interval", str(self.interval_ms)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            bufsize=1,
+        )
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + 5.0 + 3 * self.interval_ms / 1000.0
@@ -69,8 +81,11 @@ class TegrastatsMeter(Meter):
         # Wait for one line past the end, so the last window is covered.
         ended = time.time()
         deadline = time.monotonic() + 1.0 + 3 * self.interval_ms / 1000.0
-        while (not self._lines or self._lines[-1][0] <= ended) and time.monotonic() < deadline \
-                and self._process.poll() is None:
+        while (
+            (not self._lines or self._lines[-1][0] <= ended)
+            and time.monotonic() < deadline
+            and self._process.poll() is None
+        ):
             time.sleep(0.005)
         self._process.terminate()
         try:
@@ -84,16 +99,22 @@ class TegrastatsMeter(Meter):
         if not self._lines:
             raise MeterDataError(f"'{self.command}' printed nothing: check that it runs on this board")
         if not with_rails:
-            raise MeterDataError("tegrastats printed no power rails (it shows them only to root): "
-                                 "run the profile as root, e.g. with sudo")
+            raise MeterDataError(
+                "tegrastats printed no power rails (it shows them only to root): "
+                "run the profile as root, e.g. with sudo"
+            )
         names = list(with_rails[0][1])
         rows = [(t, r) for t, r in with_rails if all(n in r for n in names)]
-        return Samples("power", np.array([t for t, _ in rows]),
-                       {n: np.array([r[n] for _, r in rows]) for n in names})
+        return Samples("power", np.array([t for t, _ in rows]), {n: np.array([r[n] for _, r in rows]) for n in names})
 
     def channels(self, samples: Samples) -> list[str]:
         return select_rails(list(samples.channels), self.rails, self.total_rails, "tegrastats")
 
     def describe(self, samples: Samples) -> dict:
-        return {"kind": self.name, "rails": self.channels(samples), "available_rails": list(samples.channels),
-                "interval_ms": self.interval_ms, "value": "instantaneous (first) value of each rail"}
+        return {
+            "kind": self.name,
+            "rails": self.channels(samples),
+            "available_rails": list(samples.channels),
+            "interval_ms": self.interval_ms,
+            "value": "instantaneous (first) value of each rail",
+        }

@@ -35,8 +35,10 @@ def lstm_step(lstm: nn.LSTM, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, T
     emits the same plain ops instead of an LSTM node.
     """
     gates = (
-        torch.matmul(x, lstm.weight_ih_l0.t()) + lstm.bias_ih_l0
-        + torch.matmul(h, lstm.weight_hh_l0.t()) + lstm.bias_hh_l0
+        torch.matmul(x, lstm.weight_ih_l0.t())
+        + lstm.bias_ih_l0
+        + torch.matmul(h, lstm.weight_hh_l0.t())
+        + lstm.bias_hh_l0
     )
     i, f, g, o = gates.chunk(4, dim=-1)
     c_next = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)

@@ -8,6 +8,8 @@ import platform
 import socket
 from pathlib import Path
 
+from ..versions import library_versions
+
 
 def _cpu_model() -> str:
     for line in Path("/proc/cpuinfo").read_text().splitlines():
@@ -32,18 +34,6 @@ def _memory_bytes() -> int:
     return psutil.virtual_memory().total
 
 
-def _versions() -> dict:
-    import numpy
-    import onnx
-    import onnxruntime
-    import torch
-
-    from .. import __version__
-
-    return {"sg2vec_edge": __version__, "python": platform.python_version(), "torch": torch.__version__,
-            "onnx": onnx.__version__, "onnxruntime": onnxruntime.__version__, "numpy": numpy.__version__}
-
-
 def _safe(collect):
     try:
         return collect()
@@ -61,7 +51,10 @@ def host_metadata() -> dict:
         "os": _safe(platform.platform),
         "tegra_release": _safe(_tegra_release),
         "cpu_governor": _safe(_governor),
-        "versions": _safe(_versions),
-        "env": {k: os.environ[k] for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS",
-                                           "OPENBLAS_CORETYPE") if k in os.environ},
+        "versions": _safe(library_versions),
+        "env": {
+            k: os.environ[k]
+            for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "OPENBLAS_CORETYPE")
+            if k in os.environ
+        },
     }

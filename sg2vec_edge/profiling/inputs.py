@@ -28,19 +28,31 @@ def sg2vec_inputs(facts: dict) -> Inputs:
     clip = random_clip(rng, CLIP_FRAMES, max_users=facts["n_max"] - 5, extra_columns=max(0, extra))
     feeds = [pad_graph(g, facts["n_max"], facts["R"], facts["F"]).inputs() for g in clip]
     nodes = [g.num_nodes for g in clip]
-    return Inputs(feeds, {
-        "source": "synthetic clip: scene graphs built by the paper's extraction rules (sg2vec_edge.scenes), "
-                  "no recorded clip being available here",
-        "seed": CLIP_SEED, "frames": CLIP_FRAMES, "nodes_min": min(nodes), "nodes_max": max(nodes),
-        "nodes_mean": float(np.mean(nodes)), "per_query": "one frame, LSTM state carried, reset at the clip's start",
-    })
+    return Inputs(
+        feeds,
+        {
+            "source": "synthetic clip: scene graphs built by the paper's extraction rules (sg2vec_edge.scenes), "
+            "no recorded clip being available here",
+            "seed": CLIP_SEED,
+            "frames": CLIP_FRAMES,
+            "nodes_min": min(nodes),
+            "nodes_max": max(nodes),
+            "nodes_mean": float(np.mean(nodes)),
+            "per_query": "one frame, LSTM state carried, reset at the clip's start",
+        },
+    )
 
 
 def dpm_inputs() -> Inputs:
     frames = synthetic_frames(np.random.default_rng(CLIP_SEED), CLIP_FRAMES)
-    windows = [frames[t:t + 5][None, :, None] for t in range(CLIP_FRAMES - 4)]
-    return Inputs([{"frames": np.ascontiguousarray(w)} for w in windows], {
-        "source": "synthetic clip: rendered 64x64 grayscale road frames (sg2vec_edge.scenes), "
-                  "no recorded clip being available here",
-        "seed": CLIP_SEED, "frames": CLIP_FRAMES, "per_query": "one 5-frame window, stride 1",
-    })
+    windows = [frames[t : t + 5][None, :, None] for t in range(CLIP_FRAMES - 4)]
+    return Inputs(
+        [{"frames": np.ascontiguousarray(w)} for w in windows],
+        {
+            "source": "synthetic clip: rendered 64x64 grayscale road frames (sg2vec_edge.scenes), "
+            "no recorded clip being available here",
+            "seed": CLIP_SEED,
+            "frames": CLIP_FRAMES,
+            "per_query": "one 5-frame window, stride 1",
+        },
+    )

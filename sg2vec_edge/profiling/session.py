@@ -19,11 +19,11 @@ from ..errors import UserError
 from ..meters.base import Meter, NullMeter
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 from ..targets import Target
+from . import PROFILE_SCHEMA
 from .host import host_metadata
 from .inputs import dpm_inputs, sg2vec_inputs
 from .timing import single_stream, warm_up
 
-PROFILE_SCHEMA = "sg2vec-edge.profile/1"
 RUNTIMES = ("onnxruntime", "torchscript", "eager")
 
 
@@ -37,9 +37,14 @@ class TimingSettings:
     cpus: tuple[int, ...] | None = None  # CPU affinity, if set
 
     def as_dict(self) -> dict:
-        return {"duration_s": self.duration_s, "idle_s": self.idle_s, "warmup_queries": self.warmup_queries,
-                "min_queries": self.min_queries, "intra_op_threads": self.threads,
-                "cpu_affinity": list(self.cpus) if self.cpus else None}
+        return {
+            "duration_s": self.duration_s,
+            "idle_s": self.idle_s,
+            "warmup_queries": self.warmup_queries,
+            "min_queries": self.min_queries,
+            "intra_op_threads": self.threads,
+            "cpu_affinity": list(self.cpus) if self.cpus else None,
+        }
 
 
 def artifact_path(artifacts: Path, model: str, runtime: str) -> Path:
@@ -92,8 +97,10 @@ def _window(name: str, action: Callable[[], object]) -> tuple[Window, object]:
 def host_mismatch(target: Target) -> str | None:
     machine = platform.machine()
     if target.arch not in ("any", machine):
-        return (f"profiling target {target.name} ({target.arch}) on a {machine} host: these numbers describe "
-                f"this machine, not a {target.name}")
+        return (
+            f"profiling target {target.name} ({target.arch}) on a {machine} host: these numbers describe "
+            f"this machine, not a {target.name}"
+        )
     return None
 
 
@@ -108,15 +115,24 @@ def power_figures(meter: Meter, samples, windows: dict, ait_mean_ms: float) -> d
     info["window_energy_j"] = {"idle": idle.energy_j, "run": run.energy_j}
     separate = {}
     for channel in info.get("reported_separately", []):
-        separate[channel] = {w: window_energy(samples, windows[w], [channel], meter.name).power_w
-                             for w in ("idle", "run")}
+        separate[channel] = {
+            w: window_energy(samples, windows[w], [channel], meter.name).power_w for w in ("idle", "run")
+        }
     if separate:
         info["separate_power_w"] = separate
     return {"power_w": power, "energy_per_frame_mj": energy, "meter": info}
 
 
-def profile_model(model: str, runtime: str, artifacts: Path, target: Target, meter: Meter, meter_reason: str,
-                  timing: TimingSettings, progress: Callable[[str], None]) -> dict:
+def profile_model(
+    model: str,
+    runtime: str,
+    artifacts: Path,
+    target: Target,
+    meter: Meter,
+    meter_reason: str,
+    timing: TimingSettings,
+    progress: Callable[[str], None],
+) -> dict:
     path = artifact_path(artifacts, model, runtime)
     facts = read_facts(path)
     if timing.cpus:
@@ -135,13 +151,25 @@ def profile_model(model: str, runtime: str, artifacts: Path, target: Target, met
         # Always measured, so that an external meter's log can still be applied later.
         progress(f"{model}: idle window, {timing.idle_s:g} s")
         windows["idle"], _ = _window("idle", lambda: time.sleep(timing.idle_s))
-        progress(f"{model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
-                 f"{timing.min_queries} queries and {timing.duration_s:g} s")
+        progress(
+            f"{model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
+            f"{timing.min_queries} queries and {timing.duration_s:g} s"
+        )
         warm = warm_up(query, timing.warmup_queries)
-        windows["run"], measurement = _window("run", lambda: single_stream(
-            query, timing.min_queries, timing.duration_s, first_index=len(warm), warmup_latencies_ns=warm,
-            progress=lambda n, s: progress(f"{model}: {s:.0f} s, {n} queries (runs to {timing.duration_s:g} s and "
-                                           f"{timing.min_queries} queries)")))
+        windows["run"], measurement = _window(
+            "run",
+            lambda: single_stream(
+                query,
+                timing.min_queries,
+                timing.duration_s,
+                first_index=len(warm),
+                warmup_latencies_ns=warm,
+                progress=lambda n, s: progress(
+                    f"{model}: {s:.0f} s, {n} queries (runs to {timing.duration_s:g} s and "
+                    f"{timing.min_queries} queries)"
+                ),
+            ),
+        )
     finally:
         samples = meter.stop()
     stats = measurement.stats_ms()
@@ -153,15 +181,23 @@ def profile_model(model: str, runtime: str, artifacts: Path, target: Target, met
         "target": target.name,
         "target_settings": target.as_dict(),
         "host": host_metadata(),
-        "artifact": {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
-                     "bytes": path.stat().st_size, "exported_for": facts["target"]["name"],
-                     "weights": facts["weights"]},
+        "artifact": {
+            "path": str(path),
+            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "bytes": path.stat().st_size,
+            "exported_for": facts["target"]["name"],
+            "weights": facts["weights"],
+        },
         "batch_size": 1,
         "ait_ms": {k: stats[k] for k in ("mean", "p50", "p90", "p99", "std", "n")},
         "latency_ms": {"min": stats["min"], "max": stats["max"]},
         "latencies_ns": list(measurement.latencies_ns),
-        "warmup": {"queries": len(warm), "duration_s": sum(warm) / 1e9, "latencies_ns": list(warm),
-                   "excluded": "kept out of every statistic, as MLPerf has no warm-up"},
+        "warmup": {
+            "queries": len(warm),
+            "duration_s": sum(warm) / 1e9,
+            "latencies_ns": list(warm),
+            "excluded": "kept out of every statistic, as MLPerf has no warm-up",
+        },
         "size_kb": path.stat().st_size / 1000,
         "params": facts["params"],
         "power_w": None,
@@ -178,26 +214,35 @@ def profile_model(model: str, runtime: str, artifacts: Path, target: Target, met
     if mismatch:
         profile["warnings"].append(mismatch)
     if facts["target"]["name"] != target.name:
-        profile["warnings"].append(f"the artifact was exported for target {facts['target']['name']}, "
-                                   f"not {target.name}")
-    if target.power.note and measured_power:
+        profile["warnings"].append(f"the artifact was exported for target {facts['target']['name']}, not {target.name}")
+    if target.power.note:
         profile["warnings"].append(target.power.note)
     if measured_power:
         profile.update(power_figures(meter, samples, windows, stats["mean"]))
     return profile
 
 
-def write_profile(profile: dict, out_dir: Path) -> Path:
-    """Write ``profile`` as a new file in ``out_dir``: whole (temporary file, then a
-    hard link that fails rather than replace), never over an existing profile."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
-    stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
-    handle, temporary = tempfile.mkstemp(dir=out_dir, prefix=".profile-", suffix=".json")
+def _staged(profile: dict, folder: Path) -> str:
+    """``profile`` written whole to a temporary file in ``folder``; its path."""
+    handle, temporary = tempfile.mkstemp(dir=folder, prefix=".profile-", suffix=".json")
     try:
         with os.fdopen(handle, "w") as stream:
             json.dump(profile, stream, indent=1, sort_keys=True)
             stream.write("\n")
+    except BaseException:
+        os.unlink(temporary)
+        raise
+    return temporary
+
+
+def write_profile(profile: dict, out_dir: Path) -> Path:
+    """Write ``profile`` as a new file in ``out_dir``: whole (a temporary file, then a
+    hard link that fails rather than replace), never over an existing profile."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
+    stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
+    temporary = _staged(profile, out_dir)
+    try:
         for attempt in range(1, 1000):
             final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
             try:
@@ -211,12 +256,9 @@ def write_profile(profile: dict, out_dir: Path) -> Path:
 
 
 def write_updated(profile: dict, path: Path) -> None:
-    """Replace ``path`` with ``profile`` atomically (used to fill in power later)."""
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=".profile-", suffix=".json")
+    """Replace ``path`` with ``profile`` atomically (filling in power afterwards)."""
+    temporary = _staged(profile, path.parent)
     try:
-        with os.fdopen(handle, "w") as stream:
-            json.dump(profile, stream, indent=1, sort_keys=True)
-            stream.write("\n")
         os.replace(temporary, path)
     except BaseException:
         os.unlink(temporary)

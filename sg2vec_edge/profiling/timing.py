@@ -26,9 +26,16 @@ class Measurement:
         def percentile(q: float) -> float:  # nearest rank, as MLPerf reports
             return values[min(n - 1, max(0, math.ceil(q * n) - 1))]
 
-        return {"mean": statistics.fmean(values), "p50": percentile(0.50), "p90": percentile(0.90),
-                "p99": percentile(0.99), "std": statistics.pstdev(values), "min": values[0], "max": values[-1],
-                "n": n}
+        return {
+            "mean": statistics.fmean(values),
+            "p50": percentile(0.50),
+            "p90": percentile(0.90),
+            "p99": percentile(0.99),
+            "std": statistics.pstdev(values),
+            "min": values[0],
+            "max": values[-1],
+            "n": n,
+        }
 
     def warnings(self) -> list[str]:
         """Quality notes in the manner of torch.utils.benchmark."""
@@ -37,8 +44,10 @@ class Measurement:
         if stats["n"] < 1024:
             notes.append(f"only {stats['n']} timed queries (MLPerf's 2019 SingleStream minimum is 1024)")
         if stats["std"] > 0.5 * stats["mean"]:
-            notes.append(f"latency spread is large (std {stats['std']:.3g} ms vs mean {stats['mean']:.3g} ms): "
-                         "the machine may be busy")
+            notes.append(
+                f"latency spread is large (std {stats['std']:.3g} ms vs mean {stats['mean']:.3g} ms): "
+                "the machine may be busy"
+            )
         return notes
 
 
@@ -52,9 +61,16 @@ def warm_up(query: Callable[[int], None], count: int, clock: Callable[[], int] =
     return tuple(latencies)
 
 
-def single_stream(query: Callable[[int], None], min_queries: int, min_duration_s: float, first_index: int = 0,
-                  warmup_latencies_ns: tuple = (), clock: Callable[[], int] = time.perf_counter_ns,
-                  progress: Callable[[int, float], None] | None = None, progress_every_s: float = 2.0) -> Measurement:
+def single_stream(
+    query: Callable[[int], None],
+    min_queries: int,
+    min_duration_s: float,
+    first_index: int = 0,
+    warmup_latencies_ns: tuple = (),
+    clock: Callable[[], int] = time.perf_counter_ns,
+    progress: Callable[[int, float], None] | None = None,
+    progress_every_s: float = 2.0,
+) -> Measurement:
     """Run ``query(i)`` from ``first_index`` on until both ``min_queries`` and
     ``min_duration_s`` are reached."""
     latencies = []

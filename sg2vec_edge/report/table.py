@@ -13,8 +13,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import UserError
+from ..profiling import PROFILE_SCHEMA
 
-PROFILE_SCHEMA = "sg2vec-edge.profile/1"
 FORMATS = ("markdown", "csv", "latex")
 MODELS = ("sg2vec", "dpm")
 LABELS = {"sg2vec": "sg2vec", "dpm": "DPM"}
@@ -84,8 +84,10 @@ def ratios(rows: list[Row]) -> list[str]:
         parts = []
         for target in sg.ait_ms:
             if target in dpm.ait_ms:
-                parts.append(f"{dpm.ait_ms[target] / sg.ait_ms[target]:.1f}x faster on {target} "
-                             f"({1000 / sg.ait_ms[target]:,.0f} vs {1000 / dpm.ait_ms[target]:,.0f} frames/s)")
+                parts.append(
+                    f"{dpm.ait_ms[target] / sg.ait_ms[target]:.1f}x faster on {target} "
+                    f"({1000 / sg.ait_ms[target]:,.0f} vs {1000 / dpm.ait_ms[target]:,.0f} frames/s)"
+                )
         if sg.size_kb and dpm.size_kb:
             parts.append(f"{100 * (1 - sg.size_kb / dpm.size_kb):.1f}% smaller model")
         if sg.power_w is not None and dpm.power_w:
@@ -108,17 +110,23 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
         raise UserError(f"unknown table format '{fmt}': choose one of {', '.join(FORMATS)}")
     rows, notes = build_rows(profiles)
     targets = list(dict.fromkeys(t for r in rows for t in r.ait_ms))
-    header = (["Model", "Source"] + [f"{t} AIT (ms)" for t in targets]
-              + ["Size (KB)", "Power (W)", "Energy/frame (mJ)"])
+    header = ["Model", "Source"] + [f"{t} AIT (ms)" for t in targets] + ["Size (KB)", "Power (W)", "Energy/frame (mJ)"]
     grouping = "" if fmt == "csv" else ","
-    body = [[LABELS[r.model], r.source] + [_number(r.ait_ms.get(t), 4, grouping) for t in targets]
-            + [_number(r.size_kb, 0, grouping), _number(r.power_w, 2, grouping), _number(r.energy_mj, 2, grouping)]
-            for r in rows]
-    footer = [
-        "AIT: mean time per frame at batch size 1, model only (inputs prepared beforehand). "
-        "Size: artifact bytes / 1000. Power: net W, run window minus idle window. "
-        "Energy/frame: net power x AIT, in mJ.",
-    ] + ratios(rows) + notes
+    body = [
+        [LABELS[r.model], r.source]
+        + [_number(r.ait_ms.get(t), 4, grouping) for t in targets]
+        + [_number(r.size_kb, 0, grouping), _number(r.power_w, 2, grouping), _number(r.energy_mj, 2, grouping)]
+        for r in rows
+    ]
+    footer = (
+        [
+            "AIT: mean time per frame at batch size 1, model only (inputs prepared beforehand). "
+            "Size: artifact bytes / 1000. Power: net W, run window minus idle window. "
+            "Energy/frame: net power x AIT, in mJ.",
+        ]
+        + ratios(rows)
+        + notes
+    )
     if fmt == "csv":
         import csv
         import io
@@ -129,11 +137,16 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
         writer.writerows(body)
         return buffer.getvalue() + "".join(f"# {line}\n" for line in footer)
     if fmt == "latex":
+
         def escape(text: str) -> str:
             return text.replace("\\", "\\textbackslash{}").replace("&", "\\&").replace("%", "\\%").replace("_", "\\_")
 
-        lines = ["\\begin{tabular}{ll" + "r" * (len(header) - 2) + "}", "\\hline",
-                 " & ".join(escape(h) for h in header) + " \\\\", "\\hline"]
+        lines = [
+            "\\begin{tabular}{ll" + "r" * (len(header) - 2) + "}",
+            "\\hline",
+            " & ".join(escape(h) for h in header) + " \\\\",
+            "\\hline",
+        ]
         lines += [" & ".join(escape(c) for c in row) + " \\\\" for row in body]
         lines += ["\\hline", "\\end{tabular}"] + [f"% {escape(line)}" for line in footer]
         return "\n".join(lines) + "\n"
