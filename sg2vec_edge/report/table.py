@@ -54,6 +54,10 @@ class Row:
     power_target: str | None
 
 
+def _untrained(profile: dict) -> bool:
+    return ((profile.get("artifact") or {}).get("weights") or {}).get("kind") == "untrained"
+
+
 def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
     rows: dict[tuple[str, str], Row] = {}
     notes = []
@@ -127,6 +131,10 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
         + ratios(rows)
         + notes
     )
+    for source in sorted({source_of(p) for p in profiles if _untrained(p)}):
+        footer.append(
+            f"{source}: UNTRAINED weights (time, size and power do not depend on the weight values; predictions would)"
+        )
     if fmt == "csv":
         import csv
         import io
