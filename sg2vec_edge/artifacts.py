@@ -6,7 +6,11 @@ import json
 from pathlib import Path
 
 from .errors import UserError
-from .exporters.pipeline import EXTRA_FILE, METADATA_KEY
+
+# Key of the manifest facts in each ONNX file's metadata_props, and the name of the
+# extra file in each TorchScript archive.
+METADATA_KEY = "sg2vec_edge.manifest"
+EXTRA_FILE = "manifest.json"
 
 
 def read_facts(path: str | Path) -> dict:

@@ -18,14 +18,22 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
-    return value
+def _whole(minimum: int):
+    """An argparse type: a whole number of at least ``minimum``."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
+        return value
+
+    return parse
+
+
+_positive_int = _whole(1)
 
 
 def _max_nodes(text: str) -> int:
@@ -102,7 +110,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--duration", type=_seconds, default=10.0, help="the measured run window per model, s (default 10)"
     )
     profile.add_argument("--idle", type=_seconds, default=5.0, help="the idle window before it, s (default 5)")
-    profile.add_argument("--warmup", type=_count, default=100, help="warm-up queries, excluded (default 100)")
+    profile.add_argument("--warmup", type=_whole(0), default=100, help="warm-up queries, excluded (default 100)")
     profile.add_argument(
         "--min-queries",
         type=_positive_int,
@@ -111,6 +119,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     profile.add_argument("--threads", type=_positive_int, default=1, help="intra-op threads (default 1)")
     profile.add_argument("--cpus", type=_cpu_list, help="pin to these CPUs, e.g. 0 or 2,3")
+    profile.add_argument(
+        "--clip",
+        type=Path,
+        help="a scene-graph dataset pickle (sg-collision-prediction format) "
+        "whose clip sg2vec is timed on (default: a synthetic clip)",
+    )
+    profile.add_argument(
+        "--frames",
+        type=Path,
+        help="a DPM dataset pickle whose clip's windows DPM is timed on (default: synthetic frames)",
+    )
+    profile.add_argument("--clip-index", type=_whole(0), default=0, help="which clip of --clip/--frames (default 0)")
     profile.add_argument(
         "--artifacts",
         type=Path,
@@ -146,16 +166,6 @@ def _seconds(text: str) -> float:
         raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
     if not 0.0 < value <= 86_400 or value != value:
         raise argparse.ArgumentTypeError(f"must be more than 0 and at most 86400 s, got {text}")
-    return value
-
-
-def _count(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a whole number") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must not be negative, got {value}")
     return value
 
 
@@ -236,6 +246,7 @@ def _profile(args) -> int:
         threads=args.threads,
         cpus=args.cpus,
     )
+    recorded = _recorded_clips(args)
     written = []
     for name in names:
         profile = profile_model(
@@ -247,6 +258,7 @@ def _profile(args) -> int:
             reason,
             timing,
             lambda message: print(message, flush=True),
+            recorded.get(name, ()),
         )
         path = write_profile(profile, args.out)
         written.append(path)
@@ -262,6 +274,20 @@ def _profile(args) -> int:
     print()
     print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
     return 0
+
+
+def _recorded_clips(args) -> dict:
+    """model -> (Clip, file) for the recorded clips asked for."""
+    from .datasets import load_dpm_clips, load_scene_graph_clips
+
+    recorded = {}
+    for model, path, load in (("sg2vec", args.clip, load_scene_graph_clips), ("dpm", args.frames, load_dpm_clips)):
+        if path:
+            clips = load(path)
+            if args.clip_index >= len(clips):
+                raise UserError(f"{path} holds {len(clips)} clips: --clip-index must be below {len(clips)}")
+            recorded[model] = (clips[args.clip_index], str(path))
+    return recorded
 
 
 def _reference_profiles() -> list[Path]:

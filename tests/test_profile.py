@@ -31,6 +31,11 @@ def profiles_in(folder: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.exists() else []
 
 
+def profile_cli(artifacts: Path, out: Path, *args: str, quick: bool = True):
+    """``sg2vec-edge profile`` of ``artifacts`` into ``out``, on short windows unless told."""
+    return run_cli("profile", "--artifacts", str(artifacts), "--out", str(out), *(QUICK if quick else ()), *args)
+
+
 def run_with_path(args, bin_dir: Path | None = None, **env):
     environment = {**os.environ, **env}
     if bin_dir:
@@ -56,9 +61,7 @@ def lines_file(tmp_path: Path, board: str, index: int) -> Path:
 
 def test_host_profile_without_a_meter(artifacts, tmp_path):
     out = tmp_path / "profiles"
-    result = run_cli(
-        "profile", "--target", "host", "--meter", "none", "--artifacts", str(artifacts), "--out", str(out), *QUICK
-    )
+    result = profile_cli(artifacts, out, "--target", "host", "--meter", "none")
     assert result.returncode == 0, result.stderr
     written = profiles_in(out)
     assert sorted(p["model"] for p in written) == ["dpm", "sg2vec"]
@@ -85,21 +88,8 @@ def test_host_profile_without_a_meter(artifacts, tmp_path):
 @pytest.mark.parametrize("runtime", ["torchscript", "eager"])
 def test_other_runtimes(artifacts, tmp_path, runtime):
     out = tmp_path / "profiles"
-    result = run_cli(
-        "profile",
-        "--target",
-        "host",
-        "--model",
-        "sg2vec",
-        "--runtime",
-        runtime,
-        "--meter",
-        "none",
-        "--artifacts",
-        str(artifacts),
-        "--out",
-        str(out),
-        *QUICK,
+    result = profile_cli(
+        artifacts, out, "--target", "host", "--model", "sg2vec", "--runtime", runtime, "--meter", "none"
     )
     assert result.returncode == 0, result.stderr
     (profile,) = profiles_in(out)
@@ -109,18 +99,15 @@ def test_other_runtimes(artifacts, tmp_path, runtime):
 def test_profiles_are_never_overwritten(artifacts, tmp_path):
     out = tmp_path / "profiles"
     for _ in range(2):
-        result = run_cli(
-            "profile",
+        result = profile_cli(
+            artifacts,
+            out,
             "--target",
             "host",
             "--model",
             "sg2vec",
             "--meter",
             "none",
-            "--artifacts",
-            str(artifacts),
-            "--out",
-            str(out),
             "--duration",
             "0.2",
             "--idle",
@@ -129,6 +116,7 @@ def test_profiles_are_never_overwritten(artifacts, tmp_path):
             "1",
             "--min-queries",
             "5",
+            quick=False,
         )
         assert result.returncode == 0, result.stderr
     assert len(list(out.glob("*.json"))) == 2
@@ -248,20 +236,7 @@ def test_a_live_external_meter_log(artifacts, tmp_path):
     writer.start()
     try:
         out = tmp_path / "profiles"
-        result = run_cli(
-            "profile",
-            "--target",
-            "host",
-            "--model",
-            "sg2vec",
-            "--meter",
-            f"csv:{log}",
-            "--artifacts",
-            str(artifacts),
-            "--out",
-            str(out),
-            *QUICK,
-        )
+        result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}")
     finally:
         stop.set()
         writer.join()
@@ -275,20 +250,7 @@ def test_a_live_external_meter_log(artifacts, tmp_path):
 
 def test_energy_fills_a_finished_profile_from_a_later_log(artifacts, tmp_path):
     out = tmp_path / "profiles"
-    result = run_cli(
-        "profile",
-        "--target",
-        "host",
-        "--model",
-        "dpm",
-        "--meter",
-        "none",
-        "--artifacts",
-        str(artifacts),
-        "--out",
-        str(out),
-        *QUICK,
-    )
+    result = profile_cli(artifacts, out, "--target", "host", "--model", "dpm", "--meter", "none")
     assert result.returncode == 0, result.stderr
     (path,) = out.glob("*.json")
     windows = json.loads(path.read_text())["windows"]
@@ -321,20 +283,7 @@ def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment
     log = tmp_path / "meter.csv"
     log.write_text(log_text)
     out = tmp_path / "profiles"
-    result = run_cli(
-        "profile",
-        "--target",
-        "host",
-        "--model",
-        "sg2vec",
-        "--meter",
-        f"csv:{log}",
-        "--artifacts",
-        str(artifacts),
-        "--out",
-        str(out),
-        *QUICK,
-    )
+    result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}")
     assert_user_error(result, fragment)
     assert profiles_in(out) == []
 
@@ -407,20 +356,7 @@ def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp
 
 def test_profile_exports_first_when_artifacts_are_missing(tmp_path):
     artifacts, out = tmp_path / "export", tmp_path / "profiles"
-    result = run_cli(
-        "profile",
-        "--target",
-        "host",
-        "--model",
-        "sg2vec",
-        "--meter",
-        "none",
-        "--artifacts",
-        str(artifacts),
-        "--out",
-        str(out),
-        *QUICK,
-    )
+    result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", "none")
     assert result.returncode == 0, result.stderr
     assert "exporting them first" in result.stdout
     assert (artifacts / "sg2vec.onnx").is_file() and len(profiles_in(out)) == 1

@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..artifacts import EXTRA_FILE, METADATA_KEY
 from ..checkpoints import Weights
 from ..errors import ExportError
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
@@ -35,10 +36,6 @@ MODELS = ("sg2vec", "dpm")
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "sg2vec-edge.manifest/1"
 PARITY_SEED = 20220101
-# Key of the manifest facts in each ONNX file's metadata_props, and the
-# name of the extra file in each TorchScript archive.
-METADATA_KEY = "sg2vec_edge.manifest"
-EXTRA_FILE = "manifest.json"
 
 
 def artifact_names(model: str) -> dict[str, str]:

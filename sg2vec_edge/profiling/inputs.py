@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..datasets import Clip
 from ..padding import pad_graph
 from ..scenes import random_clip, synthetic_frames
 
@@ -20,39 +21,45 @@ class Inputs:
     description: dict
 
 
-def sg2vec_inputs(facts: dict) -> Inputs:
+def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -> Inputs:
     """One padded frame per query; the runner carries (h, c) and resets at each
-    clip start."""
-    rng = np.random.default_rng(CLIP_SEED)
-    extra = facts["F"] - 8
-    clip = random_clip(rng, CLIP_FRAMES, max_users=facts["n_max"] - 5, extra_columns=max(0, extra))
+    clip start. A recorded clip if given, else a synthetic one."""
+    if recorded is None:
+        rng = np.random.default_rng(CLIP_SEED)
+        clip = random_clip(rng, CLIP_FRAMES, max_users=facts["n_max"] - 5, extra_columns=max(0, facts["F"] - 8))
+        description = {
+            "source": "synthetic clip: scene graphs built by the paper's extraction rules "
+            "(sg2vec_edge.scenes); pass --clip for a recorded one",
+            "seed": CLIP_SEED,
+        }
+    else:
+        clip = recorded.frames
+        description = {"source": f"recorded clip {recorded.folder} (label {recorded.label}) of {source}"}
     feeds = [pad_graph(g, facts["n_max"], facts["R"], facts["F"]).inputs() for g in clip]
     nodes = [g.num_nodes for g in clip]
-    return Inputs(
-        feeds,
-        {
-            "source": "synthetic clip: scene graphs built by the paper's extraction rules (sg2vec_edge.scenes), "
-            "no recorded clip being available here",
-            "seed": CLIP_SEED,
-            "frames": CLIP_FRAMES,
-            "nodes_min": min(nodes),
-            "nodes_max": max(nodes),
-            "nodes_mean": float(np.mean(nodes)),
-            "per_query": "one frame, LSTM state carried, reset at the clip's start",
-        },
+    description.update(
+        frames=len(clip),
+        nodes_min=min(nodes),
+        nodes_max=max(nodes),
+        nodes_mean=float(np.mean(nodes)),
+        per_query="one frame, LSTM state carried, reset at the clip's start",
     )
+    return Inputs(feeds, description)
 
 
-def dpm_inputs() -> Inputs:
-    frames = synthetic_frames(np.random.default_rng(CLIP_SEED), CLIP_FRAMES)
-    windows = [frames[t : t + 5][None, :, None] for t in range(CLIP_FRAMES - 4)]
-    return Inputs(
-        [{"frames": np.ascontiguousarray(w)} for w in windows],
-        {
-            "source": "synthetic clip: rendered 64x64 grayscale road frames (sg2vec_edge.scenes), "
-            "no recorded clip being available here",
+def dpm_inputs(recorded: Clip | None = None, source: str = "") -> Inputs:
+    """One 5-frame window per query, stride 1."""
+    if recorded is None:
+        frames = synthetic_frames(np.random.default_rng(CLIP_SEED), CLIP_FRAMES)
+        windows = np.stack([frames[t : t + 5] for t in range(CLIP_FRAMES - 4)])
+        description = {
+            "source": "synthetic clip: rendered 64x64 grayscale road frames (sg2vec_edge.scenes); "
+            "pass --frames for a recorded one",
             "seed": CLIP_SEED,
-            "frames": CLIP_FRAMES,
-            "per_query": "one 5-frame window, stride 1",
-        },
-    )
+        }
+    else:
+        windows = recorded.frames
+        description = {"source": f"recorded clip {recorded.folder} (label {recorded.label}) of {source}"}
+    feeds = [{"frames": np.ascontiguousarray(w[None, :, None], dtype=np.float32)} for w in windows]
+    description.update(windows=len(feeds), per_query="one 5-frame window, stride 1")
+    return Inputs(feeds, description)

@@ -132,7 +132,9 @@ def profile_model(
     meter_reason: str,
     timing: TimingSettings,
     progress: Callable[[str], None],
+    recorded: tuple = (),
 ) -> dict:
+    """Profile one model; ``recorded`` is (Clip, its file) to time on, else a synthetic clip."""
     path = artifact_path(artifacts, model, runtime)
     facts = read_facts(path)
     if timing.cpus:
@@ -141,7 +143,7 @@ def profile_model(
         except (OSError, ValueError) as exc:
             raise UserError(f"cannot pin to CPUs {list(timing.cpus)}: {exc}") from exc
     session = _open(path, runtime, facts, timing.threads)
-    inputs = sg2vec_inputs(facts) if model == "sg2vec" else dpm_inputs()
+    inputs = sg2vec_inputs(facts, *recorded) if model == "sg2vec" else dpm_inputs(*recorded)
     query = _query(session, facts, inputs.feeds)
     measured_power = not isinstance(meter, NullMeter)
 

@@ -1,0 +1,151 @@
+"""Recorded clips from the public datasets' pickles, read without running their code.
+
+The scene-graph pickles of AICPS/sg-collision-prediction hold ``(clips,
+feature_list)``; each clip a dict with ``sequence`` (frames in time order), ``label``
+and ``folder_name``; each frame ``node_features`` [n, F], ``edge_index`` [2, E] (row
+0 = source), ``edge_attr`` [E] (relation ids) as torch tensors, and ``node_order``,
+a dict keyed by objects of the generator's own classes. The DPM pickles hold a list
+of ``(windows [n-4, 5, 64, 64] float64, labels, folder_name)``.
+
+A pickle can run code, so these are read by an unpickler that allows only what the
+formats need: torch tensors (their storages through ``torch.load(weights_only=True)``),
+NumPy arrays, ``OrderedDict``, and the generator's node classes, which become inert
+placeholders. Anything else is refused, naming what it asked for.
+"""
+
+from __future__ import annotations
+
+import codecs
+import collections
+import io
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import UserError
+from .padding import scene_graph
+
+
+class DatasetError(UserError):
+    pass
+
+
+class GeneratorObject:
+    """Stands in for an object of the scene-graph generator's own classes (the keys
+    of ``node_order``); it keeps the pickled state and runs nothing."""
+
+    def __init__(self, *args):
+        self.args = args
+
+    def __setstate__(self, state):
+        self.state = state
+
+
+def _load_storage(data: bytes):
+    import torch
+
+    return torch.load(io.BytesIO(data), weights_only=True)
+
+
+def _reconstructor(cls, base, state):
+    if cls is not GeneratorObject:
+        raise pickle.UnpicklingError(f"copyreg._reconstructor of {cls!r}")
+    return GeneratorObject.__new__(GeneratorObject)
+
+
+def _allowed() -> dict:
+    import torch._utils
+
+    from numpy import dtype, ndarray
+
+    reconstruct = np.ndarray.__reduce__(np.zeros(1))[0]  # numpy's own _reconstruct, wherever it lives
+    return {
+        ("torch._utils", "_rebuild_tensor_v2"): torch._utils._rebuild_tensor_v2,
+        ("torch.storage", "_load_from_bytes"): _load_storage,
+        ("collections", "OrderedDict"): collections.OrderedDict,
+        ("_codecs", "encode"): codecs.encode,
+        ("copyreg", "_reconstructor"): _reconstructor,
+        ("numpy", "ndarray"): ndarray,
+        ("numpy", "dtype"): dtype,
+        ("numpy.core.multiarray", "_reconstruct"): reconstruct,
+        ("numpy._core.multiarray", "_reconstruct"): reconstruct,
+    }
+
+
+class _Unpickler(pickle.Unpickler):
+    def __init__(self, handle, path: Path):
+        super().__init__(handle)
+        self.path = path
+        self.allowed = _allowed()
+
+    def find_class(self, module: str, name: str):
+        if (module, name) in self.allowed:
+            return self.allowed[(module, name)]
+        if "scene_graph" in module or "scenegraph" in module:
+            return GeneratorObject
+        raise DatasetError(
+            f"refused to load {self.path}: it asks for {module}.{name}, which no dataset pickle of the public code "
+            "holds (a pickle can run code)"
+        )
+
+    def persistent_load(self, pid):
+        raise DatasetError(f"refused to load {self.path}: it is a torch.save() file, not a dataset pickle")
+
+
+def _unpickle(path: Path):
+    try:
+        with open(path, "rb") as handle:
+            return _Unpickler(handle, path).load()
+    except DatasetError:
+        raise
+    except OSError as exc:
+        raise DatasetError(f"cannot read {path}: {exc.strerror}") from exc
+    except Exception as exc:  # noqa: BLE001 - a broken or foreign pickle is the user's input
+        raise DatasetError(f"{path} is not a readable dataset pickle: {type(exc).__name__}: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class Clip:
+    label: int
+    folder: str
+    frames: list
+
+
+def load_scene_graph_clips(path: str | Path) -> list[Clip]:
+    path = Path(path)
+    data = _unpickle(path)
+    clips = data[0] if isinstance(data, tuple) and len(data) == 2 else None
+    if not isinstance(clips, list) or not all(isinstance(c, dict) and "sequence" in c for c in clips):
+        raise DatasetError(f"{path} is not a scene-graph dataset: expected (clips, feature_list) with 'sequence' clips")
+    loaded = []
+    for number, clip in enumerate(clips):
+        try:
+            frames = [
+                scene_graph(np.asarray(f["node_features"]), np.asarray(f["edge_index"]), np.asarray(f["edge_attr"]))
+                for f in clip["sequence"]
+            ]
+        except KeyError as exc:
+            raise DatasetError(f"{path}: a frame of clip {number} has no {exc}") from None
+        loaded.append(Clip(int(clip.get("label", -1)), str(clip.get("folder_name", number)), frames))
+    if not loaded:
+        raise DatasetError(f"{path} holds no clips")
+    return loaded
+
+
+def load_dpm_clips(path: str | Path) -> list[Clip]:
+    """Clips whose ``frames`` are the 5-frame windows [n-4, 5, 64, 64] (float32)."""
+    path = Path(path)
+    data = _unpickle(path)
+    if not isinstance(data, list) or not all(isinstance(c, (tuple, list)) and len(c) == 3 for c in data):
+        raise DatasetError(f"{path} is not a DPM dataset: expected a list of (windows, labels, folder_name)")
+    clips = []
+    for windows, labels, folder in data:
+        windows = np.asarray(windows, dtype=np.float32)
+        if windows.ndim != 4 or windows.shape[1:] != (5, 64, 64):
+            raise DatasetError(f"{path}: clip {folder} has windows of shape {list(windows.shape)}, not [n, 5, 64, 64]")
+        clips.append(Clip(int(np.asarray(labels).reshape(-1)[0]) if np.size(labels) else -1, str(folder), windows))
+    if not clips:
+        raise DatasetError(f"{path} holds no clips")
+    return clips
