@@ -193,8 +193,9 @@ def _add_meter_options(parser: argparse.ArgumentParser) -> None:
 
 def _meter_options(args, target=None):
     from .meters import MeterOptions
+    from .meters.rails import TOTAL_RAILS
 
-    totals = target.power.total_rails if target else ("VDD_IN", "POM_5V_IN")
+    totals = target.power.total_rails if target else TOTAL_RAILS
     return MeterOptions(
         rails=tuple(args.rail),
         total_rails=tuple(totals),
@@ -223,14 +224,10 @@ def _profile(args) -> int:
     missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
     if missing:
         print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
+        model = missing[0] if len(missing) == 1 else "all"
         _export(
-            argparse.Namespace(
-                model=missing[0] if len(missing) == 1 else "all",
-                checkpoint=None,
-                max_nodes=DEFAULT_MAX_NODES,
-                pooling_ratio=0.25,
-                target=args.target,
-                out=args.artifacts,
+            build_parser().parse_args(
+                ["export", "--model", model, "--target", args.target, "--out", str(args.artifacts)]
             )
         )
     mismatch = host_mismatch(target)

@@ -15,10 +15,32 @@ from reference_pyg import PublicMRGCN
 REPO = Path(__file__).resolve().parent.parent
 
 
-def run_cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
-    """``sg2vec-edge ARGS`` in a fresh interpreter: exit code, stdout, stderr."""
+def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
+    """``sg2vec-edge ARGS`` in a fresh interpreter (``env`` added to this one's):
+    exit code, stdout, stderr."""
     return subprocess.run(
-        [sys.executable, "-m", "sg2vec_edge", *args], capture_output=True, text=True, cwd=cwd or REPO, timeout=600
+        [sys.executable, "-m", "sg2vec_edge", *args],
+        capture_output=True,
+        text=True,
+        cwd=cwd or REPO,
+        env={**os.environ, **(env or {})},
+        timeout=600,
+    )
+
+
+# Short windows and few queries: the tests check behaviour, not speed.
+QUICK = ("--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20")
+
+
+def profile_cli(
+    artifacts: Path, out: Path, *args: str, quick: bool = True, bin_dir: Path | None = None, **env: str
+) -> subprocess.CompletedProcess:
+    """``sg2vec-edge profile`` of ``artifacts`` into ``out``, on QUICK windows unless
+    told otherwise; ``bin_dir`` goes first on PATH, ``env`` is added."""
+    if bin_dir:
+        env["PATH"] = with_path(bin_dir)
+    return run_cli(
+        "profile", "--artifacts", str(artifacts), "--out", str(out), *(QUICK if quick else ()), *args, env=env
     )
 
 
@@ -91,3 +113,12 @@ while True:
 
 def with_path(bin_dir: Path) -> str:
     return f"{bin_dir}{os.pathsep}{os.environ['PATH']}"
+
+
+@pytest.fixture(scope="session")
+def default_export(tmp_path_factory):
+    """``sg2vec-edge export`` with every default: the folder and the command's result."""
+    out = tmp_path_factory.mktemp("default") / "export"
+    result = run_cli("export", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    return out, result

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import assert_user_error, run_cli
+from conftest import assert_user_error, profile_cli
 from sg2vec_edge.datasets import DatasetError, GeneratorObject, load_dpm_clips, load_scene_graph_clips
 from sg2vec_edge.scenes import random_clip, random_frame
 
@@ -103,8 +103,9 @@ def test_profile_times_a_recorded_clip(tmp_path, generator_class, pyg_exports):
     path = tmp_path / "271-syn.pkl"
     write_scene_graph_dataset(path, generator_class, protocol=2)
     out = tmp_path / "profiles"
-    result = run_cli(
-        "profile",
+    result = profile_cli(
+        pyg_exports[8],
+        out,
         "--target",
         "host",
         "--model",
@@ -113,18 +114,10 @@ def test_profile_times_a_recorded_clip(tmp_path, generator_class, pyg_exports):
         "none",
         "--clip",
         str(path),
-        "--artifacts",
-        str(pyg_exports[8]),
-        "--out",
-        str(out),
         "--duration",
         "0.5",
         "--idle",
         "0.1",
-        "--warmup",
-        "2",
-        "--min-queries",
-        "10",
     )
     assert result.returncode == 0, result.stderr
     (written,) = out.glob("*.json")
@@ -136,22 +129,8 @@ def test_a_recorded_frame_larger_than_n_max_is_a_user_error(tmp_path, generator_
     path = tmp_path / "big.pkl"
     frames = [random_frame(np.random.default_rng(i), 40) for i in range(2)]  # 45 nodes each
     write_scene_graph_dataset(path, generator_class, protocol=2, clip=frames)
-    result = run_cli(
-        "profile",
-        "--target",
-        "host",
-        "--model",
-        "sg2vec",
-        "--meter",
-        "none",
-        "--clip",
-        str(path),
-        "--artifacts",
-        str(pyg_exports[8]),
-        "--out",
-        str(tmp_path / "p"),
-        "--duration",
-        "0.5",
+    result = profile_cli(
+        pyg_exports[8], tmp_path / "p", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", str(path)
     )
     assert_user_error(result, "N_max=32")
     assert not (tmp_path / "p").exists() or not list((tmp_path / "p").glob("*.json"))

@@ -25,14 +25,6 @@ FILES = ("sg2vec.onnx", "sg2vec.torchscript.pt", "dpm.onnx", "dpm.torchscript.pt
 SG2VEC_IO = (["node_features", "node_mask", "adjacency", "h0", "c0"], ["log_probs", "h1", "c1"])
 
 
-@pytest.fixture(scope="session")
-def default_export(tmp_path_factory):
-    out = tmp_path_factory.mktemp("default") / "export"
-    result = run_cli("export", "--out", str(out))
-    assert result.returncode == 0, result.stderr
-    return out, result
-
-
 def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 

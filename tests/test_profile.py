@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -13,41 +12,18 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO, assert_user_error, run_cli, with_path
+from conftest import REPO, assert_user_error, profile_cli, run_cli
 
 DATA = Path(__file__).parent / "data" / "tegrastats"
-QUICK = ("--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20")
 
 
 @pytest.fixture(scope="session")
-def artifacts(tmp_path_factory):
-    out = tmp_path_factory.mktemp("artifacts") / "export"
-    result = run_cli("export", "--out", str(out))
-    assert result.returncode == 0, result.stderr
-    return out
+def artifacts(default_export) -> Path:
+    return default_export[0]
 
 
 def profiles_in(folder: Path) -> list[dict]:
     return [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))] if folder.exists() else []
-
-
-def profile_cli(artifacts: Path, out: Path, *args: str, quick: bool = True):
-    """``sg2vec-edge profile`` of ``artifacts`` into ``out``, on short windows unless told."""
-    return run_cli("profile", "--artifacts", str(artifacts), "--out", str(out), *(QUICK if quick else ()), *args)
-
-
-def run_with_path(args, bin_dir: Path | None = None, **env):
-    environment = {**os.environ, **env}
-    if bin_dir:
-        environment["PATH"] = with_path(bin_dir)
-    return subprocess.run(
-        [sys.executable, "-m", "sg2vec_edge", *args],
-        capture_output=True,
-        text=True,
-        cwd=REPO,
-        env=environment,
-        timeout=600,
-    )
 
 
 def lines_file(tmp_path: Path, board: str, index: int) -> Path:
@@ -136,21 +112,21 @@ def test_tegra_profiles_through_a_stand_in_tegrastats(
     artifacts, tmp_path, tegrastats_bin, board, index, target, rail, watts
 ):
     out = tmp_path / "profiles"
-    args = [
-        "profile",
+    rails = ["--rail", rail] if rail else []
+    lines = str(lines_file(tmp_path, board, index))
+    result = profile_cli(
+        artifacts,
+        out,
         "--target",
         target,
         "--model",
         "sg2vec",
-        "--artifacts",
-        str(artifacts),
-        "--out",
-        str(out),
         "--tegrastats-interval",
         "50",
-        *QUICK,
-    ] + (["--rail", rail] if rail else [])
-    result = run_with_path(args, tegrastats_bin, FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, board, index)))
+        *rails,
+        bin_dir=tegrastats_bin,
+        FAKE_TEGRASTATS_LINES=lines,
+    )
     assert result.returncode == 0, result.stderr
     assert "meter tegrastats" in result.stdout
     assert "warning:" in result.stderr  # an aarch64 board profiled from this x86 host
@@ -169,22 +145,16 @@ def test_tegra_profiles_through_a_stand_in_tegrastats(
 
 def test_px2_without_rail_asks_for_it_and_writes_nothing(artifacts, tmp_path, tegrastats_bin):
     out = tmp_path / "profiles"
-    result = run_with_path(
-        [
-            "profile",
-            "--target",
-            "px2",
-            "--model",
-            "sg2vec",
-            "--artifacts",
-            str(artifacts),
-            "--out",
-            str(out),
-            "--tegrastats-interval",
-            "50",
-            *QUICK,
-        ],
-        tegrastats_bin,
+    result = profile_cli(
+        artifacts,
+        out,
+        "--target",
+        "px2",
+        "--model",
+        "sg2vec",
+        "--tegrastats-interval",
+        "50",
+        bin_dir=tegrastats_bin,
         FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "TX1", 0)),
     )
     assert result.returncode == 2
@@ -195,24 +165,18 @@ def test_px2_without_rail_asks_for_it_and_writes_nothing(artifacts, tmp_path, te
 
 def test_a_rail_that_does_not_exist(artifacts, tmp_path, tegrastats_bin):
     out = tmp_path / "profiles"
-    result = run_with_path(
-        [
-            "profile",
-            "--target",
-            "xavier-nx",
-            "--model",
-            "dpm",
-            "--rail",
-            "VDD_GPU",
-            "--artifacts",
-            str(artifacts),
-            "--out",
-            str(out),
-            "--tegrastats-interval",
-            "50",
-            *QUICK,
-        ],
-        tegrastats_bin,
+    result = profile_cli(
+        artifacts,
+        out,
+        "--target",
+        "xavier-nx",
+        "--model",
+        "dpm",
+        "--rail",
+        "VDD_GPU",
+        "--tegrastats-interval",
+        "50",
+        bin_dir=tegrastats_bin,
         FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "XAVIER_NX", 0)),
     )
     assert result.returncode == 2
@@ -303,8 +267,8 @@ def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment
 )
 def test_bad_profile_arguments(artifacts, tmp_path, args, fragment):
     out = tmp_path / "profiles"
-    base = ["profile", "--target", "host", "--artifacts", str(artifacts), "--out", str(out), *QUICK]
-    result = run_with_path(base + args, None, PATH="/usr/bin:/bin" if "tegrastats" in args else os.environ["PATH"])
+    path = {"PATH": "/usr/bin:/bin"} if "tegrastats" in args else {}  # no tegrastats there
+    result = profile_cli(artifacts, out, "--target", "host", *args, **path)
     assert_user_error(result, fragment)
     assert profiles_in(out) == []
 

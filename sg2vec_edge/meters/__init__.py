@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from ..errors import UserError
 from .base import Meter, NullMeter
+from .rails import TOTAL_RAILS
 
 # Names a target file may list; ``auto`` probes them in the target's order.
 METER_NAMES = ("rapl", "tegrastats", "ina3221", "nvml")
@@ -23,7 +24,7 @@ class MeterError(UserError):
 @dataclass(frozen=True)
 class MeterOptions:
     rails: tuple[str, ...] = ()
-    total_rails: tuple[str, ...] = ("VDD_IN", "POM_5V_IN")
+    total_rails: tuple[str, ...] = TOTAL_RAILS
     tegrastats_interval_ms: int = 100
     rapl_root: str = "/sys/class/powercap"
     rapl_dram: bool = False
