@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from pathlib import Path
 
@@ -11,6 +12,10 @@ from .errors import UserError
 # extra file in each TorchScript archive.
 METADATA_KEY = "sg2vec_edge.manifest"
 EXTRA_FILE = "manifest.json"
+
+
+def file_sha256(path: str | Path) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 def read_facts(path: str | Path) -> dict:

@@ -7,12 +7,12 @@ Checkpoints are ``torch.save(state_dict)`` pickles, loaded with
 
 from __future__ import annotations
 
-import hashlib
 import pickle
 import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from .artifacts import file_sha256
 from .errors import CheckpointError
 from .models import DPM, Sg2vec, Sg2vecConfig
 
@@ -121,8 +121,7 @@ def _match(state: dict, expected: dict, path: Path) -> None:
 
 
 def _source(path: Path, layout: str) -> dict:
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    return {"kind": "checkpoint", "path": str(path), "sha256": digest, "layout": layout}
+    return {"kind": "checkpoint", "path": str(path), "sha256": file_sha256(path), "layout": layout}
 
 
 def load_sg2vec(path: Path, pooling_ratio: float) -> Weights:

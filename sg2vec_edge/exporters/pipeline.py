@@ -9,7 +9,6 @@ or interrupted export leaves ``out`` as it was.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -20,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..artifacts import EXTRA_FILE, METADATA_KEY
+from ..artifacts import EXTRA_FILE, METADATA_KEY, file_sha256
 from ..checkpoints import Weights
 from ..errors import ExportError
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
@@ -96,10 +95,6 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
     return facts
 
 
-def _digest(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progress: Callable[[str], None]):
     import onnx
     import torch
@@ -169,7 +164,7 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
                 "file": path.name,
                 "model": weights.model,
                 "format": fmt,
-                "sha256": _digest(path),
+                "sha256": file_sha256(path),
                 "bytes": path.stat().st_size,
                 **formats[fmt],
                 **spec.signature(),
@@ -192,7 +187,7 @@ def _previous_entries(out_dir: Path, replaced: set[str]) -> tuple[dict, list]:
         for a in old.get("artifacts", [])
         if a.get("model") not in replaced
         and (out_dir / a["file"]).is_file()
-        and _digest(out_dir / a["file"]) == a.get("sha256")
+        and file_sha256(out_dir / a["file"]) == a.get("sha256")
     ]
     kept = {a["model"] for a in artifacts}
     models = {k: v for k, v in old.get("models", {}).items() if k in kept}

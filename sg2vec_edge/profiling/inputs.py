@@ -21,6 +21,10 @@ class Inputs:
     description: dict
 
 
+def _recorded(clip: Clip, source: str) -> dict:
+    return {"source": f"recorded clip {clip.folder} (label {clip.label}) of {source}"}
+
+
 def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -> Inputs:
     """One padded frame per query; the runner carries (h, c) and resets at each
     clip start. A recorded clip if given, else a synthetic one."""
@@ -34,7 +38,7 @@ def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -
         }
     else:
         clip = recorded.frames
-        description = {"source": f"recorded clip {recorded.folder} (label {recorded.label}) of {source}"}
+        description = _recorded(recorded, source)
     feeds = [pad_graph(g, facts["n_max"], facts["R"], facts["F"]).inputs() for g in clip]
     nodes = [g.num_nodes for g in clip]
     description.update(
@@ -59,7 +63,7 @@ def dpm_inputs(recorded: Clip | None = None, source: str = "") -> Inputs:
         }
     else:
         windows = recorded.frames
-        description = {"source": f"recorded clip {recorded.folder} (label {recorded.label}) of {source}"}
+        description = _recorded(recorded, source)
     feeds = [{"frames": np.ascontiguousarray(w[None, :, None], dtype=np.float32)} for w in windows]
     description.update(windows=len(feeds), per_query="one 5-frame window, stride 1")
     return Inputs(feeds, description)

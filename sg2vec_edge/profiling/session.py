@@ -3,7 +3,6 @@ meter's samples over both, and the profile file (written whole or not at all).""
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import platform
@@ -13,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..artifacts import read_facts
+from ..artifacts import file_sha256, read_facts
 from ..energy import Window, summarize, window_energy
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
@@ -185,7 +184,7 @@ def profile_model(
         "host": host_metadata(),
         "artifact": {
             "path": str(path),
-            "sha256": hashlib.sha256(path.read_bytes()).hexdigest(),
+            "sha256": file_sha256(path),
             "bytes": path.stat().st_size,
             "exported_for": facts["target"]["name"],
             "weights": facts["weights"],
