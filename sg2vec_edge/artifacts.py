@@ -12,6 +12,12 @@ from .errors import UserError
 # extra file in each TorchScript archive.
 METADATA_KEY = "sg2vec_edge.manifest"
 EXTRA_FILE = "manifest.json"
+MODELS = ("sg2vec", "dpm")
+
+
+def artifact_names(model: str) -> dict[str, str]:
+    """format -> the file name of ``model``'s artifact in an export folder."""
+    return {"onnx": f"{model}.onnx", "torchscript": f"{model}.torchscript.pt"}
 
 
 def file_sha256(path: str | Path) -> str:
@@ -25,10 +31,15 @@ def read_facts(path: str | Path) -> dict:
     if not path.is_file():
         raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
     if path.suffix == ".onnx":
-        import onnx
+        # Read by ONNX Runtime, not the onnx package: a board that times the file has
+        # only the runtime.
+        import onnxruntime as ort
 
-        props = {p.key: p.value for p in onnx.load(str(path), load_external_data=False).metadata_props}
-        text = props.get(METADATA_KEY)
+        options = ort.SessionOptions()
+        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
+        options.log_severity_level = 3
+        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        text = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
     elif path.name.endswith(".torchscript.pt"):
         import zipfile
 

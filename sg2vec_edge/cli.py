@@ -214,7 +214,7 @@ def _err(message: str) -> None:
 
 
 def _profile(args) -> int:
-    from .exporters.pipeline import MODELS
+    from .artifacts import MODELS
     from .meters import choose
     from .profiling.session import TimingSettings, artifact_path, host_mismatch, profile_model, write_profile
     from .targets import load_target
@@ -332,7 +332,8 @@ def _energy(args) -> int:
 
 def _export(args) -> int:
     from .checkpoints import default_weights, load_checkpoint
-    from .exporters.pipeline import MODELS, ExportRequest, run_export
+    from .artifacts import MODELS
+    from .exporters.pipeline import ExportRequest, run_export
     from .models import Sg2vecConfig
     from .targets import load_target
 
@@ -358,12 +359,26 @@ def _export(args) -> int:
         if artifact["model"] in names:
             print(f"wrote {args.out / artifact['file']} ({artifact['bytes'] / 1000:.1f} KB)")
     for name in names:
-        worst = max(
-            d for runtime in manifest["models"][name]["parity"]["max_abs_diff"].values() for d in runtime.values()
-        )
-        print(f"{name}: parity with PyTorch: worst |diff| {worst:.2e} (tolerance 1e-05)")
+        print(f"{name}: {_parity_summary(manifest['models'][name]['parity'])}")
     print(f"wrote {args.out / 'manifest.json'} (target {target.name})")
     return 0
+
+
+def _parity_summary(parity: dict) -> str:
+    """The quantity closest to its bound, from a manifest's parity entry."""
+    from .exporters.parity import PYTORCH32
+
+    closest = max(
+        ((q, runtime, diff) for q, entry in parity["quantities"].items() for runtime, diff in entry["max_abs_diff"].items()
+         if runtime != PYTORCH32),
+        key=lambda item: item[2] / parity["quantities"][item[0]]["bound"],
+    )
+    name, runtime, diff = closest
+    entry = parity["quantities"][name]
+    return (
+        f"parity with PyTorch float64 on {parity['cases']} inputs: closest to its bound is {name} in {runtime}, "
+        f"|diff| {diff:.2e} (bound {entry['bound']:.2e}; PyTorch float32 {entry['max_abs_diff'][PYTORCH32]:.2e})"
+    )
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,7 +24,7 @@ class OnnxRuntime:
     written; ``True`` enables all of them, as a deployment would.
     """
 
-    def __init__(self, path: str | Path, optimize: bool = True, intra_op_threads: int = 0):
+    def __init__(self, path: str | Path | bytes, optimize: bool = True, intra_op_threads: int = 0):
         import onnxruntime as ort
 
         options = ort.SessionOptions()
@@ -33,7 +33,8 @@ class OnnxRuntime:
         )
         options.intra_op_num_threads = intra_op_threads
         options.log_severity_level = 3
-        self.session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        model = path if isinstance(path, bytes) else str(path)  # a file, or a serialized model
+        self.session = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
         self.input_names = [i.name for i in self.session.get_inputs()]
         self.output_names = [o.name for o in self.session.get_outputs()]
 

@@ -7,12 +7,12 @@ refused, so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import MISSING, asdict, dataclass, fields
 from pathlib import Path
 
 from .errors import TargetError
 from .meters import METER_NAMES
+from .tomlfile import TOMLDecodeError, read_toml
 
 EXPORTERS = ("dynamo", "legacy")
 
@@ -94,8 +94,8 @@ def load_target(name_or_path: str) -> Target:
                 "or give the path of a target .toml file"
             )
     try:
-        table = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+        table = read_toml(path)
+    except (OSError, TOMLDecodeError) as exc:
         raise TargetError(f"cannot read target file {path}: {exc}") from exc
     _check_keys(table, Target, str(path))
     onnx_table = table["onnx"]

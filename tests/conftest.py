@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import copy
 import os
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
@@ -54,21 +56,52 @@ def assert_user_error(result: subprocess.CompletedProcess, *fragments: str) -> N
         assert fragment in lines[0], (fragment, lines[0])
 
 
-def public_reference(num_features: int, ratio: float = 0.25, seed: int = 7) -> PublicMRGCN:
+def public_reference(
+    num_features: int, ratio: float = 0.25, seed: int = 7, scale: float = 1.0, scorer_scale: float = 1.0
+) -> PublicMRGCN:
+    """The public PyG model with seeded weights: PyG's initialisation with biases drawn
+    non-zero (PyG starts them at zero, which would let a dropped ``+ bias`` pass),
+    every tensor times ``scale`` and the SAGPool scorer's times ``scorer_scale`` more."""
     torch.manual_seed(seed)
-    return PublicMRGCN(num_features, 12, ratio).eval()
+    model = PublicMRGCN(num_features, 12, ratio).eval()
+    with torch.no_grad():
+        for name, param in model.named_parameters():
+            if name.endswith("bias"):
+                param.uniform_(-0.5, 0.5)
+            param.mul_(scale * (scorer_scale if name.startswith("pool1.") else 1.0))
+    return model
+
+
+# A trained-like checkpoint: weights 3x the initialisation and a scorer 30x, so that
+# tanh of the SAGPool score is exactly 1.0 in float32 for many nodes.
+SATURATED = {"scale": 3.0, "scorer_scale": 10.0}
+FEATURES = (8, 9, 12)  # sg-collision-prediction, roadscene2vec, sg-collision-prediction + xyzd
 
 
 @pytest.fixture(scope="session")
 def pyg_checkpoints(tmp_path_factory) -> dict[int, Path]:
-    """state_dicts of the public PyG model (attn and lstm_decoder included), F = 8 and 12."""
+    """Saturated state_dicts of the public PyG model (attn and lstm_decoder included)
+    for each F of FEATURES."""
     folder = tmp_path_factory.mktemp("checkpoints")
     paths = {}
-    for num_features in (8, 12):
+    for num_features in FEATURES:
         path = folder / f"pyg_f{num_features}.pt"
-        torch.save(public_reference(num_features).state_dict(), path)
+        torch.save(public_reference(num_features, **SATURATED).state_dict(), path)
         paths[num_features] = path
     return paths
+
+
+def assert_matches_pyg(got: np.ndarray, reference: PublicMRGCN, clip) -> None:
+    """``got`` [T, 2] equals the PyG model's log-probabilities on ``clip`` by the
+    export's parity rule, with PyG's own float32 run as the measure of float32 noise:
+    |got - pyg float64| <= noise_bound(|pyg float32 - pyg float64|, scale)."""
+    from sg2vec_edge.exporters.parity import noise_bound
+
+    with torch.no_grad():
+        exact = copy.deepcopy(reference).double()(clip, torch.float64).numpy()
+        fp32 = reference(clip).numpy()
+    bound = noise_bound(float(np.abs(fp32 - exact).max()), float(np.abs(exact).max()))
+    assert np.abs(got - exact).max() <= bound, (np.abs(got - exact).max(), bound)
 
 
 def export(out: Path, *args: str) -> Path:
@@ -87,6 +120,14 @@ def pyg_exports(tmp_path_factory, pyg_checkpoints) -> dict[int, Path]:
         )
         for num_features, path in pyg_checkpoints.items()
     }
+
+
+@pytest.fixture(scope="session")
+def px2_export(tmp_path_factory, pyg_checkpoints) -> Path:
+    """A px2-flavour export folder: the untrained DPM, then sg2vec from the saturated F = 8 checkpoint."""
+    root = tmp_path_factory.mktemp("px2")
+    export(root, "--target", "px2", "--model", "dpm")
+    return export(root, "--target", "px2", "--model", "sg2vec", "--checkpoint", str(pyg_checkpoints[8]))
 
 
 @pytest.fixture

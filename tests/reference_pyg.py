@@ -15,15 +15,21 @@ from torch_geometric.nn.pool.select.topk import topk
 
 
 class RGCNSAGPooling(nn.Module):
+    """The public code's pooling, with one deliberate change: top-k ranks the
+    scorer's pre-activation z instead of tanh(z). tanh is monotone, so the kept set
+    is the same wherever the public code's is defined; where tanh(z) saturates to
+    exactly 1.0 for several nodes, the public code's choice among those ties is
+    whatever torch.sort returns, and no export can reproduce it (models.md)."""
+
     def __init__(self, in_channels, num_relations, ratio):
         super().__init__()
         self.ratio = ratio
         self.gnn = FastRGCNConv(in_channels, 1, num_relations)
 
     def forward(self, x, edge_index, edge_attr, batch):
-        score = torch.tanh(self.gnn(x, edge_index, edge_attr).view(-1))
-        perm = topk(score, self.ratio, batch)
-        return x[perm] * score[perm].view(-1, 1), batch[perm]
+        z = self.gnn(x, edge_index, edge_attr).view(-1)
+        perm = topk(z, self.ratio, batch)
+        return x[perm] * torch.tanh(z[perm]).view(-1, 1), batch[perm]
 
 
 class Attention(nn.Module):
@@ -46,12 +52,13 @@ class PublicMRGCN(nn.Module):
         self.lstm_decoder = nn.LSTM(20, 20, batch_first=True)
         self.fc2 = nn.Linear(20, 2)
 
-    def forward(self, clip) -> torch.Tensor:
-        """log-probabilities [T, 2] for a clip (list of SceneGraph), state carried."""
+    def forward(self, clip, dtype=torch.float32) -> torch.Tensor:
+        """log-probabilities [T, 2] for a clip (list of SceneGraph), state carried,
+        computed in ``dtype`` (the module must have been cast to it)."""
         batch = Batch.from_data_list(
             [
                 Data(
-                    x=torch.from_numpy(g.node_features),
+                    x=torch.from_numpy(g.node_features).to(dtype),
                     edge_index=torch.from_numpy(g.edge_index),
                     edge_attr=torch.from_numpy(g.edge_type),
                 )

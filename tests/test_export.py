@@ -13,7 +13,7 @@ import onnx
 import pytest
 import torch
 
-from conftest import export, public_reference, run_cli
+from conftest import FEATURES, SATURATED, assert_matches_pyg, export, public_reference, run_cli
 from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.artifacts import read_facts
 from sg2vec_edge.padding import pad_graph
@@ -51,6 +51,7 @@ def test_default_export_writes_every_artifact_and_says_untrained(default_export)
     for model in manifest["models"].values():
         assert model["parity"]["failures"] == []
         assert set(model["parity"]["max_abs_diff"]) == {
+            "pytorch float32",
             "torchscript",
             "onnxruntime (optimizations off)",
             "onnxruntime (all optimizations)",
@@ -104,17 +105,16 @@ def test_every_artifact_carries_the_manifest_facts(default_export):
     assert load_torchscript_with_extra is not None and json.loads(extra["manifest.json"])["n_max"] == 32
 
 
-@pytest.mark.parametrize("num_features", [8, 12])
+@pytest.mark.parametrize("num_features", FEATURES)
 @pytest.mark.parametrize("artifact", ["sg2vec.onnx", "sg2vec.torchscript.pt"])
 def test_exported_files_equal_the_public_pyg_model(pyg_exports, num_features, artifact):
-    reference = public_reference(num_features)
+    """Saturated checkpoints, clips the export never saw (not its parity inputs)."""
+    reference = public_reference(num_features, **SATURATED)
     runner = ClipRunner(pyg_exports[num_features] / artifact)
     rng = np.random.default_rng(100 + num_features)
     for _ in range(3):
         clip = random_clip(rng, frames=10, max_users=27, extra_columns=num_features - 8)
-        with torch.no_grad():
-            expected = reference(clip).numpy()
-        np.testing.assert_allclose(runner.run_clip(clip), expected, atol=1e-5, rtol=0)
+        assert_matches_pyg(runner.run_clip(clip), reference, clip)
 
 
 @pytest.mark.parametrize("artifact", ["sg2vec.onnx", "sg2vec.torchscript.pt"])
@@ -123,13 +123,11 @@ def test_garbage_in_padded_slots_of_the_files_changes_nothing(pyg_exports, artif
     runtime = (
         OnnxRuntime(path) if artifact.endswith(".onnx") else TorchModuleRuntime(load_torchscript(path), *SG2VEC_IO)
     )
-    reference = public_reference(8)
     rng = np.random.default_rng(9)
     clip = random_clip(rng, frames=8, max_users=27)
-    with torch.no_grad():
-        expected = reference(clip).numpy()
     h = c = np.zeros((1, 1, 20), np.float32)
-    for graph, want in zip(clip, expected):
+    rows = []
+    for graph in clip:
         inputs = pad_graph(graph, 32, 12).inputs()
         n = graph.num_nodes
         inputs["node_features"][0, n:] = rng.uniform(-1e3, 1e3, inputs["node_features"][0, n:].shape)
@@ -138,7 +136,8 @@ def test_garbage_in_padded_slots_of_the_files_changes_nothing(pyg_exports, artif
         inputs["adjacency"][pad] = rng.integers(0, 5, int(pad.sum()))
         out = runtime.run({**inputs, "h0": h, "c0": c})
         h, c = out["h1"], out["c1"]
-        np.testing.assert_allclose(out["log_probs"][0], want, atol=1e-5, rtol=0)
+        rows.append(out["log_probs"][0])
+    assert_matches_pyg(np.stack(rows), public_reference(8, **SATURATED), clip)
 
 
 def test_checkpoint_export_records_its_source_and_ignores_unused_modules(pyg_checkpoints, pyg_exports):
@@ -169,13 +168,6 @@ def test_export_is_byte_for_byte_reproducible(default_export, tmp_path):
         assert sha256(first / name) == sha256(second / name), name
 
 
-@pytest.fixture(scope="session")
-def px2_export(tmp_path_factory, pyg_checkpoints):
-    root = tmp_path_factory.mktemp("px2")
-    export(root, "--target", "px2", "--model", "dpm")
-    return export(root, "--target", "px2", "--model", "sg2vec", "--checkpoint", str(pyg_checkpoints[8]))
-
-
 def test_px2_flavour_is_opset_7_ir_3_with_only_tensorrt_4_ops(px2_export):
     allowed = set(load_target("px2").onnx.allowed_ops)
     for name in ("sg2vec.onnx", "dpm.onnx"):
@@ -190,13 +182,16 @@ def test_px2_flavour_is_opset_7_ir_3_with_only_tensorrt_4_ops(px2_export):
         assert {i.name for i in model.graph.initializer} <= {i.name for i in model.graph.input}
 
 
-def test_px2_sg2vec_equals_the_public_pyg_model(px2_export):
-    runner = ClipRunner(px2_export / "sg2vec.onnx")
-    reference = public_reference(8)
-    clip = random_clip(np.random.default_rng(77), frames=10, max_users=27)
-    with torch.no_grad():
-        expected = reference(clip).numpy()
-    np.testing.assert_allclose(runner.run_clip(clip), expected, atol=1e-5, rtol=0)
+@pytest.mark.parametrize("num_features", FEATURES)
+def test_px2_sg2vec_equals_the_public_pyg_model(px2_export, pyg_checkpoints, num_features, tmp_path):
+    folder = px2_export
+    if num_features != 8:
+        folder = export(
+            tmp_path, "--target", "px2", "--model", "sg2vec", "--checkpoint", str(pyg_checkpoints[num_features])
+        )
+    runner = ClipRunner(folder / "sg2vec.onnx")
+    clip = random_clip(np.random.default_rng(77), frames=10, max_users=27, extra_columns=num_features - 8)
+    assert_matches_pyg(runner.run_clip(clip), public_reference(num_features, **SATURATED), clip)
 
 
 def test_px2_manifest_keeps_both_models(px2_export):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import public_reference
+from conftest import FEATURES, SATURATED, assert_matches_pyg, public_reference
 from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.models import DPM, Sg2vec, Sg2vecConfig
 from sg2vec_edge.padding import pad_graph
@@ -46,18 +46,20 @@ def stream(model: Sg2vec, clip, max_nodes: int) -> np.ndarray:
     return np.stack(rows)
 
 
-@pytest.mark.parametrize("num_features,ratio", [(8, 0.25), (8, 0.5), (12, 0.25), (12, 0.5)])
-def test_dense_sg2vec_equals_the_public_pyg_model_frame_by_frame(num_features, ratio):
-    reference = public_reference(num_features, ratio)
+@pytest.mark.parametrize("weights", [{}, SATURATED], ids=["initial", "saturated"])
+@pytest.mark.parametrize("num_features", FEATURES)
+@pytest.mark.parametrize("ratio", [0.25, 0.5])
+def test_dense_sg2vec_equals_the_public_pyg_model_frame_by_frame(num_features, ratio, weights):
+    """F = 9 clips carry one continuous column after the 8 one-hot types: the shapes
+    are under test here, not the vocabulary."""
+    reference = public_reference(num_features, ratio, **weights)
     state = {k: v for k, v in reference.state_dict().items() if not k.startswith(("attn.", "lstm_decoder."))}
     model = Sg2vec(Sg2vecConfig(num_features=num_features, pooling_ratio=ratio)).eval()
     model.load_state_dict(state)
     rng = np.random.default_rng(num_features)
     for _ in range(4):
         clip = random_clip(rng, frames=12, max_users=25, extra_columns=num_features - 8)
-        with torch.no_grad():
-            expected = reference(clip).numpy()
-        np.testing.assert_allclose(stream(model, clip, max_nodes=32), expected, atol=1e-5, rtol=0)
+        assert_matches_pyg(stream(model, clip, max_nodes=32), reference, clip)
 
 
 def test_pooling_keeps_ceil_ratio_n_nodes_and_breaks_ties_by_index():
@@ -67,6 +69,21 @@ def test_pooling_keeps_ceil_ratio_n_nodes_and_breaks_ties_by_index():
     mask = torch.tensor([[1.0, 1.0, 1.0, 1.0, 1.0, 0.0]])  # the 7.0 is padding
     keep = top_k_mask(score, mask, ratio=0.5)  # k = ceil(2.5) = 3
     assert keep.tolist() == [[1.0, 1.0, 1.0, 0.0, 0.0, 0.0]]
+
+
+def test_pooling_ranks_by_the_pre_activation_where_tanh_saturates():
+    from sg2vec_edge.models.sagpool import DenseSAGPool
+
+    pool = DenseSAGPool(1, 1, ratio=0.25)
+    with torch.no_grad():  # z = x: tanh(z) is exactly 1.0 in float32 for the first three
+        pool.gnn.weight.zero_()
+        pool.gnn.root.fill_(1.0)
+        pool.gnn.bias.zero_()
+    x = torch.tensor([[[20.0], [30.0], [10.0], [-5.0]]])
+    assert torch.tanh(x[0, :3]).eq(1.0).all()
+    pooled = pool(x, torch.zeros(1, 1, 4, 4), torch.ones(1, 4))
+    # k = ceil(0.25 * 4) = 1: the highest z (node 1), not the lowest index among tanh ties.
+    assert pooled[0, :, 0].tolist() == [0.0, 30.0, 0.0, 0.0]
 
 
 def test_dpm_equals_the_public_dpm_structure(tmp_path):

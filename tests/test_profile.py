@@ -212,6 +212,17 @@ def test_a_live_external_meter_log(artifacts, tmp_path):
     assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(7.5 * profile["ait_ms"]["mean"])
 
 
+def later_log(path: Path, windows: dict, power_w, clock_offset_s: float = 0.0) -> Path:
+    """A generic-format meter log at 50 Hz over a profile's windows (1 s either side):
+    ``power_w(t)`` watts at host time t, stamped by a clock ``clock_offset_s`` off."""
+    rows, t = ["timestamp,power"], windows["idle"]["start"] - 1.0
+    while t < windows["run"]["end"] + 1.0:
+        rows.append(f"{t + clock_offset_s:.3f},{power_w(t)}")
+        t += 0.02
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
 def test_energy_fills_a_finished_profile_from_a_later_log(artifacts, tmp_path):
     out = tmp_path / "profiles"
     result = profile_cli(artifacts, out, "--target", "host", "--model", "dpm", "--meter", "none")
@@ -219,12 +230,7 @@ def test_energy_fills_a_finished_profile_from_a_later_log(artifacts, tmp_path):
     (path,) = out.glob("*.json")
     windows = json.loads(path.read_text())["windows"]
     # A log collected afterwards, its clock 30 s behind: 3 W during idle, 5 W during the run.
-    log = tmp_path / "later.csv"
-    rows, t = ["timestamp,power"], windows["idle"]["start"] - 1.0
-    while t < windows["run"]["end"] + 1.0:
-        rows.append(f"{t - 30.0:.3f},{5.0 if t >= windows['run']['start'] else 3.0}")
-        t += 0.02
-    log.write_text("\n".join(rows) + "\n")
+    log = later_log(tmp_path / "later.csv", windows, lambda t: 5.0 if t >= windows["run"]["start"] else 3.0, -30.0)
     result = run_cli("energy", str(path), "--meter", f"csv:{log}", "--csv-offset", "30")
     assert result.returncode == 0, result.stderr
     profile = json.loads(path.read_text())
@@ -324,3 +330,26 @@ def test_profile_exports_first_when_artifacts_are_missing(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "exporting them first" in result.stdout
     assert (artifacts / "sg2vec.onnx").is_file() and len(profiles_in(out)) == 1
+
+
+def test_profile_table_and_energy_of_onnx_files_never_import_torch(artifacts, tmp_path):
+    """A board that times ONNX files has ONNX Runtime, NumPy and psutil, not PyTorch
+    or the onnx package: the commands run with both made unimportable."""
+    blocked = "import sys; [sys.modules.__setitem__(m, None) for m in ('torch', 'onnx', 'onnxscript')]; "
+
+    def run(*args: str) -> subprocess.CompletedProcess:
+        code = blocked + f"from sg2vec_edge.cli import main; sys.exit(main({list(args)!r}))"
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=300)
+
+    out = tmp_path / "profiles"
+    quick = ["--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20"]
+    result = run("profile", "--target", "host", "--artifacts", str(artifacts), "--out", str(out), "--meter", "none", *quick)
+    assert result.returncode == 0, result.stderr
+    paths = sorted(out.glob("*.json"))
+    assert [json.loads(p.read_text())["model"] for p in paths] == ["dpm", "sg2vec"]
+    result = run("table", *map(str, paths))
+    assert result.returncode == 0 and "| sg2vec | measured" in result.stdout, result.stderr
+    log = later_log(tmp_path / "meter.csv", json.loads(paths[0].read_text())["windows"], lambda t: 4.0)
+    result = run("energy", str(paths[0]), "--meter", f"csv:{log}")
+    assert result.returncode == 0, result.stderr
+    assert json.loads(paths[0].read_text())["power_w"]["run"] == pytest.approx(4.0)

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..artifacts import EXTRA_FILE, METADATA_KEY, file_sha256
+from ..artifacts import EXTRA_FILE, METADATA_KEY, artifact_names, file_sha256
 from ..checkpoints import Weights
 from ..errors import ExportError
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
@@ -27,18 +27,13 @@ from ..targets import Target
 from ..versions import library_versions
 from ..vocab import vocabulary_for
 from .onnx_export import check_onnx, embed_metadata, export_onnx, opset_of
-from .parity import check_parity
+from .parity import verify
 from .specs import ModelSpec, dpm_spec, sg2vec_spec
 from .torchscript_export import save_torchscript
 
-MODELS = ("sg2vec", "dpm")
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "sg2vec-edge.manifest/1"
 PARITY_SEED = 20220101
-
-
-def artifact_names(model: str) -> dict[str, str]:
-    return {"onnx": f"{model}.onnx", "torchscript": f"{model}.torchscript.pt"}
 
 
 @dataclass(frozen=True)
@@ -56,6 +51,25 @@ def spec_for(weights: Weights, max_nodes: int) -> ModelSpec:
     vocab = vocabulary_for(config.num_features, config.num_relations)
     num_types = len(vocab.node_types) if vocab else config.num_features
     return sg2vec_spec(max_nodes, config.num_features, config.num_relations, num_types, config.lstm_dim)
+
+
+def _sample(spec: ModelSpec) -> tuple:
+    """Inputs to trace with: ones of the spec's shapes (for sg2vec a full graph of
+    N_max nodes). Nothing in the models depends on the values traced; parity on
+    other node counts would catch it if something did."""
+    import torch
+
+    return tuple(torch.ones(shape) for _, shape in spec.inputs)
+
+
+def _outputs(onnx_path: Path, ts_path: Path, spec: ModelSpec) -> dict:
+    """Both files' outputs on one fixed input, for an exact comparison."""
+    feed = {name: np.full(shape, 0.5, np.float32) for name, shape in spec.inputs}
+    runtimes = {
+        "onnx": OnnxRuntime(onnx_path, optimize=False),
+        "torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names, spec.output_names),
+    }
+    return {f"{fmt} {k}": v for fmt, runtime in runtimes.items() for k, v in runtime.run(feed).items()}
 
 
 def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, target: Target) -> dict:
@@ -97,35 +111,28 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
 
 def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progress: Callable[[str], None]):
     import onnx
-    import torch
 
     module = weights.build()
     spec = spec_for(weights, request.max_nodes)
     flavour = request.target.onnx
-    cases = spec.parity_inputs(np.random.default_rng(PARITY_SEED))
-    sample = tuple(torch.from_numpy(cases[-1][name]) for name in spec.input_names)
     names = artifact_names(weights.model)
     onnx_path, ts_path = workdir / names["onnx"], workdir / names["torchscript"]
 
     progress(f"{weights.model}: exporting ONNX ({flavour.exporter} exporter, opset {flavour.opset}) and TorchScript")
-    onnx_model = export_onnx(module, sample, spec, flavour)
+    onnx_model = export_onnx(module, _sample(spec), spec, flavour)
     problems = check_onnx(onnx_model, spec, flavour)
     onnx.save(onnx_model, onnx_path)
     save_torchscript(weights, ts_path)
 
-    progress(f"{weights.model}: checking parity on {len(cases)} inputs")
-    eager = TorchModuleRuntime(module, spec.input_names, spec.output_names)
-    candidates = {"torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names, spec.output_names)}
-    try:
-        candidates["onnxruntime (optimizations off)"] = OnnxRuntime(onnx_path, optimize=False)
-        candidates["onnxruntime (all optimizations)"] = OnnxRuntime(onnx_path, optimize=True)
-    except Exception as exc:  # noqa: BLE001 - any load failure is a validation failure to report
-        problems.append(f"ONNX Runtime cannot load it: {str(exc).splitlines()[0]}")
-        candidates = {"torchscript": candidates["torchscript"]}
-    parity = check_parity(eager, candidates, cases)
-    problems.extend(parity.failures)
+    progress(f"{weights.model}: checking parity against PyTorch float64")
+    parity, load_problems = verify(module, spec, onnx_path, ts_path, seed=PARITY_SEED)
+    problems.extend(load_problems + list(parity.failures))
     if problems:
         raise ExportError(f"{weights.model} failed validation, nothing was written: " + "; ".join(problems))
+    if parity.redrawn:
+        progress(f"{weights.model}: {parity.redrawn} parity inputs drawn again: their top-k lay on a float32 knife edge")
+    for sentence in parity.weak:
+        progress(f"{weights.model}: weak check: {sentence}")
 
     facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
     facts["parity"] = parity.as_dict()
@@ -140,22 +147,17 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
             sort_keys=True,
         )
 
+    checked = _outputs(onnx_path, ts_path, spec)
     metadata = {METADATA_KEY: embedded("onnx"), "model": weights.model, "weights": weights.source["kind"]}
     if weights.model == "sg2vec":
         metadata.update(n_max=str(facts["n_max"]), num_relations=str(facts["R"]), num_features=str(facts["F"]))
     onnx.save(embed_metadata(onnx_model, metadata), onnx_path)
     save_torchscript(weights, ts_path, {EXTRA_FILE: embedded("torchscript")})
-    # The files just rewritten must still be the ones checked.
-    final = check_parity(
-        eager,
-        {
-            "onnxruntime": OnnxRuntime(onnx_path),
-            "torchscript": TorchModuleRuntime(load_torchscript(ts_path), spec.input_names, spec.output_names),
-        },
-        cases[:1],
-    )
-    if final.failures:
-        raise ExportError(f"{weights.model}: the files with metadata differ from the checked ones: {final.failures[0]}")
+    # The files just rewritten with their metadata must compute what the checked ones did.
+    rewritten = _outputs(onnx_path, ts_path, spec)
+    for key, value in checked.items():
+        if not np.array_equal(value, rewritten[key]):
+            raise ExportError(f"{weights.model}: the files with metadata compute another {key} than the checked ones")
 
     artifacts = []
     for fmt, path in (("onnx", onnx_path), ("torchscript", ts_path)):

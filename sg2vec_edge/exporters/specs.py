@@ -8,9 +8,14 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import ExportError
 from ..padding import pad_graph, scene_graph
+from .parity import sg2vec_knife_edge
 
 Shapes = tuple[tuple[str, tuple[int, ...]], ...]
+Case = dict[str, np.ndarray]
+# Draws per parity case before giving up on finding one off a top-k knife edge.
+MAX_DRAWS = 50
 
 
 @dataclass(frozen=True)
@@ -18,9 +23,21 @@ class ModelSpec:
     name: str
     inputs: Shapes
     outputs: Shapes
-    # rng -> list of input dicts that together cover what a constant baked in at
-    # export would break (different valid node counts, garbage in padded slots).
-    parity_inputs: Callable[[np.random.Generator], list[dict[str, np.ndarray]]]
+    # rng, knife_edge -> (cases, how many were redrawn): input dicts that together
+    # cover what a constant baked in at export would break (different valid node
+    # counts, garbage in padded slots); a case for which knife_edge(case) is true is
+    # drawn again, since float32 noise alone decides it.
+    parity_inputs: Callable[[np.random.Generator, Callable[[Case], bool]], tuple[list[Case], int]]
+    # Inner tensors checked beside the outputs, each a method of the model that its
+    # forward goes through (taking the model's inputs) and a tensor of that shape in
+    # the ONNX graph: where the outputs hardly vary, these still do.
+    probes: Shapes = ()
+    # (module float32, module float64) -> knife_edge for parity_inputs, if any.
+    knife_edge: Callable[[object, object], Callable[[Case], bool]] | None = None
+
+    @property
+    def probe_names(self) -> tuple[str, ...]:
+        return tuple(name for name, _ in self.probes)
 
     @property
     def input_names(self) -> list[str]:
@@ -50,20 +67,33 @@ def random_scene_graph(rng: np.random.Generator, num_nodes: int, num_features: i
 
 
 def sg2vec_spec(max_nodes: int, num_features: int, num_relations: int, num_types: int, lstm_dim: int = 20) -> ModelSpec:
-    def parity_inputs(rng: np.random.Generator) -> list[dict[str, np.ndarray]]:
+    def draw(rng: np.random.Generator, n: int) -> Case:
+        graph = random_scene_graph(rng, n, num_features, num_relations, num_types)
+        padded = pad_graph(graph, max_nodes, num_relations).inputs()
+        # Garbage in every padded slot: the model must ignore it.
+        padded["node_features"][0, n:] = rng.uniform(-50, 50, padded["node_features"][0, n:].shape)
+        pad = np.ones_like(padded["adjacency"], dtype=bool)
+        pad[0, :, :n, :n] = False
+        padded["adjacency"][pad] = rng.integers(0, 4, int(pad.sum()))
+        state = rng.uniform(-1, 1, (2, 1, 1, lstm_dim)).astype(np.float32)
+        return {**padded, "h0": state[0], "c0": state[1]}
+
+    def parity_inputs(rng: np.random.Generator, knife_edge: Callable[[Case], bool]) -> tuple[list[Case], int]:
         counts = sorted({1, 2, 3, 5, max(1, max_nodes // 4), max(1, max_nodes // 2), max(1, max_nodes - 1), max_nodes})
-        cases = []
+        cases, redrawn = [], 0
         for n in counts:
-            graph = random_scene_graph(rng, n, num_features, num_relations, num_types)
-            padded = pad_graph(graph, max_nodes, num_relations).inputs()
-            # Garbage in every padded slot: the model must ignore it.
-            padded["node_features"][0, n:] = rng.uniform(-50, 50, padded["node_features"][0, n:].shape)
-            pad = np.ones_like(padded["adjacency"], dtype=bool)
-            pad[0, :, :n, :n] = False
-            padded["adjacency"][pad] = rng.integers(0, 4, int(pad.sum()))
-            state = rng.uniform(-1, 1, (2, 1, 1, lstm_dim)).astype(np.float32)
-            cases.append({**padded, "h0": state[0], "c0": state[1]})
-        return cases
+            for _ in range(MAX_DRAWS):
+                case = draw(rng, n)
+                if not knife_edge(case):
+                    break
+                redrawn += 1
+            else:
+                raise ExportError(
+                    f"sg2vec: {MAX_DRAWS} random scene graphs of {n} nodes all put SAGPool's top-k within float32 "
+                    "noise of a tie, so parity cannot be judged; check the checkpoint's pool1.gnn weights"
+                )
+            cases.append(case)
+        return cases, redrawn
 
     return ModelSpec(
         name="sg2vec",
@@ -76,18 +106,22 @@ def sg2vec_spec(max_nodes: int, num_features: int, num_relations: int, num_types
         ),
         outputs=(("log_probs", (1, 2)), ("h1", (1, 1, lstm_dim)), ("c1", (1, 1, lstm_dim))),
         parity_inputs=parity_inputs,
+        knife_edge=sg2vec_knife_edge,
     )
 
 
 def dpm_spec() -> ModelSpec:
-    def parity_inputs(rng: np.random.Generator) -> list[dict[str, np.ndarray]]:
+    def parity_inputs(rng: np.random.Generator, knife_edge: Callable[[Case], bool]) -> tuple[list[Case], int]:
         windows = [rng.integers(0, 256, (1, 5, 1, 64, 64)).astype(np.float32) for _ in range(3)]
         windows.append(np.zeros((1, 5, 1, 64, 64), np.float32))
-        return [{"frames": w} for w in windows]
+        return [{"frames": w} for w in windows], 0
 
     return ModelSpec(
         name="dpm",
         inputs=(("frames", (1, 5, 1, 64, 64)),),
         outputs=(("probs", (1, 2)),),
         parity_inputs=parity_inputs,
+        # The ConvLSTM output and the pre-softmax scores: the untrained DPM's
+        # probabilities span only about 2e-5 over all inputs.
+        probes=(("features", (1, 5 * 8 * 16 * 16)), ("scores", (1, 2))),
     )

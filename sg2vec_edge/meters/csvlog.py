@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import csv
 import time
-import tomllib
 from dataclasses import dataclass, fields
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
@@ -20,6 +19,7 @@ import numpy as np
 
 from ..energy import MeterDataError, Samples
 from ..errors import UserError
+from ..tomlfile import TOMLDecodeError, read_toml
 from .base import Meter
 
 _UNITS = {
@@ -108,8 +108,8 @@ def load_format(name_or_path: str) -> CsvFormat:
             f"unknown CSV format '{name_or_path}': choose one of {', '.join(PRESETS)} or give a format .toml file"
         )
     try:
-        table = tomllib.loads(path.read_text())
-    except (OSError, tomllib.TOMLDecodeError) as exc:
+        table = read_toml(path)
+    except (OSError, TOMLDecodeError) as exc:
         raise UserError(f"cannot read CSV format file {path}: {exc}") from exc
     allowed = {f.name for f in fields(CsvFormat)}
     unknown = sorted(set(table) - allowed)

@@ -68,9 +68,16 @@ class DPM(nn.Module):
         self.linear1 = nn.Linear(self.frames * 8 * 16 * 16, 64)
         self.linear2 = nn.Linear(64, 2)
 
-    def forward(self, frames: Tensor) -> Tensor:
+    def features(self, frames: Tensor) -> Tensor:
+        """The ConvLSTM stack's output, all 5 steps flattened: [B, 10,240]."""
         x = self.convlstm1(frames)
         x = self.convlstm2(self.bnorm3d_1(x))
         x = self.convlstm3(self.bnorm3d_2(x))
-        x = torch.relu(self.linear1(torch.flatten(x, 1)))
-        return torch.softmax(self.linear2(x), dim=-1)
+        return torch.flatten(x, 1)
+
+    def scores(self, frames: Tensor) -> Tensor:
+        """The pre-softmax class scores [B, 2]."""
+        return self.linear2(torch.relu(self.linear1(self.features(frames))))
+
+    def forward(self, frames: Tensor) -> Tensor:
+        return torch.softmax(self.scores(frames), dim=-1)

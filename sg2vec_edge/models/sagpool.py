@@ -18,7 +18,8 @@ def positive(d: Tensor) -> Tensor:
 
 
 def top_k_mask(score: Tensor, mask: Tensor, ratio: float) -> Tensor:
-    r"""Mask [B, N] of the ``k = ceil(ratio * n)`` valid nodes with the highest score.
+    r"""Mask [B, N] of the ``k = ceil(ratio * n)`` valid nodes with the highest score
+    (any order-preserving score: SAGPool passes the pre-activation).
 
     Node v is kept when fewer than k valid nodes rank above it; u ranks above v
     when ``s_u > s_v``, or ``s_u == s_v`` and ``u < v`` (ties go to the lower
@@ -41,8 +42,13 @@ class DenseSAGPool(nn.Module):
     r"""SAGPooling with an R-GCN scorer, as the public sg2vec code's ``RGCNSAGPooling``:
 
     .. math::
-        s = \tanh(\mathrm{RGCN}_{F \to 1}(X, A)), \quad
-        X' = (X \odot s)_{\mathrm{top}\text{-}k(s)}
+        z = \mathrm{RGCN}_{F \to 1}(X, A), \quad
+        X' = (X \odot \tanh(z))_{\mathrm{top}\text{-}k(z)}
+
+    The rank is taken on z, not on tanh(z): tanh is monotone, so the kept set is
+    PyG's wherever PyG's is defined, but tanh(z) is exactly 1.0 in float32 for
+    z > 9, and a rank among such ties would follow the last bit of each runtime's
+    tanh (ONNX Runtime and PyTorch round differently there).
 
     Instead of gathering the kept rows, returns X [B, N, F] with every row not kept
     (and every padded row) set to zero, so that a sum readout equals PyG's.
@@ -55,10 +61,14 @@ class DenseSAGPool(nn.Module):
         self.ratio = ratio
         self.gnn = DenseRGCNConv(in_channels, 1, num_relations)
 
+    def scores(self, x: Tensor, adjacency: Tensor) -> Tensor:
+        """The scorer's pre-activation z [B, N]."""
+        return self.gnn(x, adjacency).squeeze(-1)
+
     def forward(self, x: Tensor, adjacency: Tensor, mask: Tensor) -> Tensor:
-        score = torch.tanh(self.gnn(x, adjacency)).squeeze(-1)
-        keep = top_k_mask(score, mask, self.ratio)
-        return x * (score * keep).unsqueeze(-1)
+        z = self.scores(x, adjacency)
+        keep = top_k_mask(z, mask, self.ratio)
+        return x * (torch.tanh(z) * keep).unsqueeze(-1)
 
     def extra_repr(self) -> str:
         return f"ratio={self.ratio}"

@@ -77,9 +77,9 @@ class Sg2vec(nn.Module):
         self.lstm = nn.LSTM(config.fc_dim, config.lstm_dim, batch_first=True)
         self.fc2 = nn.Linear(config.lstm_dim, config.num_classes)
 
-    def forward(
-        self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor, h0: Tensor, c0: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
+    def encode(self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor) -> tuple[Tensor, Tensor]:
+        """The concatenated conv outputs [B, N, 128] (zero on padded rows) and the
+        adjacency with every padded row and column zeroed, as the pool sees them."""
         row_mask = node_mask.unsqueeze(-1)  # [B, N, 1]
         edge_mask = row_mask.unsqueeze(1) * node_mask.unsqueeze(1).unsqueeze(2)  # [B, 1, N, N]
         adjacency = adjacency * edge_mask
@@ -89,7 +89,12 @@ class Sg2vec(nn.Module):
             # Padded rows would carry relu(bias); zero them so the pool never sees them.
             x = torch.relu(conv(x, adjacency)) * row_mask
             layer_outputs.append(x)
-        x = torch.cat(layer_outputs, dim=-1)
+        return torch.cat(layer_outputs, dim=-1), adjacency
+
+    def forward(
+        self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor, h0: Tensor, c0: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        x, adjacency = self.encode(node_features, node_mask, adjacency)
         embedding = self.pool1(x, adjacency, node_mask).sum(1)
         x = torch.relu(self.fc1(embedding))
         h1, c1 = lstm_step(self.lstm, x, h0[0], c0[0])

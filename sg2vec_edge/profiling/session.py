@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..artifacts import file_sha256, read_facts
+from ..artifacts import artifact_names, file_sha256, read_facts
 from ..energy import Window, summarize, window_energy
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
@@ -47,16 +47,16 @@ class TimingSettings:
 
 
 def artifact_path(artifacts: Path, model: str, runtime: str) -> Path:
-    return artifacts / (f"{model}.onnx" if runtime == "onnxruntime" else f"{model}.torchscript.pt")
+    return artifacts / artifact_names(model)["onnx" if runtime == "onnxruntime" else "torchscript"]
 
 
 def _open(path: Path, runtime: str, facts: dict, threads: int):
-    import torch
-
-    torch.set_num_threads(threads)
     names = ([i["name"] for i in facts["artifact"]["inputs"]], [o["name"] for o in facts["artifact"]["outputs"]])
     if runtime == "onnxruntime":
         return OnnxRuntime(path, optimize=True, intra_op_threads=threads)
+    import torch  # only the torch runtimes need it: a board timing ONNX files has none
+
+    torch.set_num_threads(threads)
     module = load_torchscript(path)
     if runtime == "eager":
         from ..checkpoints import build_model

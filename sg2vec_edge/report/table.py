@@ -12,11 +12,11 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..artifacts import MODELS
 from ..errors import UserError
 from ..profiling import PROFILE_SCHEMA
 
 FORMATS = ("markdown", "csv", "latex")
-MODELS = ("sg2vec", "dpm")
 LABELS = {"sg2vec": "sg2vec", "dpm": "DPM"}
 
 
