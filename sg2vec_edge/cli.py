@@ -369,8 +369,12 @@ def _parity_summary(parity: dict) -> str:
     from .exporters.parity import PYTORCH32
 
     closest = max(
-        ((q, runtime, diff) for q, entry in parity["quantities"].items() for runtime, diff in entry["max_abs_diff"].items()
-         if runtime != PYTORCH32),
+        (
+            (q, runtime, diff)
+            for q, entry in parity["quantities"].items()
+            for runtime, diff in entry["max_abs_diff"].items()
+            if runtime != PYTORCH32
+        ),
         key=lambda item: item[2] / parity["quantities"][item[0]]["bound"],
     )
     name, runtime, diff = closest

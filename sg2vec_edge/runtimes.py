@@ -44,21 +44,36 @@ class OnnxRuntime:
 
 
 class TorchModuleRuntime:
-    """A torch module (eager or TorchScript) fed positionally in ``input_names`` order."""
+    """A torch module (eager or TorchScript) fed positionally in ``input_names`` order,
+    the inputs cast to ``dtype`` (a float64 copy of a model takes float64). Beside its
+    outputs it returns what each of ``methods`` (other methods of the module, taking
+    the same inputs) gives, under the method's name."""
 
-    def __init__(self, module: Callable, input_names: Sequence[str], output_names: Sequence[str]):
+    def __init__(
+        self,
+        module: Callable,
+        input_names: Sequence[str],
+        output_names: Sequence[str],
+        methods: Sequence[str] = (),
+        dtype=np.float32,
+    ):
         self.module = module
         self.input_names = list(input_names)
         self.output_names = list(output_names)
+        self.methods = tuple(methods)
+        self.dtype = dtype
 
     def run(self, inputs: Arrays) -> Arrays:
         import torch
 
+        tensors = [torch.from_numpy(np.asarray(inputs[name], self.dtype)) for name in self.input_names]
         with torch.inference_mode():
-            outputs = self.module(*(torch.from_numpy(inputs[name]) for name in self.input_names))
+            outputs = self.module(*tensors)
+            extra = {name: getattr(self.module, name)(*tensors) for name in self.methods}
         if not isinstance(outputs, (tuple, list)):
             outputs = (outputs,)
-        return {name: out.numpy() for name, out in zip(self.output_names, outputs)}
+        values = {**dict(zip(self.output_names, outputs)), **extra}
+        return {name: out.numpy() for name, out in values.items()}
 
 
 def load_torchscript(path: str | Path):

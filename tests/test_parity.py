@@ -56,6 +56,8 @@ def test_the_untrained_dpm_check_is_reported_weak_and_probed(default_export):
     assert [q for q, v in dpm["quantities"].items() if v["weak"]] == ["probs"]
     assert {q: v["kind"] for q, v in dpm["quantities"].items()} == {
         "probs": "output",
+        "first_layer": "probe",
+        "second_layer": "probe",
         "features": "probe",
         "scores": "probe",
     }
@@ -95,8 +97,10 @@ def test_the_exported_sg2vec_passes_its_own_check(sg2vec_flavours, flavour, tmp_
 
 
 SG2VEC_MUTATIONS = {
-    **{f"{name} x1.01": (lambda m, n=name: mutations.scaled_weight(m, n, 1.01)) for name in
-       ("conv.0.weight", "conv.1.weight", "pool1.gnn.root", "fc1.weight", "fc2.weight")},
+    **{
+        f"{name} x1.01": (lambda m, n=name: mutations.scaled_weight(m, n, 1.01))
+        for name in ("conv.0.weight", "conv.1.weight", "pool1.gnn.root", "fc1.weight", "fc2.weight")
+    },
     "src and dst swapped": mutations.swapped_src_dst,
     **{f"relation {r} dropped": (lambda m, r=r: mutations.dropped_relation(m, r, 12)) for r in (0, 4, 11)},
 }
@@ -158,8 +162,10 @@ def test_a_sg2vec_exported_with_a_graph_bug_is_refused(sg2vec_flavours, flavour,
 
 
 DPM_MUTATIONS = {
-    **{f"{name} x1.01": (lambda m, n=name: mutations.scaled_weight(m, n, 1.01)) for name in
-       ("convlstm1.conv.weight", "convlstm2.conv_stride.weight", "convlstm3.conv.weight", "linear1.weight")},
+    **{
+        f"{name} x1.01": (lambda m, n=name: mutations.scaled_weight(m, n, 1.01))
+        for name in ("convlstm1.conv.weight", "convlstm2.conv_stride.weight", "convlstm3.conv.weight", "linear1.weight")
+    },
     "frames newest first": mutations.reversed_frames,
 }
 
@@ -171,9 +177,9 @@ def test_a_corrupted_dpm_file_is_refused(default_export, mutation, tmp_path):
     model = onnx.load(str(default_export[0] / "dpm.onnx"))
     assert _refused(module, spec, model, tmp_path / "same.onnx") == []
     failures = _refused(module, spec, DPM_MUTATIONS[mutation](model), tmp_path / "mutant.onnx")
-    # The untrained DPM's probabilities hardly move: the probes (ConvLSTM output,
-    # pre-softmax scores) must.
-    assert any(" features differs" in f or " scores differs" in f for f in failures), failures
+    # The untrained DPM's probabilities hardly move: the probes (each ConvLSTM's
+    # output, the pre-softmax scores) must.
+    assert any(f" {probe} differs" in f for f in failures for probe in spec.probe_names), failures
 
 
 def test_a_px2_dpm_with_a_perturbed_convolution_is_refused(px2_export, tmp_path):
@@ -239,6 +245,8 @@ def test_a_scorer_that_ties_every_node_is_refused_with_the_reason(tmp_path):
     state["pool1.gnn.root"].zero_()
     state["pool1.gnn.bias"].fill_(1.0)
     torch.save(state, tmp_path / "tied.pt")
-    result = run_cli("export", "--model", "sg2vec", "--checkpoint", str(tmp_path / "tied.pt"), "--out", str(tmp_path / "out"))
+    result = run_cli(
+        "export", "--model", "sg2vec", "--checkpoint", str(tmp_path / "tied.pt"), "--out", str(tmp_path / "out")
+    )
     assert_user_error(result, "within float32 noise of a tie", "pool1.gnn")
     assert not (tmp_path / "out").exists()

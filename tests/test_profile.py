@@ -343,7 +343,9 @@ def test_profile_table_and_energy_of_onnx_files_never_import_torch(artifacts, tm
 
     out = tmp_path / "profiles"
     quick = ["--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20"]
-    result = run("profile", "--target", "host", "--artifacts", str(artifacts), "--out", str(out), "--meter", "none", *quick)
+    result = run(
+        "profile", "--target", "host", "--artifacts", str(artifacts), "--out", str(out), "--meter", "none", *quick
+    )
     assert result.returncode == 0, result.stderr
     paths = sorted(out.glob("*.json"))
     assert [json.loads(p.read_text())["model"] for p in paths] == ["dpm", "sg2vec"]

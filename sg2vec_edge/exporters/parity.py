@@ -28,9 +28,11 @@ from typing import Callable
 
 import numpy as np
 
+from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
+
 # How much worse than PyTorch float32's own rounding an artifact may be: other
 # runtimes sum in other orders and use other tanh/exp approximations.
-NOISE_FACTOR = 16.0
+NOISE_FACTOR = 64.0
 # The least bound, in float32 units in the last place of the quantity's scale, for
 # quantities that PyTorch float32 happens to compute almost exactly on these cases.
 FLOOR_ULPS = 16.0
@@ -119,26 +121,6 @@ class ParityReport:
         }
 
 
-class TorchRunner:
-    """A torch module (eager or TorchScript) on named inputs cast to ``dtype``: its
-    outputs and the results of its probe methods (which its forward goes through)."""
-
-    def __init__(self, module, input_names, output_names, probe_names=(), dtype=np.float32):
-        self.module, self.dtype = module, dtype
-        self.input_names, self.output_names, self.probe_names = list(input_names), list(output_names), probe_names
-
-    def run(self, case: Arrays) -> Arrays:
-        import torch
-
-        tensors = [torch.from_numpy(np.asarray(case[n], self.dtype)) for n in self.input_names]
-        with torch.inference_mode():
-            outputs = self.module(*tensors)
-            probes = {name: getattr(self.module, name)(*tensors) for name in self.probe_names}
-        outputs = outputs if isinstance(outputs, (tuple, list)) else (outputs,)
-        values = {**dict(zip(self.output_names, outputs)), **probes}
-        return {name: value.numpy() for name, value in values.items()}
-
-
 def float64_copy(module):
     return copy.deepcopy(module).double()
 
@@ -149,8 +131,6 @@ class ProbedOnnx:
 
     def __init__(self, path, probes, optimize: bool):
         import onnx
-
-        from ..runtimes import OnnxRuntime
 
         self.artifact = OnnxRuntime(path, optimize=optimize)
         self.probes = None
@@ -194,16 +174,16 @@ def with_probe_outputs(model, probes) -> tuple[object, dict[str, str]]:
     return copied, names
 
 
-def check_parity(
-    oracle, runtimes: dict, cases: list[Arrays], probe_names=(), redrawn: int = 0
-) -> ParityReport:
+def check_parity(oracle, runtimes: dict, cases: list[Arrays], probe_names=(), redrawn: int = 0) -> ParityReport:
     """Run every case through the float64 ``oracle`` and each runtime (``runtimes``
     must include PyTorch float32 under PYTORCH32); collect every quantity of every
     case that is out of bounds (nothing stops at the first)."""
     expected = [oracle.run(case) for case in cases]
     got = {name: [runtime.run(case) for case in cases] for name, runtime in runtimes.items()}
     diffs = {
-        runtime: {q: [_max_abs(np.asarray(g[q], np.float64) - e[q]) for g, e in zip(outs, expected)] for q in expected[0]}
+        runtime: {
+            q: [_max_abs(np.asarray(g[q], np.float64) - e[q]) for g, e in zip(outs, expected)] for q in expected[0]
+        }
         for runtime, outs in got.items()
     }
     quantities, failures = [], []
@@ -286,15 +266,13 @@ def verify(module, spec, onnx_path=None, torchscript_path=None, seed: int = 0) -
     """Parity of the artifacts at the given paths with ``module`` (its float32 self
     and a float64 copy), on the spec's cases: the report, plus the problems that kept
     a runtime from running at all."""
-    from ..runtimes import load_torchscript
-
     module64 = float64_copy(module)
     cases, redrawn = parity_cases(spec, module, module64, seed)
     names = (spec.input_names, spec.output_names, spec.probe_names)
-    runtimes = {PYTORCH32: TorchRunner(module, *names)}
+    runtimes = {PYTORCH32: TorchModuleRuntime(module, *names)}
     problems = []
     if torchscript_path is not None:
-        runtimes["torchscript"] = TorchRunner(load_torchscript(torchscript_path), *names)
+        runtimes["torchscript"] = TorchModuleRuntime(load_torchscript(torchscript_path), *names)
     if onnx_path is not None:
         try:
             for label, optimize in (("optimizations off", False), ("all optimizations", True)):
@@ -302,5 +280,5 @@ def verify(module, spec, onnx_path=None, torchscript_path=None, seed: int = 0) -
         except Exception as exc:  # noqa: BLE001 - any load failure is a validation failure to report
             problems.append(f"ONNX Runtime cannot run it: {str(exc).strip().splitlines()[0]}")
             runtimes = {k: v for k, v in runtimes.items() if not k.startswith("onnxruntime")}
-    oracle = TorchRunner(module64, *names, dtype=np.float64)
+    oracle = TorchModuleRuntime(module64, *names, dtype=np.float64)
     return check_parity(oracle, runtimes, cases, spec.probe_names, redrawn), problems

@@ -130,7 +130,9 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
     if problems:
         raise ExportError(f"{weights.model} failed validation, nothing was written: " + "; ".join(problems))
     if parity.redrawn:
-        progress(f"{weights.model}: {parity.redrawn} parity inputs drawn again: their top-k lay on a float32 knife edge")
+        progress(
+            f"{weights.model}: {parity.redrawn} parity inputs drawn again: their top-k lay on a float32 knife edge"
+        )
     for sentence in parity.weak:
         progress(f"{weights.model}: weak check: {sentence}")
 

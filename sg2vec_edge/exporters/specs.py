@@ -121,7 +121,13 @@ def dpm_spec() -> ModelSpec:
         inputs=(("frames", (1, 5, 1, 64, 64)),),
         outputs=(("probs", (1, 2)),),
         parity_inputs=parity_inputs,
-        # The ConvLSTM output and the pre-softmax scores: the untrained DPM's
-        # probabilities span only about 2e-5 over all inputs.
-        probes=(("features", (1, 5 * 8 * 16 * 16)), ("scores", (1, 2))),
+        # Each ConvLSTM's output and the pre-softmax scores: the untrained DPM's
+        # probabilities span only about 3e-5 over all inputs, and a change to one
+        # layer fades by the next.
+        probes=(
+            ("first_layer", (1, 5, 8, 64, 64)),
+            ("second_layer", (1, 5, 8, 32, 32)),
+            ("features", (1, 5 * 8 * 16 * 16)),
+            ("scores", (1, 2)),
+        ),
     )

@@ -68,12 +68,17 @@ class DPM(nn.Module):
         self.linear1 = nn.Linear(self.frames * 8 * 16 * 16, 64)
         self.linear2 = nn.Linear(64, 2)
 
+    def first_layer(self, frames: Tensor) -> Tensor:
+        """The first ConvLSTM's hidden sequence, normalized: [B, 5, 8, 64, 64]."""
+        return self.bnorm3d_1(self.convlstm1(frames))
+
+    def second_layer(self, frames: Tensor) -> Tensor:
+        """The second ConvLSTM's hidden sequence, normalized: [B, 5, 8, 32, 32]."""
+        return self.bnorm3d_2(self.convlstm2(self.first_layer(frames)))
+
     def features(self, frames: Tensor) -> Tensor:
         """The ConvLSTM stack's output, all 5 steps flattened: [B, 10,240]."""
-        x = self.convlstm1(frames)
-        x = self.convlstm2(self.bnorm3d_1(x))
-        x = self.convlstm3(self.bnorm3d_2(x))
-        return torch.flatten(x, 1)
+        return torch.flatten(self.convlstm3(self.second_layer(frames)), 1)
 
     def scores(self, frames: Tensor) -> Tensor:
         """The pre-softmax class scores [B, 2]."""
