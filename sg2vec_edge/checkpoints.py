@@ -101,6 +101,12 @@ def _read(path: Path) -> dict:
         raise CheckpointError(f"{path} holds a {type(loaded).__name__}, not a state_dict (a dict of tensors)")
     if not all(isinstance(v, torch.Tensor) for v in loaded.values()):
         raise CheckpointError(f"{path} is a dict but not a state_dict: some values are not tensors")
+    broken = sorted(k for k, v in loaded.items() if v.is_floating_point() and not torch.isfinite(v).all())
+    if broken:
+        raise CheckpointError(
+            f"{path} holds NaN or infinite values in {', '.join(broken)}: a diverged or corrupted training run; "
+            "export a checkpoint from before it diverged"
+        )
     return loaded
 
 

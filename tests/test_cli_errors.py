@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from conftest import assert_user_error, public_reference, run_cli
+from sg2vec_edge.checkpoints import default_weights
 
 
 def export_into(out: Path, *args: str):
@@ -53,6 +54,20 @@ def test_wrong_shapes_are_all_listed(tmp_path, out):
         "fc1.weight is [50, 100], expected [50, 128]",
         "fc2.bias is [3], expected [2]",
     )
+    assert_nothing_written(out)
+
+
+@pytest.mark.parametrize("model", ["sg2vec", "dpm"])
+@pytest.mark.parametrize("value", [float("nan"), float("inf")])
+def test_non_finite_weights_are_refused_naming_the_tensor(tmp_path, out, model, value):
+    if model == "sg2vec":
+        state, key = public_reference(8).state_dict(), "conv.0.root"
+    else:
+        state, key = default_weights("dpm").state_dict, "convlstm2.conv.weight"
+    state = {k: v.clone() for k, v in state.items()}
+    state[key].view(-1)[3] = value
+    result = export_into(out, "--model", model, "--checkpoint", str(save(tmp_path, "diverged.pt", state)))
+    assert_user_error(result, "NaN or infinite values in " + key)
     assert_nothing_written(out)
 
 

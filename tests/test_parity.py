@@ -17,7 +17,7 @@ import mutations
 from conftest import FEATURES, assert_user_error, export, public_reference, run_cli
 from sg2vec_edge.checkpoints import default_weights, load_checkpoint
 from sg2vec_edge.exporters.onnx_export import export_onnx
-from sg2vec_edge.exporters.parity import EPS32, PYTORCH32, ambiguous_top_k, verify
+from sg2vec_edge.exporters.parity import EPS32, PYTORCH32, ambiguous_top_k, check_parity, verify
 from sg2vec_edge.exporters.pipeline import PARITY_SEED, spec_for
 from sg2vec_edge.models import Sg2vec, sagpool
 from sg2vec_edge.targets import load_target
@@ -65,6 +65,31 @@ def test_the_untrained_dpm_check_is_reported_weak_and_probed(default_export):
     assert "dpm: weak check: probs spans only" in result.stdout
     assert parity["sg2vec"]["parity"]["weak"] == []
     assert set(parity["sg2vec"]["parity"]["quantities"]) == {"log_probs", "h1", "c1"}
+
+
+class _Constant:
+    """A stand-in runtime that answers every case with the same outputs."""
+
+    def __init__(self, **outputs):
+        self.outputs = {k: np.asarray(v, np.float64) for k, v in outputs.items()}
+
+    def run(self, case):
+        return self.outputs
+
+
+@pytest.mark.parametrize(
+    "oracle,fp32,artifact",
+    [
+        ([0.5, np.nan], [0.5, np.nan], [0.5, np.nan]),  # the model itself is NaN: all three agree
+        ([0.5, 0.5], [0.5, np.inf], [0.5, np.inf]),  # float32 overflows where float64 does not
+        ([0.5, 0.5], [0.5, 0.5], [0.5, np.nan]),
+    ],
+)
+def test_a_non_finite_value_never_passes(oracle, fp32, artifact):
+    report = check_parity(
+        _Constant(out=oracle), {PYTORCH32: _Constant(out=fp32), "artifact": _Constant(out=artifact)}, [{}, {}]
+    )
+    assert report.failures
 
 
 # --- Corrupted files must be refused -----------------------------------------------

@@ -189,6 +189,8 @@ def check_parity(oracle, runtimes: dict, cases: list[Arrays], probe_names=(), re
     quantities, failures = [], []
     for name in expected[0]:
         stacked = np.stack([e[name] for e in expected])
+        if not np.isfinite(stacked).all():
+            failures.append(f"the model itself (PyTorch float64) computes non-finite {name} on the parity inputs")
         scale = _max_abs(stacked)
         spread = float(np.max(np.ptp(stacked, axis=0))) if stacked.size else 0.0
         bound = noise_bound(max(diffs[PYTORCH32][name]), scale)
@@ -204,7 +206,7 @@ def check_parity(oracle, runtimes: dict, cases: list[Arrays], probe_names=(), re
         )
         for runtime, per_quantity in diffs.items():
             for index, diff in enumerate(per_quantity[name]):
-                if runtime != PYTORCH32 and not diff <= bound:
+                if runtime != PYTORCH32 and not diff <= bound < float("inf"):
                     failures.append(
                         f"{runtime} {name} differs from float64 by {diff:.3g} on case {index} (bound {bound:.3g}, "
                         f"PyTorch float32 is within {max(diffs[PYTORCH32][name]):.3g})"
@@ -224,8 +226,8 @@ def ambiguous_top_k(z64: np.ndarray, z32: np.ndarray, pooled64: np.ndarray, rati
     """
     n = z64.shape[0]
     k = int(np.ceil(np.float32(ratio) * np.float32(n)))
-    if k >= n:
-        return False
+    if k >= n or not np.isfinite(z64).all():
+        return False  # no decision, or no number to decide on: parity reports the latter
     resolution = noise_bound(_max_abs(z32.astype(np.float64) - z64), _max_abs(z64))
     ordered = np.sort(z64)[::-1]
     if ordered[k - 1] - ordered[k] > 2 * resolution:
