@@ -262,6 +262,14 @@ def test_knife_edge_cases_are_drawn_again_and_counted():
     assert redrawn == len(cases) == 8
 
 
+@pytest.mark.parametrize("max_nodes", [1, 2, 4, 6])
+def test_parity_inputs_fit_a_small_n_max(max_nodes):
+    spec = spec_for(default_weights("sg2vec"), max_nodes)
+    cases, _ = spec.parity_inputs(np.random.default_rng(0), lambda case: False)
+    counts = [int(c["node_mask"].sum()) for c in cases]
+    assert counts == sorted(set(counts)) and counts[0] == 1 and counts[-1] == max_nodes
+
+
 def test_a_scorer_that_ties_every_node_is_refused_with_the_reason(tmp_path):
     """A constant scorer: every node ties, so every top-k is decided by rounding alone."""
     reference = public_reference(8)

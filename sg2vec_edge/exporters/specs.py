@@ -79,7 +79,8 @@ def sg2vec_spec(max_nodes: int, num_features: int, num_relations: int, num_types
         return {**padded, "h0": state[0], "c0": state[1]}
 
     def parity_inputs(rng: np.random.Generator, knife_edge: Callable[[Case], bool]) -> tuple[list[Case], int]:
-        counts = sorted({1, 2, 3, 5, max(1, max_nodes // 4), max(1, max_nodes // 2), max(1, max_nodes - 1), max_nodes})
+        fixed = (1, 2, 3, 5, max_nodes // 4, max_nodes // 2, max_nodes - 1, max_nodes)
+        counts = sorted({n for n in fixed if 1 <= n <= max_nodes})
         cases, redrawn = [], 0
         for n in counts:
             for _ in range(MAX_DRAWS):
