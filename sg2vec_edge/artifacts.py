@@ -24,12 +24,14 @@ def file_sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def read_facts(path: str | Path) -> dict:
-    """The manifest entry embedded in an ONNX file's metadata_props or a TorchScript
-    file's extra files."""
-    path = Path(path)
-    if not path.is_file():
-        raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
+def _first_line(exc: Exception) -> str:
+    lines = str(exc).strip().splitlines()
+    return lines[0][:200] if lines else type(exc).__name__
+
+
+def _embedded_text(path: Path) -> str | None:
+    """The embedded manifest text of an artifact (None if it has none); raises
+    whatever the file's reader raises on a damaged file."""
     if path.suffix == ".onnx":
         # Read by ONNX Runtime, not the onnx package: a board that times the file has
         # only the runtime.
@@ -39,15 +41,30 @@ def read_facts(path: str | Path) -> dict:
         options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
         options.log_severity_level = 3
         session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-        text = session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
-    elif path.name.endswith(".torchscript.pt"):
-        import zipfile
+        return session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+    import zipfile
 
-        with zipfile.ZipFile(path) as archive:
-            member = next((n for n in archive.namelist() if n.endswith(f"/extra/{EXTRA_FILE}")), None)
-            text = archive.read(member).decode() if member else None
-    else:
+    with zipfile.ZipFile(path) as archive:
+        member = next((n for n in archive.namelist() if n.endswith(f"/extra/{EXTRA_FILE}")), None)
+        return archive.read(member).decode() if member else None
+
+
+def read_facts(path: str | Path) -> dict:
+    """The manifest entry embedded in an ONNX file's metadata_props or a TorchScript
+    file's extra files."""
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
+    if path.suffix != ".onnx" and not path.name.endswith(".torchscript.pt"):
         raise UserError(f"{path} is neither .onnx nor .torchscript.pt")
-    if not text:
+    try:
+        text = _embedded_text(path)
+        facts = json.loads(text) if text else None
+    except Exception as exc:  # noqa: BLE001 - ONNX Runtime's errors share no base class but Exception
+        raise UserError(
+            f"cannot read {path} ({_first_line(exc)}): the file is damaged or not an export; "
+            "export it again with 'sg2vec-edge export'"
+        ) from exc
+    if not isinstance(facts, dict):
         raise UserError(f"{path} carries no sg2vec-edge metadata: export it with 'sg2vec-edge export'")
-    return json.loads(text)
+    return facts

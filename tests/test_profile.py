@@ -355,3 +355,22 @@ def test_profile_table_and_energy_of_onnx_files_never_import_torch(artifacts, tm
     result = run("energy", str(paths[0]), "--meter", f"csv:{log}")
     assert result.returncode == 0, result.stderr
     assert json.loads(paths[0].read_text())["power_w"]["run"] == pytest.approx(4.0)
+
+
+@pytest.mark.parametrize(
+    "runtime,name,damage",
+    [
+        ("onnxruntime", "sg2vec.onnx", "truncated"),
+        ("onnxruntime", "sg2vec.onnx", "text"),
+        ("torchscript", "sg2vec.torchscript.pt", "truncated"),
+    ],
+)
+def test_a_damaged_artifact_is_one_line_and_writes_nothing(artifacts, tmp_path, runtime, name, damage):
+    folder = tmp_path / "artifacts"
+    folder.mkdir()
+    whole = (artifacts / name).read_bytes()
+    (folder / name).write_bytes(whole[: len(whole) // 3] if damage == "truncated" else b"not a model\n")
+    out = tmp_path / "profiles"
+    result = profile_cli(folder, out, "--target", "host", "--model", "sg2vec", "--runtime", runtime, "--meter", "none")
+    assert_user_error(result, f"cannot read {folder / name}", "export it again")
+    assert profiles_in(out) == []
