@@ -267,7 +267,7 @@ def test_parity_inputs_fit_a_small_n_max(max_nodes):
     spec = spec_for(default_weights("sg2vec"), max_nodes)
     cases, _ = spec.parity_inputs(np.random.default_rng(0), lambda case: False)
     counts = [int(c["node_mask"].sum()) for c in cases]
-    assert counts == sorted(set(counts)) and counts[0] == 1 and counts[-1] == max_nodes
+    assert len(counts) == 8 and min(counts) == 1 and max(counts) == max_nodes
 
 
 def test_a_scorer_that_ties_every_node_is_refused_with_the_reason(tmp_path):

@@ -16,6 +16,8 @@ Shapes = tuple[tuple[str, tuple[int, ...]], ...]
 Case = dict[str, np.ndarray]
 # Draws per parity case before giving up on finding one off a top-k knife edge.
 MAX_DRAWS = 50
+# The least number of sg2vec parity cases, whatever N_max.
+MIN_CASES = 8
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,9 @@ def sg2vec_spec(max_nodes: int, num_features: int, num_relations: int, num_types
     def parity_inputs(rng: np.random.Generator, knife_edge: Callable[[Case], bool]) -> tuple[list[Case], int]:
         fixed = (1, 2, 3, 5, max_nodes // 4, max_nodes // 2, max_nodes - 1, max_nodes)
         counts = sorted({n for n in fixed if 1 <= n <= max_nodes})
+        # A small N_max has fewer distinct counts: draw more graphs of those, so that
+        # the outputs still vary over the cases.
+        counts = [counts[i % len(counts)] for i in range(max(len(counts), MIN_CASES))]
         cases, redrawn = [], 0
         for n in counts:
             for _ in range(MAX_DRAWS):
