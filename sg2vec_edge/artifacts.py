@@ -6,7 +6,7 @@ import hashlib
 import json
 from pathlib import Path
 
-from .errors import UserError
+from .errors import UserError, first_line
 
 # Key of the manifest facts in each ONNX file's metadata_props, and the name of the
 # extra file in each TorchScript archive.
@@ -24,23 +24,15 @@ def file_sha256(path: str | Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _first_line(exc: Exception) -> str:
-    lines = str(exc).strip().splitlines()
-    return lines[0][:200] if lines else type(exc).__name__
-
-
 def _embedded_text(path: Path) -> str | None:
     """The embedded manifest text of an artifact (None if it has none); raises
     whatever the file's reader raises on a damaged file."""
     if path.suffix == ".onnx":
         # Read by ONNX Runtime, not the onnx package: a board that times the file has
         # only the runtime.
-        import onnxruntime as ort
+        from .runtimes import OnnxRuntime
 
-        options = ort.SessionOptions()
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_DISABLE_ALL
-        options.log_severity_level = 3
-        session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+        session = OnnxRuntime(path, optimize=False).session
         return session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
     import zipfile
 
@@ -62,7 +54,7 @@ def read_facts(path: str | Path) -> dict:
         facts = json.loads(text) if text else None
     except Exception as exc:  # noqa: BLE001 - ONNX Runtime's errors share no base class but Exception
         raise UserError(
-            f"cannot read {path} ({_first_line(exc)}): the file is damaged or not an export; "
+            f"cannot read {path} ({first_line(exc)}): the file is damaged or not an export; "
             "export it again with 'sg2vec-edge export'"
         ) from exc
     if not isinstance(facts, dict):

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .artifacts import file_sha256
-from .errors import CheckpointError
+from .errors import CheckpointError, first_line
 from .models import DPM, Sg2vec, Sg2vecConfig
 
 DEFAULT_SEED = 0
@@ -73,11 +73,6 @@ def default_weights(model: str, sg2vec_config: Sg2vecConfig | None = None, seed:
     return Weights(model, module.state_dict(), source, config)
 
 
-def _first_line(exc: Exception) -> str:
-    lines = str(exc).strip().splitlines()
-    return lines[0][:160] if lines else type(exc).__name__
-
-
 def _read(path: Path) -> dict:
     import torch
 
@@ -96,7 +91,7 @@ def _read(path: Path) -> dict:
             "save a plain state_dict with torch.save(model.state_dict(), path)"
         ) from exc
     except (RuntimeError, EOFError, OSError, ValueError) as exc:
-        raise CheckpointError(f"cannot read {path} as a torch.save() file: {_first_line(exc)}") from exc
+        raise CheckpointError(f"cannot read {path} as a torch.save() file: {first_line(exc)}") from exc
     if not isinstance(loaded, dict) or not all(isinstance(k, str) for k in loaded):
         raise CheckpointError(f"{path} holds a {type(loaded).__name__}, not a state_dict (a dict of tensors)")
     if not all(isinstance(v, torch.Tensor) for v in loaded.values()):

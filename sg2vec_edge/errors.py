@@ -23,3 +23,10 @@ class TargetError(UserError):
 
 class ExportError(UserError):
     """An artifact that failed validation; nothing was written."""
+
+
+def first_line(exc: BaseException) -> str:
+    """The first line of a foreign exception's message (its type name if it has
+    none), short enough for a one-line error."""
+    lines = str(exc).strip().splitlines()
+    return lines[0][:160] if lines else type(exc).__name__
