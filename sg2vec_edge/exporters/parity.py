@@ -28,6 +28,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import first_line
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 
 # How much worse than PyTorch float32's own rounding an artifact may be: other
@@ -121,23 +122,17 @@ class ParityReport:
         }
 
 
-def float64_copy(module):
-    return copy.deepcopy(module).double()
-
-
 class ProbedOnnx:
     """An ONNX file in ONNX Runtime: its outputs from the file as written, its probes
-    from a parity-only copy of the same graph with the probe tensors as extra outputs."""
+    from ``probed`` (a parity-only copy of the same graph with the probe tensors as
+    extra outputs, serialized, and probe name -> tensor name), if any."""
 
-    def __init__(self, path, probes, optimize: bool):
-        import onnx
-
+    def __init__(self, path, probed: tuple[bytes, dict[str, str]] | None, optimize: bool):
         self.artifact = OnnxRuntime(path, optimize=optimize)
-        self.probes = None
-        if probes:
-            model = onnx.load(str(path))
-            copied, self.tensor_names = with_probe_outputs(model, probes)
-            self.probes = OnnxRuntime(copied.SerializeToString(), optimize=optimize)
+        self.probes, self.tensor_names = None, {}
+        if probed:
+            copied, self.tensor_names = probed
+            self.probes = OnnxRuntime(copied, optimize=optimize)
 
     def run(self, case: Arrays) -> Arrays:
         values = self.artifact.run(case)
@@ -268,7 +263,7 @@ def verify(module, spec, onnx_path=None, torchscript_path=None, seed: int = 0) -
     """Parity of the artifacts at the given paths with ``module`` (its float32 self
     and a float64 copy), on the spec's cases: the report, plus the problems that kept
     a runtime from running at all."""
-    module64 = float64_copy(module)
+    module64 = copy.deepcopy(module).double()
     cases, redrawn = parity_cases(spec, module, module64, seed)
     names = (spec.input_names, spec.output_names, spec.probe_names)
     runtimes = {PYTORCH32: TorchModuleRuntime(module, *names)}
@@ -277,10 +272,16 @@ def verify(module, spec, onnx_path=None, torchscript_path=None, seed: int = 0) -
         runtimes["torchscript"] = TorchModuleRuntime(load_torchscript(torchscript_path), *names)
     if onnx_path is not None:
         try:
+            probed = None
+            if spec.probes:
+                import onnx
+
+                copied, tensor_names = with_probe_outputs(onnx.load(str(onnx_path)), spec.probes)
+                probed = (copied.SerializeToString(), tensor_names)
             for label, optimize in (("optimizations off", False), ("all optimizations", True)):
-                runtimes[f"onnxruntime ({label})"] = ProbedOnnx(onnx_path, spec.probes, optimize)
+                runtimes[f"onnxruntime ({label})"] = ProbedOnnx(onnx_path, probed, optimize)
         except Exception as exc:  # noqa: BLE001 - any load failure is a validation failure to report
-            problems.append(f"ONNX Runtime cannot run it: {str(exc).strip().splitlines()[0]}")
+            problems.append(f"ONNX Runtime cannot run it: {first_line(exc)}")
             runtimes = {k: v for k, v in runtimes.items() if not k.startswith("onnxruntime")}
     oracle = TorchModuleRuntime(module64, *names, dtype=np.float64)
     return check_parity(oracle, runtimes, cases, spec.probe_names, redrawn), problems
