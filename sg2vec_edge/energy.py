@@ -117,6 +117,21 @@ class WindowEnergy:
     samples: int
 
 
+def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, channel: str, meter: str) -> None:
+    """Refuse a sample that is no physical reading: NaN or infinite time or value, or
+    negative power (counters may fall: they wrap)."""
+    bad = ~np.isfinite(times_s) | ~np.isfinite(values)
+    if kind == "power":
+        bad |= values < 0
+    if bad.any():
+        index = int(np.argmax(bad))
+        raise MeterDataError(
+            f"the {meter} samples of {channel} hold {int(bad.sum())} values that are not a physical reading "
+            f"(the first, sample {index}: {values[index]!r} at t={times_s[index]!r}); the meter log is damaged: "
+            "fix or re-record it"
+        )
+
+
 def window_energy(samples: Samples, window: Window, channels: list[str], meter: str) -> WindowEnergy:
     """Energy and mean power of ``window`` over the sum of ``channels``."""
     times = np.asarray(samples.times_s, dtype=np.float64)
@@ -124,6 +139,7 @@ def window_energy(samples: Samples, window: Window, channels: list[str], meter: 
     total = 0.0
     for name in channels:
         values = np.asarray(samples.channels[name], dtype=np.float64)
+        _check_values(times, values, samples.kind, name, meter)
         if samples.kind == "power":
             total += integrate_power_j(times, values, window.start_s, window.end_s)
         else:

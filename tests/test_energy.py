@@ -89,3 +89,22 @@ def test_net_power_and_energy_per_frame_follow_the_paper():
     assert power["net"] == pytest.approx(2.99)
     assert energy["net"] == pytest.approx(1.44, abs=0.005)
     assert energy["gross"] == pytest.approx(12.99 * 0.4828)
+
+
+@pytest.mark.parametrize(
+    "where,bad",
+    [("power", np.nan), ("power", np.inf), ("power", -np.inf), ("power", -5.0), ("time", np.nan), ("time", np.inf)],
+)
+def test_a_sample_that_is_no_physical_reading_is_refused(where, bad):
+    times = np.arange(0.0, 10.01, 0.5)
+    power = np.full(times.shape, 2.0)
+    (power if where == "power" else times)[7] = bad
+    with pytest.raises(MeterDataError, match="not a physical reading"):
+        window_energy(Samples("power", times, {"A": power}), window(1.0, 9.0), ["A"], "test")
+
+
+def test_a_falling_counter_is_a_wrap_not_a_bad_sample():
+    times = np.arange(0.0, 10.01, 1.0)
+    raw = (np.arange(times.size) * 30.0) % 100.0  # 30 units/s, wraps at 100
+    samples = Samples("counter", times, {"pkg": raw}, counter_scale_j=1.0, counter_range={"pkg": 100.0})
+    assert window_energy(samples, window(1.0, 9.0), ["pkg"], "test").power_w == pytest.approx(30.0)

@@ -374,3 +374,15 @@ def test_a_damaged_artifact_is_one_line_and_writes_nothing(artifacts, tmp_path, 
     result = profile_cli(folder, out, "--target", "host", "--model", "sg2vec", "--runtime", runtime, "--meter", "none")
     assert_user_error(result, f"cannot read {folder / name}", "export it again")
     assert profiles_in(out) == []
+
+
+@pytest.mark.parametrize("watts", ["nan", "inf", "-5.0"])
+def test_energy_refuses_a_log_of_impossible_watts_and_writes_nothing(artifacts, tmp_path, watts):
+    out = tmp_path / "profiles"
+    assert profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", "none").returncode == 0
+    (path,) = out.glob("*.json")
+    before = path.read_bytes()
+    log = later_log(tmp_path / "bad.csv", json.loads(before)["windows"], lambda t: watts)
+    result = run_cli("energy", str(path), "--meter", f"csv:{log}", "--out", str(tmp_path / "filled.json"))
+    assert_user_error(result, "not a physical reading")
+    assert path.read_bytes() == before and not (tmp_path / "filled.json").exists()

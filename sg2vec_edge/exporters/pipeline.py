@@ -219,7 +219,7 @@ def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda 
             "artifacts": old_artifacts + artifacts,
             "models": {**old_models, **models},
         }
-        (workdir / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True) + "\n")
+        (workdir / MANIFEST).write_text(json.dumps(manifest, indent=2, sort_keys=True, allow_nan=False) + "\n")
         for artifact in artifacts:
             os.replace(workdir / artifact["file"], out_dir / artifact["file"])
         os.replace(workdir / MANIFEST, out_dir / MANIFEST)

@@ -228,7 +228,8 @@ def _staged(profile: dict, folder: Path) -> str:
     handle, temporary = tempfile.mkstemp(dir=folder, prefix=".profile-", suffix=".json")
     try:
         with os.fdopen(handle, "w") as stream:
-            json.dump(profile, stream, indent=1, sort_keys=True)
+            # allow_nan=False: NaN is not JSON, and no profile number may be NaN or inf.
+            json.dump(profile, stream, indent=1, sort_keys=True, allow_nan=False)
             stream.write("\n")
     except BaseException:
         os.unlink(temporary)
