@@ -127,8 +127,8 @@ def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, channel: s
         index = int(np.argmax(bad))
         raise MeterDataError(
             f"the {meter} samples of {channel} hold {int(bad.sum())} values that are not a physical reading "
-            f"(the first, sample {index}: {values[index]!r} at t={times_s[index]!r}); the meter log is damaged: "
-            "fix or re-record it"
+            f"(the first, sample {index}: {float(values[index])} at t={float(times_s[index]):.3f}); "
+            "the meter log is damaged: fix or re-record it"
         )
 
 
