@@ -7,14 +7,22 @@ refused, so a typo never silently falls back to a default.
 from __future__ import annotations
 
 import os
-from dataclasses import MISSING, asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from .errors import TargetError
+from .data import bundled
+from .errors import TargetError, first_line
 from .meters import METER_NAMES
 from .tomlfile import TOMLDecodeError, read_toml
+from .typed import read_table
 
 EXPORTERS = ("dynamo", "legacy")
+# Opsets each exporter writes these models at (export-targets.md: dynamo's op library
+# starts at 18 and breaks the ConvLSTM at 16-17; the legacy exporter works at 9-17),
+# and the range onnx.version_converter may take the result to.
+EXPORTER_OPSETS = {"dynamo": (18, 23), "legacy": (9, 17)}
+MIN_OPSET = 7  # TensorRT 4's
+IR_VERSIONS = (3, 10)  # ONNX 1.3 (TensorRT 4) to what ONNX Runtime 1.20 reads
 
 
 @dataclass(frozen=True)
@@ -63,28 +71,37 @@ class Target:
         return settings
 
 
-def targets_dir() -> Path:
-    """``$SG2VEC_EDGE_TARGETS``, else the ``targets/`` folder of this checkout."""
+def targets_dir():
+    """``$SG2VEC_EDGE_TARGETS``, else the target files shipped with the package."""
     env = os.environ.get("SG2VEC_EDGE_TARGETS")
-    return Path(env) if env else Path(__file__).resolve().parent.parent / "targets"
+    return Path(env) if env else bundled("targets")
 
 
 def known_targets() -> list[str]:
-    return sorted(p.stem for p in targets_dir().glob("*.toml"))
+    return sorted(p.name[: -len(".toml")] for p in targets_dir().iterdir() if p.name.endswith(".toml"))
 
 
-def _check_keys(table: dict, cls, where: str) -> None:
-    declared = {f.name: f for f in fields(cls) if f.name != "path"}
-    unknown = sorted(set(table) - set(declared))
-    if unknown:
-        raise TargetError(f"{where}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(declared))}")
-    missing = sorted(n for n, f in declared.items() if n not in table and f.default is MISSING)
-    if missing:
-        raise TargetError(f"{where}: missing key(s) {', '.join(missing)}")
+def _check_opsets(flavour: OnnxFlavour, path: str) -> None:
+    low, high = EXPORTER_OPSETS[flavour.exporter]
+    if not low <= flavour.exporter_opset <= high:
+        key = "onnx.export_opset" if flavour.export_opset else "onnx.opset"
+        raise TargetError(
+            f"{path}: {key} is {flavour.exporter_opset}, but the {flavour.exporter} exporter writes these models "
+            f"at opsets {low} to {high} only: export at one of those (onnx.export_opset) and convert to onnx.opset"
+        )
+    if not MIN_OPSET <= flavour.opset <= high:
+        raise TargetError(f"{path}: onnx.opset must be from {MIN_OPSET} to {high}, not {flavour.opset}")
+    if flavour.opset != flavour.exporter_opset and flavour.export_opset is None:
+        raise TargetError(f"{path}: onnx.opset differs from what is exported: set onnx.export_opset")
+    if flavour.ir_version is not None and not IR_VERSIONS[0] <= flavour.ir_version <= IR_VERSIONS[1]:
+        raise TargetError(
+            f"{path}: onnx.ir_version must be from {IR_VERSIONS[0]} to {IR_VERSIONS[1]}, not {flavour.ir_version}"
+        )
 
 
 def load_target(name_or_path: str) -> Target:
-    """A target by name (a file in ``targets/``) or by the path of a .toml file."""
+    """A target by name (a shipped file, or one in ``$SG2VEC_EDGE_TARGETS``) or by the
+    path of a .toml file."""
     path = Path(name_or_path)
     if path.suffix != ".toml":
         path = targets_dir() / f"{name_or_path}.toml"
@@ -93,24 +110,19 @@ def load_target(name_or_path: str) -> Target:
                 f"unknown target '{name_or_path}': choose one of {', '.join(known_targets())} "
                 "or give the path of a target .toml file"
             )
+    where = str(path)
     try:
         table = read_toml(path)
-    except (OSError, TOMLDecodeError) as exc:
-        raise TargetError(f"cannot read target file {path}: {exc}") from exc
-    _check_keys(table, Target, str(path))
-    onnx_table = table["onnx"]
-    _check_keys(onnx_table, OnnxFlavour, f"{path} [onnx]")
-    flavour = OnnxFlavour(
-        **{**onnx_table, "allowed_ops": tuple(onnx_table["allowed_ops"]) if "allowed_ops" in onnx_table else None}
-    )
-    if flavour.exporter not in EXPORTERS:
-        raise TargetError(f"{path}: onnx.exporter must be one of {', '.join(EXPORTERS)}, not '{flavour.exporter}'")
-    power_table = table.get("power", {})
-    _check_keys(power_table, PowerSpec, f"{path} [power]")
-    unknown_meters = sorted(set(power_table.get("meters", ())) - set(METER_NAMES))
+    except (OSError, UnicodeDecodeError, TOMLDecodeError) as exc:
+        raise TargetError(f"cannot read target file {where}: {first_line(exc)}") from exc
+    target = Target(**read_table(table, Target, where, TargetError, given=("path",)), path=where)
+    if target.onnx.exporter not in EXPORTERS:
+        raise TargetError(f"{where}: onnx.exporter must be one of {', '.join(EXPORTERS)}, not '{target.onnx.exporter}'")
+    _check_opsets(target.onnx, where)
+    unknown_meters = sorted(set(target.power.meters) - set(METER_NAMES))
     if unknown_meters:
-        raise TargetError(f"{path}: unknown meter(s) {', '.join(unknown_meters)}; known: {', '.join(METER_NAMES)}")
-    power = PowerSpec(**{k: tuple(v) if isinstance(v, list) else v for k, v in power_table.items()})
-    if table["name"] != path.stem:
-        raise TargetError(f"{path}: name '{table['name']}' must match the file name '{path.stem}'")
-    return Target(**{**table, "onnx": flavour, "power": power, "path": str(path)})
+        raise TargetError(f"{where}: unknown meter(s) {', '.join(unknown_meters)}; known: {', '.join(METER_NAMES)}")
+    stem = path.name[: -len(".toml")]
+    if target.name != stem:
+        raise TargetError(f"{where}: name '{target.name}' must match the file name '{stem}'")
+    return target

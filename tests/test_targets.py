@@ -35,7 +35,7 @@ def test_a_target_by_path(tmp_path):
 @pytest.mark.parametrize(
     "text,message",
     [
-        (GOOD.format(name="b") + "colour = 1\n", r"\[onnx\]: unknown key\(s\) colour"),
+        (GOOD.format(name="b") + "colour = 1\n", r"b.toml: unknown key\(s\) onnx.colour"),
         (GOOD.format(name="b").replace('arch = "aarch64"\n', ""), r"missing key\(s\) arch"),
         (GOOD.format(name="b").replace("legacy", "magic"), "exporter must be one of dynamo, legacy"),
         (GOOD.format(name="other"), "must match the file name"),
