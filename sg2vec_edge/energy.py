@@ -1,8 +1,11 @@
 """Joules from meter samples: pure functions, the same for every meter.
 
-Power samples (W, host wall-clock time) are integrated with the trapezoid rule over
-the piecewise-linear power curve clipped to the window; cumulative energy counters
-are unwrapped and interpolated at the window edges. Idle subtraction and energy per
+Power samples (W) are integrated with the trapezoid rule over the piecewise-linear
+power curve clipped to the window; cumulative energy counters are unwrapped and
+interpolated at the window edges. Meters of this host stamp their samples with the
+monotonic clock, so a wall-clock step (NTP) during a window changes nothing; an
+external meter's log has only wall-clock times, and is placed against the window's
+wall-clock start and its monotonic duration. Idle subtraction and energy per
 frame follow the sg2vec paper (net power x AIT) and MLPerf Power (gross, never
 idle-subtracted), and both are reported.
 """
@@ -23,17 +26,26 @@ class MeterDataError(UserError):
     """Samples that cannot give a window's energy (too few, not covering it)."""
 
 
+CLOCKS = ("monotonic", "wall")
+
+
 @dataclass(frozen=True)
 class Window:
     name: str
-    start_s: float  # host wall clock (time.time())
+    start_s: float  # host wall clock (time.time()), to place external logs
     end_s: float
-    start_monotonic_s: float
+    start_monotonic_s: float  # time.monotonic(), to measure
     end_monotonic_s: float
 
     @property
     def duration_s(self) -> float:
-        return self.end_s - self.start_s
+        return self.end_monotonic_s - self.start_monotonic_s
+
+    def edges(self, clock: str) -> tuple[float, float]:
+        """(start, end) on ``clock``: a wall-clock step inside the window moves neither."""
+        if clock == "monotonic":
+            return self.start_monotonic_s, self.end_monotonic_s
+        return self.start_s, self.start_s + self.duration_s
 
     def as_dict(self) -> dict:
         return {
@@ -51,7 +63,8 @@ class Window:
 
 @dataclass(frozen=True)
 class Samples:
-    """What a meter returns: timestamps and, per channel, either instantaneous power
+    """What a meter returns: timestamps on ``clock`` (``monotonic`` for meters of this
+    host, ``wall`` for external logs) and, per channel, either instantaneous power
     (``kind="power"``, W) or a cumulative counter (``kind="counter"``, raw units
     with ``counter_scale_j`` joules per unit and ``counter_range`` units per wrap)."""
 
@@ -60,6 +73,7 @@ class Samples:
     channels: dict  # name -> np.ndarray
     counter_scale_j: float = 1.0
     counter_range: dict | None = None  # name -> wrap range, counters only
+    clock: str = "monotonic"
 
 
 def unwrap_counter(raw: np.ndarray, wrap_range: float) -> np.ndarray:
@@ -76,15 +90,16 @@ def samples_inside(times_s: np.ndarray, start_s: float, end_s: float) -> int:
     return int(np.count_nonzero((times_s > start_s) & (times_s < end_s)))
 
 
-def _check_coverage(times_s: np.ndarray, window: Window, meter: str) -> None:
-    if times_s.size == 0 or times_s[0] > window.start_s or times_s[-1] < window.end_s:
+def _check_coverage(times_s: np.ndarray, window: Window, clock: str, meter: str) -> None:
+    start, end = window.edges(clock)
+    if times_s.size == 0 or times_s[0] > start or times_s[-1] < end:
         span = f"{times_s[0]:.3f} to {times_s[-1]:.3f}" if times_s.size else "no samples"
         raise MeterDataError(
             f"the {meter} samples ({span}) do not cover the {window.name} window "
-            f"({window.start_s:.3f} to {window.end_s:.3f}, Unix time): check the meter's clock offset "
-            "and that it logged during the whole run"
+            f"({start:.3f} to {end:.3f}, {'Unix time' if clock == 'wall' else 'monotonic clock'}): "
+            "check the meter's clock offset and that it logged during the whole run"
         )
-    inside = samples_inside(times_s, window.start_s, window.end_s)
+    inside = samples_inside(times_s, start, end)
     if inside < MIN_SAMPLES:
         period = window.duration_s / max(inside + 1, 1)
         needed = MIN_SAMPLES * period * 1.5
@@ -118,9 +133,10 @@ class WindowEnergy:
 
 
 def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, channel: str, meter: str) -> None:
-    """Refuse a sample that is no physical reading: NaN or infinite time or value, or
-    negative power (counters may fall: they wrap)."""
+    """Refuse a sample that is no physical reading: NaN or infinite time or value, a
+    time not after the one before, or negative power (counters may fall: they wrap)."""
     bad = ~np.isfinite(times_s) | ~np.isfinite(values)
+    bad[1:] |= ~(np.diff(times_s) > 0)
     if kind == "power":
         bad |= values < 0
     if bad.any():
@@ -134,19 +150,24 @@ def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, channel: s
 
 def window_energy(samples: Samples, window: Window, channels: list[str], meter: str) -> WindowEnergy:
     """Energy and mean power of ``window`` over the sum of ``channels``."""
+    if samples.clock not in CLOCKS:
+        raise ValueError(f"unknown clock {samples.clock!r}")
     times = np.asarray(samples.times_s, dtype=np.float64)
-    _check_coverage(times, window, meter)
+    start, end = window.edges(samples.clock)
+    values = {name: np.asarray(samples.channels[name], dtype=np.float64) for name in channels}
+    for name, channel in values.items():
+        _check_values(times, channel, samples.kind, name, meter)
+    _check_coverage(times, window, samples.clock, meter)
     total = 0.0
-    for name in channels:
-        values = np.asarray(samples.channels[name], dtype=np.float64)
-        _check_values(times, values, samples.kind, name, meter)
+    for name, channel in values.items():
         if samples.kind == "power":
-            total += integrate_power_j(times, values, window.start_s, window.end_s)
+            total += integrate_power_j(times, channel, start, end)
         else:
             wrap_range = (samples.counter_range or {}).get(name)
-            joules = (unwrap_counter(values, wrap_range) if wrap_range else values) * samples.counter_scale_j
-            total += counter_energy_j(times, joules, window.start_s, window.end_s)
-    return WindowEnergy(total, total / window.duration_s, samples_inside(times, window.start_s, window.end_s))
+            joules = (unwrap_counter(channel, wrap_range) if wrap_range else channel) * samples.counter_scale_j
+            total += counter_energy_j(times, joules, start, end)
+    # Mean power over the span integrated (on a wall clock, start + duration rounds at 1e-7 s).
+    return WindowEnergy(total, total / (end - start), samples_inside(times, start, end))
 
 
 def summarize(idle: WindowEnergy, run: WindowEnergy, ait_mean_ms: float) -> tuple[dict, dict]:

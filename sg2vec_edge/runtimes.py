@@ -12,9 +12,14 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from .errors import UserError
+from .artifacts import artifact_format
+from .errors import UserError, first_line
 
 Arrays = dict[str, np.ndarray]
+
+# Runtime name (``profile --runtime``) -> the device it computes on, which a meter
+# must cover for its power to be the model's.
+RUNTIME_DEVICES = {"onnxruntime": "cpu", "torchscript": "cpu", "eager": "cpu"}
 
 
 class OnnxRuntime:
@@ -83,16 +88,18 @@ def load_torchscript(path: str | Path):
         # torch.jit is deprecated and warns on every call; its C++ loader is
         # still the LibTorch path this artifact exists for.
         warnings.simplefilter("ignore")
-        return torch.jit.load(str(path), map_location="cpu")
+        try:
+            return torch.jit.load(str(path), map_location="cpu")
+        except (RuntimeError, ValueError) as exc:
+            raise UserError(
+                f"cannot load {path} as TorchScript ({first_line(exc)}): the file is damaged; "
+                "export it again with 'sg2vec-edge export'"
+            ) from exc
 
 
 def open_artifact(path: str | Path, input_names: Sequence[str], output_names: Sequence[str], optimize: bool = True):
     """The runtime for an exported file, chosen by its extension."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
-    if path.suffix == ".onnx":
+    if artifact_format(path) == "onnx":
         return OnnxRuntime(path, optimize=optimize)
-    if path.name.endswith(".torchscript.pt"):
-        return TorchModuleRuntime(load_torchscript(path), input_names, output_names)
-    raise UserError(f"{path} is neither .onnx nor .torchscript.pt")
+    return TorchModuleRuntime(load_torchscript(path), input_names, output_names)

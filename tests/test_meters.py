@@ -9,10 +9,12 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from conftest import with_path
-from sg2vec_edge.energy import Window, window_energy
+from sg2vec_edge.energy import Samples, Window, window_energy
+from sg2vec_edge.errors import UserError
 from sg2vec_edge.meters import MeterError, MeterOptions, choose
 from sg2vec_edge.meters.csvlog import PRESETS, CsvMeter, detect_format, parse_log
 from sg2vec_edge.meters.ina3221 import Ina3221Meter
@@ -275,8 +277,19 @@ def test_nvml_without_bindings_is_a_reason(monkeypatch):
 T0 = 1_765_000_000.0  # a Unix time
 
 
-def test_every_preset_is_detected_and_gives_the_hand_computed_power(tmp_path):
-    from datetime import datetime, timezone
+@pytest.fixture
+def berlin(monkeypatch):
+    """The host's local time is Europe/Berlin (never UTC, so that reading local times
+    as UTC would fail), for this test only."""
+    monkeypatch.setenv("TZ", "Europe/Berlin")
+    time.tzset()
+    yield
+    monkeypatch.undo()
+    time.tzset()
+
+
+def test_every_preset_is_detected_and_gives_the_hand_computed_power(tmp_path, berlin):
+    from datetime import datetime
 
     def local(t):
         return datetime.fromtimestamp(t).astimezone()
@@ -302,10 +315,11 @@ def test_every_preset_is_detected_and_gives_the_hand_computed_power(tmp_path):
         samples = parse_log(path, fmt, start_s=T0 if name == "monsoon" else None)
         run = Window("run", T0 + 2.0, T0 + 12.0, 0.0, 10.0)
         assert window_energy(samples, run, ["power"], "csv").power_w == pytest.approx(expected_w[name], rel=0.01)
-    assert datetime.now(timezone.utc)  # local-time presets above went through the host's zone
+        if name in ("ptdaemon", "um25c"):  # local times: one hour off if read as UTC
+            assert samples.times_s[0] == pytest.approx(T0, abs=1e-3)
 
 
-def test_ptdaemon_day_first_and_clock_offset(tmp_path):
+def test_ptdaemon_day_first_and_clock_offset(tmp_path, berlin):
     from datetime import datetime
 
     text = "".join(
@@ -348,20 +362,123 @@ def test_bad_logs(tmp_path, text, message):
         CsvMeter(path).stop()
 
 
+def ptdaemon_rows(stamps: list[str], watts: float = 2.0) -> str:
+    return "".join(f"Time,{stamp},Watts,{watts}\n" for stamp in stamps)
+
+
+def test_a_log_across_the_autumn_clock_change_is_refused_not_sorted(tmp_path, berlin):
+    # Europe/Berlin went from 03:00 CEST back to 02:00 CET on 2025-10-26: a PTDaemon log
+    # in local time repeats 02:00-03:00, which sorting would interleave.
+    stamps = [f"10-26-2025 02:59:{s:02d}.000" for s in range(50, 60)] + [
+        f"10-26-2025 02:00:{s:02d}.000" for s in range(10)
+    ]
+    path = tmp_path / "pt.csv"
+    path.write_text(ptdaemon_rows(stamps))
+    with pytest.raises(UserError, match=r"row 1 is malformed: local time 2025-10-26 02:59:50 occurs twice"):
+        parse_log(path, PRESETS["ptdaemon"])
+
+
+def test_a_local_time_skipped_in_spring_is_refused(tmp_path, berlin):
+    path = tmp_path / "pt.csv"
+    path.write_text(ptdaemon_rows(["03-30-2025 01:59:59.000", "03-30-2025 02:30:00.000"]))
+    with pytest.raises(UserError, match="row 2 is malformed: local time 2025-03-30 02:30:00 does not exist"):
+        parse_log(path, PRESETS["ptdaemon"])
+
+
+@pytest.mark.parametrize("second", [1.0, 0.5], ids=["repeated", "backwards"])
+def test_a_clock_that_repeats_or_steps_back_is_refused_with_its_row(tmp_path, second):
+    path = tmp_path / "log.csv"
+    path.write_text(f"timestamp,power\n{T0},2.0\n{T0 + 1.0},2.0\n{T0 + second},5.0\n{T0 + 3.0},2.0\n")
+    with pytest.raises(UserError, match="row 4: its time .* is not after the previous row's"):
+        parse_log(path, PRESETS["generic"])
+
+
+def test_a_zone_name_from_a_format_file(tmp_path):
+    from sg2vec_edge.meters.csvlog import load_format
+
+    spec = tmp_path / "meter.toml"
+    spec.write_text(
+        'time_column = "t"\ntime_format = "%Y-%m-%d %H:%M:%S"\ntime_zone = "Asia/Kolkata"\npower_column = "w"\n'
+    )
+    path = tmp_path / "log.csv"
+    path.write_text("t,w\n2025-12-06 11:16:40,3.0\n")  # T0 in India (+05:30, no daylight saving)
+    assert parse_log(path, load_format(str(spec))).times_s[0] == pytest.approx(T0)
+
+
+def test_host_meters_integrate_on_the_monotonic_clock():
+    # The wall clock stepped one hour forward (NTP) during a 10 s run window: the
+    # monotonic samples still give 2 W, and a wall-clock log is placed against the
+    # window's wall-clock start plus its monotonic duration.
+    window = Window("run", T0, T0 + 3610.0, 100.0, 110.0)
+    ticks = np.arange(0.0, 12.5, 0.5)
+    counter = Samples("counter", 99.0 + ticks, {"pkg": 2.0 * ticks}, clock="monotonic")
+    assert window_energy(counter, window, ["pkg"], "rapl").power_w == pytest.approx(2.0)
+    assert window_energy(counter, window, ["pkg"], "rapl").energy_j == pytest.approx(20.0)
+    log = Samples("power", T0 - 1.0 + ticks, {"power": np.where(ticks <= 11.0, 2.0, 50.0)}, clock="wall")
+    assert window_energy(log, window, ["power"], "csv").power_w == pytest.approx(2.0)
+
+
+def test_a_binary_file_as_a_meter_log(tmp_path):
+    path = tmp_path / "log.csv"
+    path.write_bytes(bytes(range(256)) * 8)
+    with pytest.raises(UserError, match="is not a text CSV file"):
+        CsvMeter(path).read()
+
+
+@pytest.mark.parametrize(
+    "toml,message",
+    [
+        ('delimiter = "::"\npower_column = "w"', "delimiter must be one character"),
+        ("time_format = 5\npower_column = 'w'", "time_format must be an array of strings, not 5"),
+        ('time_format = "%H:%M"\ntime_zone = "Mars/Olympus"\npower_column = "w"', "time_zone must be UTC, local"),
+        ('time_format = "hours"\npower_column = "w"', "time_format must be one of epoch"),
+        ('power_column = "w"\npower_unit = "kW"', "power_unit must be one of W, mW"),
+        ('power_column = "w"\nenergy_column = "j"', "name exactly one of power_column"),
+        ('voltage_column = "v"', "name exactly one of power_column"),
+        ("header = 'yes'\npower_column = 'w'", "header must be true or false"),
+        ('colour = "red"', "unknown key(s) colour"),
+        ('power_column = "w', "cannot read CSV format file"),
+    ],
+)
+def test_bad_format_files_are_refused_naming_the_key(tmp_path, toml, message):
+    from sg2vec_edge.meters.csvlog import load_format
+
+    spec = tmp_path / "meter.toml"
+    spec.write_text(toml + "\n")
+    with pytest.raises(UserError) as error:
+        load_format(str(spec))
+    assert message in str(error.value) and str(spec) in str(error.value)
+
+
 # --- the registry ---------------------------------------------------------------------------
 
 
 def test_auto_takes_the_first_available_meter_of_the_target_and_says_why(tmp_path):
     make_rapl_tree(tmp_path, 10**9)
-    meter, reason = choose("auto", ("tegrastats", "rapl"), MeterOptions(rapl_root=str(tmp_path)))
+    meter, reason = choose("auto", ("tegrastats", "rapl"), MeterOptions(rapl_root=str(tmp_path)), "cpu")
     if TegrastatsMeter().unavailable():
         assert meter.name == "rapl" and "tegrastats: 'tegrastats' is not on PATH" in reason
-    none, why = choose("auto", ("rapl",), MeterOptions(rapl_root=str(tmp_path / "nothing")))
+    none, why = choose("auto", ("rapl",), MeterOptions(rapl_root=str(tmp_path / "nothing")), "cpu")
     assert none.name == "none" and "no powercap tree" in why
+
+
+def test_auto_never_picks_a_meter_that_misses_the_runtimes_device(monkeypatch, tmp_path):
+    # The host target lists rapl, then nvml. With RAPL root-only (the usual case since
+    # CVE-2020-8694) and a GPU present, auto must not time the CPU and report the GPU.
+    monkeypatch.setattr("sg2vec_edge.meters.nvml.NvmlMeter.unavailable", lambda self: None)
+    make_rapl_tree(tmp_path, 10**9)
+    options = MeterOptions(rapl_root=str(tmp_path / "nothing"))
+    meter, reason = choose("auto", ("rapl", "nvml"), options, "cpu")
+    assert meter.name == "none"
+    assert "nvml: it measures the GPU only, and the model runs on the CPU" in reason
+    assert choose("auto", ("rapl", "nvml"), options, "gpu")[0].name == "nvml"
+    with pytest.raises(MeterError, match="meter nvml cannot be used: it measures the GPU only"):
+        choose("nvml", (), options, "cpu")
+    assert choose("auto", ("nvml", "rapl"), MeterOptions(rapl_root=str(tmp_path)), "cpu")[0].name == "rapl"
 
 
 def test_unknown_and_unusable_meters():
     with pytest.raises(MeterError, match="unknown meter 'joulemeter': choose auto, none, rapl, tegrastats"):
-        choose("joulemeter", (), MeterOptions())
+        choose("joulemeter", (), MeterOptions(), "cpu")
     with pytest.raises(MeterError, match="meter rapl cannot be used: no powercap tree"):
-        choose("rapl", (), MeterOptions(rapl_root="/nonexistent"))
+        choose("rapl", (), MeterOptions(rapl_root="/nonexistent"), "cpu")

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from ..errors import UserError
+from . import ina3221, rapl
 from .base import Meter, NullMeter
 from .rails import TOTAL_RAILS
 
@@ -26,9 +27,9 @@ class MeterOptions:
     rails: tuple[str, ...] = ()
     total_rails: tuple[str, ...] = TOTAL_RAILS
     tegrastats_interval_ms: int = 100
-    rapl_root: str = "/sys/class/powercap"
+    rapl_root: str = str(rapl.DEFAULT_ROOT)
     rapl_dram: bool = False
-    ina3221_root: str = "/sys/bus/i2c/drivers"
+    ina3221_root: str = str(ina3221.DEFAULT_ROOT)
     csv_format: str | None = None
     csv_offset_s: float = 0.0
     csv_start_s: float | None = None
@@ -43,9 +44,7 @@ def build(name: str, options: MeterOptions) -> Meter:
         fmt = load_format(options.csv_format) if options.csv_format else None
         return CsvMeter(name[4:], fmt, options.csv_offset_s, options.csv_start_s)
     if name == "rapl":
-        from .rapl import RaplMeter
-
-        return RaplMeter(options.rapl_root, include_dram=options.rapl_dram)
+        return rapl.RaplMeter(options.rapl_root, include_dram=options.rapl_dram)
     if name == "tegrastats":
         from .tegrastats import TegrastatsMeter
 
@@ -53,9 +52,7 @@ def build(name: str, options: MeterOptions) -> Meter:
             interval_ms=options.tegrastats_interval_ms, rails=options.rails, total_rails=options.total_rails
         )
     if name == "ina3221":
-        from .ina3221 import Ina3221Meter
-
-        return Ina3221Meter(options.ina3221_root, rails=options.rails, total_rails=options.total_rails)
+        return ina3221.Ina3221Meter(options.ina3221_root, rails=options.rails, total_rails=options.total_rails)
     if name == "nvml":
         from .nvml import NvmlMeter
 
@@ -63,22 +60,33 @@ def build(name: str, options: MeterOptions) -> Meter:
     raise MeterError(f"unknown meter '{name}': choose auto, none, {', '.join(METER_NAMES)} or csv:PATH")
 
 
-def choose(spec: str, target_meters: tuple[str, ...], options: MeterOptions) -> tuple[Meter, str]:
-    """The meter for ``--meter spec`` and one line saying why it was chosen.
+def _misses(meter: Meter, device: str) -> str | None:
+    if isinstance(meter, NullMeter) or device in meter.covers:
+        return None
+    return (
+        f"it measures the {' and '.join(d.upper() for d in meter.covers)} only, and the model runs on the "
+        f"{device.upper()}: its power would not be the model's"
+    )
 
-    A named meter that cannot be used here is an error (with its reason); ``auto``
-    falls back to ``none`` and says what it tried.
+
+def choose(spec: str, target_meters: tuple[str, ...], options: MeterOptions, device: str) -> tuple[Meter, str]:
+    """The meter for ``--meter spec`` when the model runs on ``device`` ("cpu" or
+    "gpu"), and one line saying why it was chosen.
+
+    A named meter that cannot be used here, or does not cover ``device``, is an error
+    (with its reason); ``auto`` takes the first of the target's meters that covers
+    ``device`` and is available, else falls back to ``none`` and says what it tried.
     """
     if spec != "auto":
         meter = build(spec, options)
-        reason = meter.unavailable()
+        reason = _misses(meter, device) or meter.unavailable()
         if reason:
             raise MeterError(f"meter {spec} cannot be used: {reason}")
         return meter, f"meter {meter.name}: asked for with --meter"
     tried = []
     for name in target_meters:
         meter = build(name, options)
-        reason = meter.unavailable()
+        reason = _misses(meter, device) or meter.unavailable()
         if reason is None:
             rest = f" ({'; '.join(tried)})" if tried else ""
             return (

@@ -2,8 +2,8 @@
 
 A meter says whether it can be used here (``unavailable()`` returns None, or the
 reason and what to do), ``start()``s a sampling session, and ``stop()``s it,
-returning raw :class:`~sg2vec_edge.energy.Samples` stamped with the host's wall
-clock. ``channels()`` picks which of the sampled channels count (rails, zones).
+returning raw :class:`~sg2vec_edge.energy.Samples` stamped with the host's
+monotonic clock (an external log: its own wall clock). ``channels()`` picks which of the sampled channels count (rails, zones).
 Joules are computed from samples by :mod:`sg2vec_edge.energy`, never here.
 """
 
@@ -20,6 +20,7 @@ from ..energy import Samples
 
 class Meter:
     name = "meter"
+    covers: tuple[str, ...] = ()  # the devices ("cpu", "gpu") whose power its channels include
 
     def unavailable(self) -> str | None:
         return None
@@ -54,7 +55,7 @@ class Poller:
     """Calls ``read()`` every ``interval_s`` on a thread, stamping each reading with
     ``clock()``. A read error ends the session with that error, never a 0."""
 
-    def __init__(self, read: Callable[[], dict], interval_s: float, clock: Callable[[], float] = time.time):
+    def __init__(self, read: Callable[[], dict], interval_s: float, clock: Callable[[], float] = time.monotonic):
         self.read, self.interval_s, self.clock = read, interval_s, clock
         self.times: list[float] = []
         self.readings: list[dict] = []

@@ -10,16 +10,19 @@ clock is not the device's: ``offset_s`` is added to every meter time.
 from __future__ import annotations
 
 import csv
+import re
 import time
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 
 from ..energy import MeterDataError, Samples
-from ..errors import UserError
+from ..errors import UserError, first_line
 from ..tomlfile import TOMLDecodeError, read_toml
+from ..typed import read_table
 from .base import Meter
 
 _UNITS = {
@@ -45,7 +48,7 @@ class CsvFormat:
     time_column: str = "timestamp"
     # "epoch" (Unix s), "epoch_ms", "ms_since_start" (needs a start time), or strptime formats
     time_format: tuple[str, ...] = ("epoch",)
-    time_zone: str = "UTC"  # for strptime times: "UTC", "local", or an offset like "+02:00"
+    time_zone: str = "UTC"  # for strptime times: "UTC", "local", an offset like "+02:00", or a zone name
     power_column: str | None = None
     power_unit: str = "W"
     voltage_column: str | None = None
@@ -98,6 +101,37 @@ PRESETS = {
 }
 
 
+_QUANTITIES = {"power": ("W", "mW"), "voltage": ("V", "mV"), "current": ("A", "mA"), "energy": ("J", "mJ", "Wh", "mWh")}
+_TIME_KINDS = ("epoch", "epoch_ms", "ms_since_start")
+
+
+def _check_format(fmt: CsvFormat, where: str) -> CsvFormat:
+    """Refuse a format whose values cannot describe a log (the types are checked on reading)."""
+    if len(fmt.delimiter) != 1:
+        raise UserError(f"{where}: delimiter must be one character, not {fmt.delimiter!r}")
+    if not fmt.time_format:
+        raise UserError(f"{where}: time_format must name at least one format")
+    kinds = [k for k in fmt.time_format if k in _TIME_KINDS]
+    if kinds and len(fmt.time_format) > 1:
+        raise UserError(f"{where}: time_format {kinds[0]} must be the only time format")
+    if not kinds and not all("%" in k for k in fmt.time_format):
+        raise UserError(
+            f"{where}: time_format must be one of {', '.join(_TIME_KINDS)} or strptime patterns such as "
+            f"'%Y-%m-%d %H:%M:%S', not {list(fmt.time_format)}"
+        )
+    _zone(fmt.time_zone, where)
+    for quantity, units in _QUANTITIES.items():
+        unit = getattr(fmt, f"{quantity}_unit")
+        if unit not in units:
+            raise UserError(f"{where}: {quantity}_unit must be one of {', '.join(units)}, not {unit!r}")
+    sources = [bool(fmt.power_column), bool(fmt.voltage_column and fmt.current_column), bool(fmt.energy_column)]
+    if sources.count(True) != 1 or bool(fmt.voltage_column) != bool(fmt.current_column):
+        raise UserError(
+            f"{where}: name exactly one of power_column, voltage_column with current_column, or energy_column"
+        )
+    return fmt
+
+
 def load_format(name_or_path: str) -> CsvFormat:
     """A preset by name, or a TOML file with the keys of :class:`CsvFormat`."""
     if name_or_path in PRESETS:
@@ -109,15 +143,13 @@ def load_format(name_or_path: str) -> CsvFormat:
         )
     try:
         table = read_toml(path)
-    except (OSError, TOMLDecodeError) as exc:
-        raise UserError(f"cannot read CSV format file {path}: {exc}") from exc
-    allowed = {f.name for f in fields(CsvFormat)}
-    unknown = sorted(set(table) - allowed)
-    if unknown:
-        raise UserError(f"{path}: unknown key(s) {', '.join(unknown)}; allowed: {', '.join(sorted(allowed))}")
-    if isinstance(table.get("time_format"), str):
-        table["time_format"] = (table["time_format"],)
-    return CsvFormat(**{"name": path.stem, **table, "time_format": tuple(table.get("time_format", ("epoch",)))})
+    except (OSError, UnicodeDecodeError, TOMLDecodeError) as exc:
+        raise UserError(f"cannot read CSV format file {path}: {first_line(exc)}") from exc
+    if isinstance(table.get("time_format"), str):  # one format may be written without brackets
+        table["time_format"] = [table["time_format"]]
+    return _check_format(
+        CsvFormat(**{"name": path.stem, **read_table(table, CsvFormat, str(path), given=("name",))}), str(path)
+    )
 
 
 def detect_format(path: Path) -> CsvFormat:
@@ -125,8 +157,8 @@ def detect_format(path: Path) -> CsvFormat:
     try:
         with open(path, newline="") as handle:
             first = next((line.strip() for line in handle if line.strip()), "")
-    except OSError as exc:
-        raise MeterDataError(f"cannot read the meter log {path}: {exc.strerror}") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _unreadable(path, exc) from exc
     if not first:
         raise MeterDataError(f"the meter log {path} is empty: did the meter write during the run?")
     cells = [c.strip() for c in first.split(";" if ";" in first else ",")]
@@ -144,32 +176,71 @@ def detect_format(path: Path) -> CsvFormat:
     )
 
 
-def _zone(spec: str):
+_OFFSET = re.compile(r"([+-])(\d{2}):?(\d{2})?")
+
+
+def _zone(spec: str, where: str = "the CSV format"):
+    """The tzinfo of a format's ``time_zone``: UTC, an offset, an IANA name, or None
+    for the host's local time."""
     if spec == "UTC":
         return timezone.utc
     if spec == "local":
         return None
-    sign = -1 if spec.startswith("-") else 1
-    hours, _, minutes = spec.lstrip("+-").partition(":")
-    return timezone(sign * timedelta(hours=int(hours), minutes=int(minutes or 0)))
+    offset = _OFFSET.fullmatch(spec)
+    if offset:
+        sign = -1 if offset.group(1) == "-" else 1
+        return timezone(sign * timedelta(hours=int(offset.group(2)), minutes=int(offset.group(3) or 0)))
+    try:
+        return ZoneInfo(spec)
+    except (ValueError, ZoneInfoNotFoundError):
+        raise UserError(
+            f"{where}: time_zone must be UTC, local, an offset such as +02:00, or a zone name such as "
+            f"Europe/Berlin, not {spec!r}"
+        ) from None
+
+
+def _instant(stamp: datetime, zone) -> float:
+    """Unix time of a wall-clock reading in ``zone`` (None: the host's local time);
+    refuses a reading that names two instants (the hour repeated when clocks go back)
+    or none (the hour skipped when they go forward), which a log cannot resolve."""
+    earlier, later = (stamp.replace(tzinfo=zone, fold=fold).timestamp() for fold in (0, 1))
+    if earlier != later:
+        what = "occurs twice" if earlier < later else "does not exist"
+        raise ValueError(
+            f"local time {stamp} {what} in {zone or 'the local time zone'} (a daylight-saving change): "
+            "log in UTC or Unix time, or give a fixed offset as time_zone"
+        )
+    return earlier
+
+
+def _number(text: str) -> float:
+    value = float(text)
+    if not np.isfinite(value):
+        raise ValueError(f"time {text!r} is not a finite number")
+    return value
 
 
 def _time_s(text: str, fmt: CsvFormat, start_s: float | None) -> float:
     kind = fmt.time_format[0]
     if kind == "epoch":
-        return float(text)
+        return _number(text)
     if kind == "epoch_ms":
-        return float(text) / 1000.0
+        return _number(text) / 1000.0
     if kind == "ms_since_start":
-        return start_s + float(text) / 1000.0
+        return start_s + _number(text) / 1000.0
     for pattern in fmt.time_format:
         try:
             stamp = datetime.strptime(text.strip(), pattern)
         except ValueError:
             continue
-        zone = _zone(fmt.time_zone)
-        return (stamp.replace(tzinfo=zone) if zone else stamp.astimezone()).timestamp()
+        return _instant(stamp, _zone(fmt.time_zone))
     raise ValueError(f"time '{text}' matches none of {', '.join(fmt.time_format)}")
+
+
+def _unreadable(path: Path, exc: Exception) -> MeterDataError:
+    if isinstance(exc, OSError):
+        return MeterDataError(f"cannot read the meter log {path}: {exc.strerror or first_line(exc)}")
+    return MeterDataError(f"the meter log {path} is not a text CSV file ({first_line(exc)}): give the meter's CSV log")
 
 
 def _rows(path: Path, fmt: CsvFormat) -> list[dict]:
@@ -194,8 +265,8 @@ def parse_log(path: str | Path, fmt: CsvFormat, offset_s: float = 0.0, start_s: 
         )
     try:
         rows = _rows(path, fmt)
-    except OSError as exc:
-        raise MeterDataError(f"cannot read the meter log {path}: {exc.strerror}") from exc
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise _unreadable(path, exc) from exc
     if not rows:
         raise MeterDataError(f"the meter log {path} has no data rows: did the meter write during the run?")
     times, values = [], []
@@ -219,12 +290,17 @@ def parse_log(path: str | Path, fmt: CsvFormat, offset_s: float = 0.0, start_s: 
             ) from None
         except (TypeError, ValueError) as exc:
             raise MeterDataError(f"{path} row {number} is malformed: {exc}") from None
-    order = np.argsort(np.array(times), kind="stable")
-    channel = "energy" if fmt.energy_column and not fmt.power_column else "power"
-    data = {channel: np.array(values)[order]}
-    if channel == "energy":
-        return Samples("counter", np.array(times)[order], data)  # a log's counter does not wrap
-    return Samples("power", np.array(times)[order], data)
+        if len(times) > 1 and not times[-1] > times[-2]:
+            # Never sorted: a clock that steps back (NTP, a daylight-saving change read
+            # as local time) would pair readings with the wrong instants.
+            raise MeterDataError(
+                f"{path} row {number}: its time {times[-1] - offset_s:.3f} is not after the previous row's "
+                f"({times[-2] - offset_s:.3f}): the meter's clock stepped back or repeated a reading; "
+                "fix or re-record the log"
+            )
+    channel = "energy" if fmt.energy_column else "power"
+    kind = "counter" if channel == "energy" else "power"  # a log's counter does not wrap
+    return Samples(kind, np.array(times), {channel: np.array(values)}, clock="wall")
 
 
 class CsvMeter(Meter):
@@ -232,6 +308,7 @@ class CsvMeter(Meter):
     live during the run, or the log may come afterwards (``sg2vec-edge energy``)."""
 
     name = "csv"
+    covers = ("cpu", "gpu")  # whatever supply the external meter sits on: the whole board, as the paper measured
 
     def __init__(
         self, path: str | Path, fmt: CsvFormat | None = None, offset_s: float = 0.0, start_s: float | None = None
@@ -239,8 +316,18 @@ class CsvMeter(Meter):
         self.path, self.fmt, self.offset_s, self.start_s = Path(path), fmt, offset_s, start_s
 
     def unavailable(self) -> str | None:
+        """Checked before the idle window: the log may not exist yet (a live meter
+        starts it during the run), but one that cannot become a readable file fails now."""
         if not self.path.parent.is_dir():
             return f"the folder of the meter log {self.path} does not exist"
+        if self.path.exists():
+            if not self.path.is_file():
+                return f"the meter log {self.path} is not a file: give the path of the meter's CSV log"
+            try:
+                with open(self.path, "rb") as handle:
+                    handle.read(1)
+            except OSError as exc:
+                return f"cannot read the meter log {self.path}: {exc.strerror}"
         return None
 
     def start(self) -> None:

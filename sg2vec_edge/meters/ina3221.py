@@ -39,6 +39,7 @@ def _read(how: tuple) -> float:
 
 class Ina3221Meter(Meter):
     name = "ina3221"
+    covers = ("cpu", "gpu")  # the module's input rail, as tegrastats reads it
 
     def __init__(
         self,

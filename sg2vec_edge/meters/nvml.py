@@ -18,6 +18,7 @@ class NvmlMeter(Meter):
     side with another meter if the host's power matters. Not on Tegra iGPUs."""
 
     name = "nvml"
+    covers = ("gpu",)
 
     def __init__(self, index: int = 0, interval_s: float = 0.05, nvml=None):
         self.index, self.interval_s = index, interval_s

@@ -18,6 +18,7 @@ class RaplMeter(Meter):
     ``max_energy_range_uj``."""
 
     name = "rapl"
+    covers = ("cpu",)
 
     def __init__(self, root: str | Path = DEFAULT_ROOT, include_dram: bool = False, interval_s: float = 0.1):
         self.root = Path(root)

@@ -32,10 +32,11 @@ def parse_rails(line: str) -> dict[str, float]:
 
 
 class TegrastatsMeter(Meter):
-    """Runs ``tegrastats --interval MS`` and stamps each line with the host clock as
-    it is read (lines before JetPack 5 carry no time; later ones only to the second)."""
+    """Runs ``tegrastats --interval MS`` and stamps each line with the host's monotonic
+    clock as it is read (lines before JetPack 5 carry no time; later ones only to the second)."""
 
     name = "tegrastats"
+    covers = ("cpu", "gpu")  # the module's input rail: CPU, GPU and memory of one SoC
 
     def __init__(
         self,
@@ -60,7 +61,7 @@ class TegrastatsMeter(Meter):
 
     def _read(self) -> None:
         for line in self._process.stdout:
-            self._lines.append((time.time(), line))
+            self._lines.append((time.monotonic(), line))
 
     def start(self) -> None:
         self._lines = []
@@ -79,7 +80,7 @@ class TegrastatsMeter(Meter):
 
     def stop(self) -> Samples:
         # Wait for one line past the end, so the last window is covered.
-        ended = time.time()
+        ended = time.monotonic()
         deadline = time.monotonic() + 1.0 + 3 * self.interval_ms / 1000.0
         while (
             (not self._lines or self._lines[-1][0] <= ended)
