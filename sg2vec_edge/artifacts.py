@@ -13,11 +13,25 @@ from .errors import UserError, first_line
 METADATA_KEY = "sg2vec_edge.manifest"
 EXTRA_FILE = "manifest.json"
 MODELS = ("sg2vec", "dpm")
+# DPM's input: one window of DPM_FRAMES grayscale frames, DPM_SIZE x DPM_SIZE pixels.
+DPM_FRAMES = 5
+DPM_SIZE = 64
+DPM_INPUT = (1, DPM_FRAMES, 1, DPM_SIZE, DPM_SIZE)  # [batch, time, channel, height, width]
 
 
 def artifact_names(model: str) -> dict[str, str]:
     """format -> the file name of ``model``'s artifact in an export folder."""
     return {"onnx": f"{model}.onnx", "torchscript": f"{model}.torchscript.pt"}
+
+
+def artifact_format(path: Path) -> str:
+    """ "onnx" or "torchscript", by the name of an existing exported file."""
+    if not path.is_file():
+        raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
+    for fmt, suffix in (("onnx", ".onnx"), ("torchscript", ".torchscript.pt")):
+        if path.name.endswith(suffix):
+            return fmt
+    raise UserError(f"{path} is neither .onnx nor .torchscript.pt")
 
 
 def file_sha256(path: str | Path) -> str:
@@ -27,7 +41,7 @@ def file_sha256(path: str | Path) -> str:
 def _embedded_text(path: Path) -> str | None:
     """The embedded manifest text of an artifact (None if it has none); raises
     whatever the file's reader raises on a damaged file."""
-    if path.suffix == ".onnx":
+    if artifact_format(path) == "onnx":
         # Read by ONNX Runtime, not the onnx package: a board that times the file has
         # only the runtime.
         from .runtimes import OnnxRuntime
@@ -41,14 +55,45 @@ def _embedded_text(path: Path) -> str | None:
         return archive.read(member).decode() if member else None
 
 
-def read_facts(path: str | Path) -> dict:
+def _whole(value) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value > 0
+
+
+def _names(value) -> bool:
+    return isinstance(value, list) and all(isinstance(v, dict) and isinstance(v.get("name"), str) for v in value)
+
+
+# Whole-number facts the profiler and the clip runner read, per model.
+_USED_FACTS = {"sg2vec": ("n_max", "R", "F", "config.lstm_dim"), "dpm": ()}
+
+
+def _dig(facts: dict, key: str):
+    for part in key.split("."):
+        facts = facts.get(part) if isinstance(facts, dict) else None
+    return facts
+
+
+def _check_facts(path: Path, facts, model: str | None) -> dict:
+    if not isinstance(facts, dict) or facts.get("model") not in MODELS:
+        raise UserError(f"{path} carries no sg2vec-edge metadata: export it with 'sg2vec-edge export'")
+    if model and facts["model"] != model:
+        raise UserError(
+            f"{path} holds the {facts['model']} model, not {model}: was another export copied over it? "
+            "export it again with 'sg2vec-edge export'"
+        )
+    checks = [(k, _names) for k in ("artifact.inputs", "artifact.outputs")]
+    checks += [(k, _whole) for k in _USED_FACTS[facts["model"]]]
+    for key, valid in checks:
+        if not valid(_dig(facts, key)):
+            raise UserError(f"{path}: its metadata has no valid {key}: export it again with 'sg2vec-edge export'")
+    return facts
+
+
+def read_facts(path: str | Path, model: str | None = None) -> dict:
     """The manifest entry embedded in an ONNX file's metadata_props or a TorchScript
-    file's extra files."""
+    file's extra files; with ``model``, refused unless the file holds that model."""
     path = Path(path)
-    if not path.is_file():
-        raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
-    if path.suffix != ".onnx" and not path.name.endswith(".torchscript.pt"):
-        raise UserError(f"{path} is neither .onnx nor .torchscript.pt")
+    artifact_format(path)
     try:
         text = _embedded_text(path)
         facts = json.loads(text) if text else None
@@ -57,6 +102,4 @@ def read_facts(path: str | Path) -> dict:
             f"cannot read {path} ({first_line(exc)}): the file is damaged or not an export; "
             "export it again with 'sg2vec-edge export'"
         ) from exc
-    if not isinstance(facts, dict):
-        raise UserError(f"{path} carries no sg2vec-edge metadata: export it with 'sg2vec-edge export'")
-    return facts
+    return _check_facts(path, facts, model)

@@ -6,11 +6,16 @@ import argparse
 import sys
 from pathlib import Path
 
+from .artifacts import MODELS
 from .errors import UserError
+from .meters import MeterOptions
 from .padding import DEFAULT_MAX_NODES
+from .runtimes import RUNTIME_DEVICES
 
 PROG = "sg2vec-edge"
 MAX_NODES_LIMIT = 512
+# What export and the torch runtimes need beyond a board install (ONNX Runtime, NumPy, psutil).
+WORKSTATION_MODULES = ("torch", "onnx", "onnxscript")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -56,12 +61,9 @@ def _ratio(text: str) -> float:
     return value
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog=PROG, description="Export sg2vec and DPM for edge boards, and profile them.")
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-
+def _add_export(commands) -> None:
     export = commands.add_parser("export", help="write TorchScript and ONNX artifacts and manifest.json")
-    export.add_argument("--model", choices=("sg2vec", "dpm", "all"), default="all")
+    export.add_argument("--model", choices=(*MODELS, "all"), default="all")
     export.add_argument(
         "--checkpoint",
         type=Path,
@@ -76,21 +78,22 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument(
         "--pooling-ratio",
         type=_ratio,
-        default=0.25,
         help="SAGPool ratio of sg2vec (default 0.25, the paper's; the public code's default is 0.5)",
     )
     export.add_argument(
-        "--target", default="host", help="a target name from targets/ or a target .toml path (default host)"
+        "--target", default="host", help="a shipped target's name or a target .toml path (default host)"
     )
     export.add_argument("--out", type=Path, default=Path("export"), help="output folder (default export/)")
     export.set_defaults(handler=_export)
 
+
+def _add_profile(commands) -> None:
     profile = commands.add_parser("profile", help="measure AIT, size, power and energy per frame of the artifacts")
-    profile.add_argument("--target", required=True, help="a target name from targets/ or a target .toml path")
-    profile.add_argument("--model", choices=("sg2vec", "dpm", "all"), default="all")
+    profile.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
+    profile.add_argument("--model", choices=(*MODELS, "all"), default="all")
     profile.add_argument(
         "--runtime",
-        choices=("onnxruntime", "torchscript", "eager"),
+        choices=tuple(RUNTIME_DEVICES),
         default="onnxruntime",
         help="onnxruntime (default), torchscript, or eager PyTorch with the exported weights",
     )
@@ -143,12 +146,16 @@ def build_parser() -> argparse.ArgumentParser:
     _add_meter_options(profile)
     profile.set_defaults(handler=_profile)
 
+
+def _add_table(commands) -> None:
     table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
     table.add_argument("profiles", nargs="+", type=Path)
     table.add_argument("--format", choices=("markdown", "csv", "latex"), default="markdown")
     table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
     table.set_defaults(handler=_table)
 
+
+def _add_energy(commands) -> None:
     energy = commands.add_parser("energy", help="fill power and energy into a finished profile from a meter log")
     energy.add_argument("profile", type=Path)
     energy.add_argument("--meter", required=True, help="csv:PATH, the external meter's log")
@@ -156,6 +163,13 @@ def build_parser() -> argparse.ArgumentParser:
     energy.add_argument("--out", type=Path, help="write the completed profile here instead of filling it in place")
     _add_meter_options(energy)
     energy.set_defaults(handler=_energy)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog=PROG, description="Export sg2vec and DPM for edge boards, and profile them.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (_add_export, _add_profile, _add_table, _add_energy):
+        add(commands)
     return parser
 
 
@@ -186,13 +200,12 @@ def _add_meter_options(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--csv-offset", type=float, default=0.0, help="seconds to add to the meter's clock")
     group.add_argument("--csv-start", type=float, help="Unix time of the log's start (Monsoon's ms-since-start)")
     group.add_argument("--tegrastats-interval", type=_positive_int, default=100, help="ms (default 100)")
-    group.add_argument("--rapl-root", default="/sys/class/powercap", help=argparse.SUPPRESS)
+    group.add_argument("--rapl-root", default=MeterOptions.rapl_root, help=argparse.SUPPRESS)
     group.add_argument("--rapl-dram", action="store_true", help="add the RAPL dram zones to the packages")
-    group.add_argument("--ina3221-root", default="/sys/bus/i2c/drivers", help=argparse.SUPPRESS)
+    group.add_argument("--ina3221-root", default=MeterOptions.ina3221_root, help=argparse.SUPPRESS)
 
 
 def _meter_options(args, target=None):
-    from .meters import MeterOptions
     from .meters.rails import TOTAL_RAILS
 
     totals = target.power.total_rails if target else TOTAL_RAILS
@@ -214,26 +227,29 @@ def _err(message: str) -> None:
 
 
 def _profile(args) -> int:
-    from .artifacts import MODELS
+    from .artifacts import read_facts
+    from .files import check_writable
     from .meters import choose
-    from .profiling.session import TimingSettings, artifact_path, host_mismatch, profile_model, write_profile
+    from .profiling.session import TimingSettings, artifact_path, host_mismatch, profile_model
+    from .profiling.store import load_profile, write_profile
+    from .report.table import render
     from .targets import load_target
 
     target = load_target(args.target)
     names = MODELS if args.model == "all" else (args.model,)
+    # Every input is checked before the first idle window, so that nothing fails after minutes of measuring.
+    meter, reason = choose(args.meter, target.power.meters, _meter_options(args, target), RUNTIME_DEVICES[args.runtime])
+    recorded = _recorded_clips(args)
+    check_writable(args.out, "--out")
     missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
     if missing:
         print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
-        model = missing[0] if len(missing) == 1 else "all"
-        _export(
-            build_parser().parse_args(
-                ["export", "--model", model, "--target", args.target, "--out", str(args.artifacts)]
-            )
-        )
+        _export_models(missing, target, args.artifacts, DEFAULT_MAX_NODES)
+    for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
+        read_facts(artifact_path(args.artifacts, name, args.runtime), name)
     mismatch = host_mismatch(target)
     if mismatch:
         _err(f"warning: {mismatch}")
-    meter, reason = choose(args.meter, target.power.meters, _meter_options(args, target))
     print(reason)
     timing = TimingSettings(
         duration_s=args.duration,
@@ -243,7 +259,6 @@ def _profile(args) -> int:
         threads=args.threads,
         cpus=args.cpus,
     )
-    recorded = _recorded_clips(args)
     written = []
     for name in names:
         profile = profile_model(
@@ -259,18 +274,23 @@ def _profile(args) -> int:
         )
         path = write_profile(profile, args.out)
         written.append(path)
-        ait = profile["ait_ms"]
-        line = f"{name}: AIT {ait['mean']:.4f} ms (p90 {ait['p90']:.4f}, n {ait['n']}), {profile['size_kb']:.0f} KB"
-        if profile["power_w"]:
-            line += f", {profile['power_w']['net']:.3f} W net, {profile['energy_per_frame_mj']['net']:.3f} mJ/frame net"
-        print(f"{line} -> {path}")
+        print(f"{_profile_summary(profile)} -> {path}")
         for warning in profile["warnings"]:
             _err(f"warning: {name}: {warning}")
-    from .report.table import load_profile, render
-
     print()
     print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
     return 0
+
+
+def _profile_summary(profile: dict) -> str:
+    ait = profile["ait_ms"]
+    line = (
+        f"{profile['model']}: AIT {ait['mean']:.4f} ms (p90 {ait['p90']:.4f}, n {ait['n']}), "
+        f"{profile['size_kb']:.0f} KB"
+    )
+    if profile["power_w"]:
+        line += f", {profile['power_w']['net']:.3f} W net, {profile['energy_per_frame_mj']['net']:.3f} mJ/frame net"
+    return line
 
 
 def _recorded_clips(args) -> dict:
@@ -288,23 +308,30 @@ def _recorded_clips(args) -> dict:
 
 
 def _reference_profiles() -> list[Path]:
-    return sorted((Path(__file__).resolve().parent.parent / "profiles" / "reference").glob("*.json"))
+    from .data import bundled
+
+    return sorted(Path(str(p)) for p in bundled("reference_profiles").iterdir() if p.name.endswith(".json"))
 
 
 def _table(args) -> int:
-    from .report.table import load_profile, render
+    from .profiling.store import load_profile
+    from .report.table import render
 
     paths = list(args.profiles) + ([] if args.no_reference else _reference_profiles())
-    profiles = [load_profile(p) for p in dict.fromkeys(p.resolve() for p in paths)]
+    unique = {}  # the same file named twice counts once; messages keep the name given
+    for path in paths:
+        unique.setdefault(path.resolve(), path)
+    profiles = [load_profile(p) for p in unique.values()]
     print(render(profiles, args.format), end="")
     return 0
 
 
 def _energy(args) -> int:
     from .energy import Window
+    from .files import check_writable
     from .meters import choose
-    from .profiling.session import power_figures, write_updated
-    from .report.table import load_profile
+    from .profiling.session import power_figures
+    from .profiling.store import load_profile, run_windows, write_updated
 
     if not args.meter.startswith("csv:"):
         raise UserError("energy reads an external meter's log: give --meter csv:PATH")
@@ -313,15 +340,16 @@ def _energy(args) -> int:
         raise UserError(f"{args.profile} is a reference profile from the paper, not a measured run")
     if profile["power_w"] is not None and args.out is None:
         raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
-    windows = profile["windows"]
-    meter, _ = choose(args.meter, (), _meter_options(args))
-    samples = meter.read()
-    figures = power_figures(
-        meter, samples, {w: Window.from_dict(w, windows[w]) for w in ("idle", "run")}, profile["ait_ms"]["mean"]
-    )
+    windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
+    destination = args.out or args.profile
+    if not destination.parent.is_dir():
+        raise UserError(f"--out {destination}: no folder {destination.parent}: create it or choose another --out")
+    check_writable(destination.parent, "--out")
+    device = RUNTIME_DEVICES.get(profile["runtime"], "cpu")
+    meter, _ = choose(args.meter, (), _meter_options(args), device)
+    figures = power_figures(meter, meter.read(), windows, profile["ait_ms"]["mean"])
     profile.update(figures)
     profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
-    destination = args.out or args.profile
     write_updated(profile, destination)
     print(
         f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
@@ -331,20 +359,29 @@ def _energy(args) -> int:
 
 
 def _export(args) -> int:
-    from .checkpoints import default_weights, load_checkpoint
-    from .artifacts import MODELS
-    from .exporters.pipeline import ExportRequest, run_export
-    from .models import Sg2vecConfig
     from .targets import load_target
 
     target = load_target(args.target)
     names = MODELS if args.model == "all" else (args.model,)
     if args.checkpoint and len(names) > 1:
         raise UserError("--checkpoint holds one model's weights: add --model sg2vec or --model dpm")
-    if args.checkpoint:
-        weights = (load_checkpoint(args.checkpoint, names[0], args.pooling_ratio),)
+    _export_models(names, target, args.out, args.max_nodes, args.pooling_ratio, args.checkpoint)
+    return 0
+
+
+def _export_models(names, target, out: Path, max_nodes: int, pooling_ratio=None, checkpoint: Path | None = None):
+    """Export ``names`` for ``target`` into ``out``, saying what was written
+    (``pooling_ratio`` None: the model's default, the paper's)."""
+    from .checkpoints import default_weights, load_checkpoint
+    from .exporters.pipeline import ExportRequest, run_export
+    from .models import Sg2vecConfig
+
+    if pooling_ratio is None:
+        pooling_ratio = Sg2vecConfig.pooling_ratio
+    if checkpoint:
+        weights = (load_checkpoint(checkpoint, names[0], pooling_ratio),)
     else:
-        weights = tuple(default_weights(n, Sg2vecConfig(pooling_ratio=args.pooling_ratio)) for n in names)
+        weights = tuple(default_weights(n, Sg2vecConfig(pooling_ratio=pooling_ratio)) for n in names)
     for w in weights:
         for notice in w.notices:
             print(f"{w.model}: {notice}")
@@ -353,15 +390,13 @@ def _export(args) -> int:
                 f"{w.model}: no --checkpoint given, exporting UNTRAINED seeded weights "
                 f"(seed {w.source['seed']}); its predictions mean nothing"
             )
-    request = ExportRequest(weights=weights, target=target, out_dir=args.out, max_nodes=args.max_nodes)
-    manifest = run_export(request, progress=print)
+    manifest = run_export(ExportRequest(weights, target, out, max_nodes), progress=print)
     for artifact in manifest["artifacts"]:
         if artifact["model"] in names:
-            print(f"wrote {args.out / artifact['file']} ({artifact['bytes'] / 1000:.1f} KB)")
+            print(f"wrote {out / artifact['file']} ({artifact['bytes'] / 1000:.1f} KB)")
     for name in names:
         print(f"{name}: {_parity_summary(manifest['models'][name]['parity'])}")
-    print(f"wrote {args.out / 'manifest.json'} (target {target.name})")
-    return 0
+    print(f"wrote {out / 'manifest.json'} (target {target.name})")
 
 
 def _parity_summary(parity: dict) -> str:
@@ -391,6 +426,15 @@ def main(argv: list[str] | None = None) -> int:
         return args.handler(args)
     except UserError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name not in WORKSTATION_MODULES:
+            raise
+        print(
+            f"{PROG}: error: {args.command} needs {exc.name}, which this install lacks (a board install has only "
+            f"ONNX Runtime): export on the workstation, or profile with --runtime onnxruntime",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; nothing half-written was left behind", file=sys.stderr)

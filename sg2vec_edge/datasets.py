@@ -24,8 +24,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import UserError
+from .artifacts import DPM_FRAMES, DPM_SIZE
+from .errors import GraphError, UserError
 from .padding import scene_graph
+
+
+WINDOW = (DPM_FRAMES, DPM_SIZE, DPM_SIZE)
 
 
 class DatasetError(UserError):
@@ -113,6 +117,14 @@ class Clip:
     frames: list
 
 
+def _label(value, where: str) -> int:
+    """A clip's label: 0 (safe) or 1 (collision), as a number of any integer kind."""
+    label = np.asarray(value)
+    if label.dtype.kind in "biuf" and label.size == 1 and float(label.reshape(-1)[0]) in (0.0, 1.0):
+        return int(label.reshape(-1)[0])
+    raise DatasetError(f"{where}: the label must be 0 (safe) or 1 (collision), not {str(value)[:40]!r}")
+
+
 def load_scene_graph_clips(path: str | Path) -> list[Clip]:
     path = Path(path)
     data = _unpickle(path)
@@ -121,31 +133,48 @@ def load_scene_graph_clips(path: str | Path) -> list[Clip]:
         raise DatasetError(f"{path} is not a scene-graph dataset: expected (clips, feature_list) with 'sequence' clips")
     loaded = []
     for number, clip in enumerate(clips):
-        try:
-            frames = [
-                scene_graph(np.asarray(f["node_features"]), np.asarray(f["edge_index"]), np.asarray(f["edge_attr"]))
-                for f in clip["sequence"]
-            ]
-        except KeyError as exc:
-            raise DatasetError(f"{path}: a frame of clip {number} has no {exc}") from None
-        loaded.append(Clip(int(clip.get("label", -1)), str(clip.get("folder_name", number)), frames))
+        where = f"{path}: clip {number}"
+        sequence = clip["sequence"]
+        if not isinstance(sequence, list) or not sequence:
+            raise DatasetError(f"{where}: 'sequence' must be a non-empty list of frames")
+        frames = []
+        for index, frame in enumerate(sequence):
+            if not isinstance(frame, dict):
+                raise DatasetError(f"{where} frame {index} is a {type(frame).__name__}, not a dict of arrays")
+            try:
+                frames.append(scene_graph(frame["node_features"], frame["edge_index"], frame["edge_attr"]))
+            except KeyError as exc:
+                raise DatasetError(f"{where} frame {index} has no {exc}") from None
+            except GraphError as exc:
+                raise DatasetError(f"{where} frame {index}: {exc}") from None
+        label = _label(clip["label"], where) if "label" in clip else -1
+        loaded.append(Clip(label, str(clip.get("folder_name", number)), frames))
     if not loaded:
         raise DatasetError(f"{path} holds no clips")
     return loaded
 
 
 def load_dpm_clips(path: str | Path) -> list[Clip]:
-    """Clips whose ``frames`` are the 5-frame windows [n-4, 5, 64, 64] (float32)."""
+    """Clips whose ``frames`` are the DPM windows [n-4, 5, 64, 64] (float32)."""
     path = Path(path)
     data = _unpickle(path)
     if not isinstance(data, list) or not all(isinstance(c, (tuple, list)) and len(c) == 3 for c in data):
         raise DatasetError(f"{path} is not a DPM dataset: expected a list of (windows, labels, folder_name)")
     clips = []
     for windows, labels, folder in data:
-        windows = np.asarray(windows, dtype=np.float32)
-        if windows.ndim != 4 or windows.shape[1:] != (5, 64, 64):
-            raise DatasetError(f"{path}: clip {folder} has windows of shape {list(windows.shape)}, not [n, 5, 64, 64]")
-        clips.append(Clip(int(np.asarray(labels).reshape(-1)[0]) if np.size(labels) else -1, str(folder), windows))
+        where = f"{path}: clip {folder}"
+        try:
+            windows = np.asarray(windows, dtype=np.float32)
+        except (TypeError, ValueError) as exc:
+            raise DatasetError(f"{where}: the windows must be a numeric array ({exc})") from None
+        if windows.ndim != 4 or windows.shape[0] == 0 or windows.shape[1:] != WINDOW:
+            raise DatasetError(
+                f"{where} has windows of shape {list(windows.shape)}, not [n, {', '.join(map(str, WINDOW))}] with n >= 1"
+            )
+        if not np.isfinite(windows).all():
+            raise DatasetError(f"{where}: the windows hold NaN or infinite pixels")
+        given = [_label(v, where) for v in np.asarray(labels).reshape(-1)]
+        clips.append(Clip(given[0] if given else -1, str(folder), windows))
     if not clips:
         raise DatasetError(f"{path} holds no clips")
     return clips

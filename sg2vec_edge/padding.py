@@ -62,11 +62,16 @@ class PaddedGraph:
 
 def scene_graph(node_features, edge_index, edge_type) -> SceneGraph:
     """Build a SceneGraph from array-likes (NumPy or torch), checking shapes and ids."""
-    x = np.asarray(node_features, dtype=np.float32)
-    edges = np.asarray(edge_index, dtype=np.int64)
+    try:
+        x = np.asarray(node_features, dtype=np.float32)
+        edges = np.asarray(edge_index, dtype=np.int64)
+        types = np.asarray(edge_type, dtype=np.int64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise GraphError(f"a scene graph's arrays must be numeric and rectangular ({exc})") from None
     if edges.size == 0:
         edges = edges.reshape(2, 0)
-    types = np.asarray(edge_type, dtype=np.int64).reshape(-1)
+    if not np.isfinite(x).all():
+        raise GraphError("node_features hold NaN or infinite values")
     if x.ndim != 2 or x.shape[0] == 0:
         raise GraphError(f"node_features must be [n, F] with n >= 1, got shape {list(x.shape)}")
     if edges.ndim != 2 or edges.shape[0] != 2:

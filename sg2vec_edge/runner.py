@@ -24,9 +24,7 @@ class ClipRunner:
     """
 
     def __init__(self, artifact: str | Path):
-        facts = read_facts(artifact)
-        if facts["model"] != "sg2vec":
-            raise UserError(f"{artifact} holds a {facts['model']} model; the clip runner streams sg2vec")
+        facts = read_facts(artifact, "sg2vec")
         self.n_max, self.num_relations, self.num_features = facts["n_max"], facts["R"], facts["F"]
         self.state_dim = facts["config"]["lstm_dim"]
         signature = facts["artifact"]

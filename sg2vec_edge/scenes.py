@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 
+from .artifacts import DPM_SIZE
 from .padding import SceneGraph, scene_graph
 
 CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
@@ -75,7 +76,7 @@ def random_clip(rng: np.random.Generator, frames: int, max_users: int, extra_col
     return [random_frame(rng, int(rng.integers(0, max_users + 1)), extra_columns) for _ in range(frames)]
 
 
-def synthetic_frames(rng: np.random.Generator, count: int, size: int = 64) -> np.ndarray:
+def synthetic_frames(rng: np.random.Generator, count: int, size: int = DPM_SIZE) -> np.ndarray:
     """Grayscale road-scene frames [count, size, size], raw 0-255: a darker road
     with lane marks and a few bright vehicles drifting towards the camera."""
     rows, cols = np.mgrid[0:size, 0:size]

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from conftest import assert_user_error, profile_cli
-from sg2vec_edge.datasets import DatasetError, GeneratorObject, load_dpm_clips, load_scene_graph_clips
+from sg2vec_edge.datasets import DatasetError, load_dpm_clips, load_scene_graph_clips
 from sg2vec_edge.scenes import random_clip, random_frame
 
 
@@ -24,8 +24,13 @@ def generator_class(monkeypatch):
     package, module = types.ModuleType("scene_graph"), types.ModuleType("scene_graph.scene_graph")
 
     class Node:
+        restored = []  # what the real class would run on loading; must stay empty
+
         def __init__(self, name):
             self.name = name
+
+        def __setstate__(self, state):
+            Node.restored.append(state)
 
     Node.__module__, Node.__qualname__ = "scene_graph.scene_graph", "Node"
     module.Node = Node
@@ -64,7 +69,7 @@ def test_a_scene_graph_pickle_loads_with_its_tensors_and_inert_node_keys(tmp_pat
         np.testing.assert_array_equal(got.node_features, want.node_features)
         np.testing.assert_array_equal(got.edge_index, want.edge_index)
         np.testing.assert_array_equal(got.edge_type, want.edge_type)
-    assert GeneratorObject.__name__ == "GeneratorObject"
+    assert generator_class.restored == []  # the node keys became inert stand-ins, not the generator's class
 
 
 def test_a_pickle_that_runs_code_is_refused_and_does_not_run(tmp_path):

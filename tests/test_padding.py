@@ -45,7 +45,7 @@ def test_padded_slots_never_change_an_output(users, extra_slots, seed, garbage):
     loose.node_features[0, n:] = garbage * rng.standard_normal(loose.node_features[0, n:].shape)
     pad = np.ones(loose.adjacency.shape, dtype=bool)
     pad[0, :, :n, :n] = False
-    loose.adjacency[pad] = np.abs(garbage) * rng.random(int(pad.sum()))
+    loose.adjacency[pad] = garbage * rng.standard_normal(int(pad.sum()))  # any finite value, negative ones too
     for want, got in zip(run(tight, h, c), run(loose, h, c)):
         np.testing.assert_allclose(got, want, atol=2e-6, rtol=0)
 

@@ -99,17 +99,17 @@ def test_profiles_are_never_overwritten(artifacts, tmp_path):
 
 
 @pytest.mark.parametrize(
-    "board,index,target,rail,watts",
+    "board,index,target,rail,counted,watts",
     [
-        ("XAVIER_NX", 0, "xavier-nx", None, 6.140),
-        ("XAVIER_NX", 1, "xavier-nx", None, 2.763),
-        ("NANO", 0, "nano", None, 0.920),
-        ("ORIN_NANO", 0, "orin-nano", None, 12.479),
-        ("TX1", 0, "px2", "VDD_IN", 2.532),
+        ("XAVIER_NX", 0, "xavier-nx", None, "VDD_IN", 6.140),
+        ("XAVIER_NX", 1, "xavier-nx", None, "VDD_IN", 2.763),
+        ("NANO", 0, "nano", None, "POM_5V_IN", 0.920),
+        ("ORIN_NANO", 0, "orin-nano", None, "VDD_IN", 12.479),
+        ("TX1", 0, "px2", "VDD_IN", "VDD_IN", 2.532),
     ],
 )
 def test_tegra_profiles_through_a_stand_in_tegrastats(
-    artifacts, tmp_path, tegrastats_bin, board, index, target, rail, watts
+    artifacts, tmp_path, tegrastats_bin, board, index, target, rail, counted, watts
 ):
     out = tmp_path / "profiles"
     rails = ["--rail", rail] if rail else []
@@ -140,7 +140,7 @@ def test_tegra_profiles_through_a_stand_in_tegrastats(
     )
     assert profile["energy_per_frame_mj"]["net"] == pytest.approx(0.0, abs=1e-9)
     assert profile["meter"]["samples"]["idle"] >= 5 and profile["meter"]["samples"]["run"] >= 5
-    assert profile["meter"]["rails"] == [rail or profile["meter"]["rails"][0]]
+    assert profile["meter"]["rails"] == [counted]  # the target's module-input rail, or the one named
 
 
 def test_px2_without_rail_asks_for_it_and_writes_nothing(artifacts, tmp_path, tegrastats_bin):

@@ -7,7 +7,8 @@ import json
 import pytest
 
 from conftest import REPO, assert_user_error, run_cli
-from sg2vec_edge.report.table import load_profile, render
+from sg2vec_edge.profiling.store import load_profile
+from sg2vec_edge.report.table import render
 
 REFERENCE = sorted((REPO / "profiles" / "reference").glob("*.json"))
 
@@ -18,11 +19,14 @@ def test_reference_rows_reproduce_the_papers_claims():
     assert "| DPM | paper (Malawade, Yu et al. 2022) | 1.3930 | 4.5350 | 2,764 | 4.42 | 20.00 |" in text
     # The paper: 88.0% smaller, 32.4% less power, 92.8% less energy per frame, 2,071 vs 220 frames/s,
     # "9.3x faster" (4.535 / 0.4828 = 9.39, which the paper truncates).
-    assert "88.0% smaller model" in text and "32.4% less power" in text and "92.8% less energy per frame" in text
-    assert "9.4x faster on px2 (2,071 vs 221 frames/s)" in text
+    assert (
+        "paper (Malawade, Yu et al. 2022), on px2: sg2vec vs DPM: 9.4x faster (2,071 vs 221 frames/s), "
+        "88.0% smaller model, 32.4% less power, 92.8% less energy per frame"
+    ) in text
+    assert "on pc: sg2vec vs DPM: 5.5x faster (3,923 vs 718 frames/s)" in text
 
 
-def measured(model, target, ait, size, power=None, energy=None, runtime="onnxruntime", cpu="CPU X"):
+def measured(model, target, ait, size, power=None, energy=None, runtime="onnxruntime", cpu="CPU X", meter="rapl"):
     return {
         "schema": "sg2vec-edge.profile/1",
         "model": model,
@@ -34,6 +38,7 @@ def measured(model, target, ait, size, power=None, energy=None, runtime="onnxrun
         "size_kb": size,
         "power_w": None if power is None else {"idle": 1.0, "run": 1.0 + power, "net": power},
         "energy_per_frame_mj": None if energy is None else {"gross": 0.0, "net": energy},
+        "meter": None if power is None else {"kind": meter},
     }
 
 
@@ -44,8 +49,29 @@ def test_measured_rows_sit_beside_the_reference_and_ratios_stay_within_one_sourc
         measured("dpm", "xavier-nx", 4.0, 2777, runtime="torchscript"),
     ]
     text = render(profiles + [load_profile(p) for p in REFERENCE])
-    assert "10.0x faster on xavier-nx" in text and "50.0% less power" in text and "95.0% less energy" in text
-    assert "torchscript" in text and text.count("sg2vec vs DPM") == 2  # the lone torchscript row gets no ratio
+    assert "on xavier-nx: sg2vec vs DPM: 10.0x faster" in text
+    assert "50.0% less power" in text and "95.0% less energy" in text
+    assert text.count("sg2vec vs DPM") == 3  # one measured pair, the paper's pc and px2; the lone torchscript row none
+    assert "no ratio for DPM of measured: CPU X, torchscript, 1 thread(s) on xavier-nx" in text
+
+
+@pytest.mark.parametrize(
+    "dpm",
+    [
+        measured("dpm", "px2", 5.0, 2777, 5.0, 25.0),  # another board
+        measured("dpm", "host", 5.0, 2777, 2.0, 10.0, meter="csv"),  # another meter
+        measured("dpm", "host", 5.0, 2777),  # no meter at all
+    ],
+    ids=["target", "meter", "no meter"],
+)
+def test_no_ratio_across_targets_or_meters_and_the_skip_is_said(dpm):
+    text = render([measured("sg2vec", "host", 0.5, 308, 1.0, 0.5), dpm])
+    assert "sg2vec vs DPM" not in text and "less power" not in text
+    assert (
+        "no ratio for sg2vec of measured: CPU X, onnxruntime, 1 thread(s) on host (runtime onnxruntime, meter rapl)"
+        in text
+    )
+    assert "no DPM profile of the same source, target, runtime and meter" in text
 
 
 def test_csv_and_latex(tmp_path):

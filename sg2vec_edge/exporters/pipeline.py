@@ -19,9 +19,10 @@ from typing import Callable
 
 import numpy as np
 
-from ..artifacts import EXTRA_FILE, METADATA_KEY, artifact_names, file_sha256
+from ..artifacts import DPM_FRAMES, DPM_SIZE, EXTRA_FILE, METADATA_KEY, artifact_names, file_sha256
 from ..checkpoints import Weights
-from ..errors import ExportError
+from ..errors import ExportError, first_line
+from ..files import cannot, check_writable
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 from ..targets import Target
 from ..versions import library_versions
@@ -99,9 +100,9 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
         )
     else:
         facts["frames"] = {
-            "count": 5,
-            "height": 64,
-            "width": 64,
+            "count": DPM_FRAMES,
+            "height": DPM_SIZE,
+            "width": DPM_SIZE,
             "channels": 1,
             "order": "oldest first",
             "values": "raw grayscale 0-255, not normalized",
@@ -109,17 +110,21 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
     return facts
 
 
-def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progress: Callable[[str], None]):
+def _write_checked(weights: Weights, module, spec: ModelSpec, flavour, workdir: Path, progress) -> tuple:
+    """Write both files into ``workdir`` and check them, parity included: (the ONNX
+    model, the parity report); raises ExportError listing every problem."""
     import onnx
 
-    module = weights.build()
-    spec = spec_for(weights, request.max_nodes)
-    flavour = request.target.onnx
     names = artifact_names(weights.model)
     onnx_path, ts_path = workdir / names["onnx"], workdir / names["torchscript"]
-
     progress(f"{weights.model}: exporting ONNX ({flavour.exporter} exporter, opset {flavour.opset}) and TorchScript")
-    onnx_model = export_onnx(module, _sample(spec), spec, flavour)
+    try:
+        onnx_model = export_onnx(module, _sample(spec), spec, flavour)
+    except Exception as exc:  # noqa: BLE001 - the exporters' errors share no base class; the opset is the user's
+        raise ExportError(
+            f"{weights.model}: the {flavour.exporter} exporter failed at opset {flavour.exporter_opset} "
+            f"({first_line(exc)}): nothing was written; choose another opset in the target file"
+        ) from exc
     problems = check_onnx(onnx_model, spec, flavour)
     onnx.save(onnx_model, onnx_path)
     save_torchscript(weights, ts_path)
@@ -135,45 +140,67 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
         )
     for sentence in parity.weak:
         progress(f"{weights.model}: weak check: {sentence}")
+    return onnx_model, parity
 
-    facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
-    facts["parity"] = parity.as_dict()
-    formats = {
-        "onnx": {"opset": opset_of(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
-        "torchscript": {"loader": "torch::jit::load", "scripted": True},
-    }
 
-    def embedded(fmt: str) -> str:
-        return json.dumps(
-            {**facts, "artifact": {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()}},
-            sort_keys=True,
+def _flat_facts(facts: dict) -> dict[str, str]:
+    """The facts a C++ program needs, each under its own key as text, so that it reads
+    them without a JSON parser (ONNX metadata_props; TorchScript extra files)."""
+    flat = {"model": facts["model"], "weights": facts["weights"]["kind"]}
+    if facts["model"] == "sg2vec":
+        flat.update(
+            n_max=str(facts["n_max"]),
+            num_relations=str(facts["R"]),
+            num_features=str(facts["F"]),
+            lstm_dim=str(facts["config"]["lstm_dim"]),
         )
+    return flat
 
+
+def _embed_facts(weights: Weights, spec: ModelSpec, onnx_model, embedded: dict, workdir: Path) -> None:
+    """Rewrite both checked files with their facts embedded (``embedded``: format ->
+    JSON text), and prove the rewritten files compute exactly what the checked ones did."""
+    import onnx
+
+    names = artifact_names(weights.model)
+    onnx_path, ts_path = workdir / names["onnx"], workdir / names["torchscript"]
     checked = _outputs(onnx_path, ts_path, spec)
-    metadata = {METADATA_KEY: embedded("onnx"), "model": weights.model, "weights": weights.source["kind"]}
-    if weights.model == "sg2vec":
-        metadata.update(n_max=str(facts["n_max"]), num_relations=str(facts["R"]), num_features=str(facts["F"]))
-    onnx.save(embed_metadata(onnx_model, metadata), onnx_path)
-    save_torchscript(weights, ts_path, {EXTRA_FILE: embedded("torchscript")})
-    # The files just rewritten with their metadata must compute what the checked ones did.
+    flat = _flat_facts(json.loads(embedded["onnx"]))
+    onnx.save(embed_metadata(onnx_model, {METADATA_KEY: embedded["onnx"], **flat}), onnx_path)
+    save_torchscript(weights, ts_path, {EXTRA_FILE: embedded["torchscript"], **flat})
     rewritten = _outputs(onnx_path, ts_path, spec)
     for key, value in checked.items():
         if not np.array_equal(value, rewritten[key]):
             raise ExportError(f"{weights.model}: the files with metadata compute another {key} than the checked ones")
 
+
+def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progress: Callable[[str], None]):
+    """One model's checked files in ``workdir``: (its manifest facts, its artifact entries)."""
+    module = weights.build()
+    spec = spec_for(weights, request.max_nodes)
+    flavour = request.target.onnx
+    onnx_model, parity = _write_checked(weights, module, spec, flavour, workdir, progress)
+
+    facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
+    facts["parity"] = parity.as_dict()
+    names = artifact_names(weights.model)
+    formats = {
+        "onnx": {"opset": opset_of(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
+        "torchscript": {"loader": "torch::jit::load", "scripted": True},
+    }
+    described = {fmt: {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()} for fmt in formats}
+    _embed_facts(
+        weights,
+        spec,
+        onnx_model,
+        {fmt: json.dumps({**facts, "artifact": described[fmt]}, sort_keys=True) for fmt in formats},
+        workdir,
+    )
     artifacts = []
-    for fmt, path in (("onnx", onnx_path), ("torchscript", ts_path)):
-        artifacts.append(
-            {
-                "file": path.name,
-                "model": weights.model,
-                "format": fmt,
-                "sha256": file_sha256(path),
-                "bytes": path.stat().st_size,
-                **formats[fmt],
-                **spec.signature(),
-            }
-        )
+    for fmt in formats:
+        path = workdir / names[fmt]
+        entry = {"file": names[fmt], "model": weights.model, "format": fmt}
+        artifacts.append({**entry, "sha256": file_sha256(path), "bytes": path.stat().st_size, **described[fmt]})
     return facts, artifacts
 
 
@@ -201,12 +228,15 @@ def _previous_entries(out_dir: Path, replaced: set[str]) -> tuple[dict, list]:
 def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda message: None) -> dict:
     """Export every model of the request; return the manifest that was written."""
     out_dir = request.out_dir
+    check_writable(out_dir, "--out")
     created = not out_dir.exists()
     try:
         out_dir.mkdir(parents=True, exist_ok=True)
+        workdir = Path(tempfile.mkdtemp(prefix=".sg2vec-edge-export-", dir=out_dir))
     except OSError as exc:
-        raise ExportError(f"cannot create output folder {out_dir}: {exc.strerror}") from exc
-    workdir = Path(tempfile.mkdtemp(prefix=".sg2vec-edge-export-", dir=out_dir))
+        if created:
+            shutil.rmtree(out_dir, ignore_errors=True)
+        raise cannot("write into", out_dir, exc, "choose another --out") from exc
     try:
         models, artifacts = {}, []
         for weights in request.weights:
@@ -224,6 +254,8 @@ def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda 
             os.replace(workdir / artifact["file"], out_dir / artifact["file"])
         os.replace(workdir / MANIFEST, out_dir / MANIFEST)
         return manifest
+    except OSError as exc:  # no space, or the folder's permissions changed during the export
+        raise cannot("write the export into", out_dir, exc, "free some space or choose another --out") from exc
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
         if created and not any(out_dir.iterdir()):

@@ -8,6 +8,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..artifacts import DPM_FRAMES, DPM_INPUT, DPM_SIZE
 from ..errors import ExportError
 from ..padding import pad_graph, scene_graph
 from .parity import sg2vec_knife_edge
@@ -118,22 +119,22 @@ def sg2vec_spec(max_nodes: int, num_features: int, num_relations: int, num_types
 
 def dpm_spec() -> ModelSpec:
     def parity_inputs(rng: np.random.Generator, knife_edge: Callable[[Case], bool]) -> tuple[list[Case], int]:
-        windows = [rng.integers(0, 256, (1, 5, 1, 64, 64)).astype(np.float32) for _ in range(3)]
-        windows.append(np.zeros((1, 5, 1, 64, 64), np.float32))
+        windows = [rng.integers(0, 256, DPM_INPUT).astype(np.float32) for _ in range(3)]
+        windows.append(np.zeros(DPM_INPUT, np.float32))
         return [{"frames": w} for w in windows], 0
 
     return ModelSpec(
         name="dpm",
-        inputs=(("frames", (1, 5, 1, 64, 64)),),
+        inputs=(("frames", DPM_INPUT),),
         outputs=(("probs", (1, 2)),),
         parity_inputs=parity_inputs,
         # Each ConvLSTM's output and the pre-softmax scores: the untrained DPM's
         # probabilities span only about 3e-5 over all inputs, and a change to one
         # layer fades by the next.
         probes=(
-            ("first_layer", (1, 5, 8, 64, 64)),
-            ("second_layer", (1, 5, 8, 32, 32)),
-            ("features", (1, 5 * 8 * 16 * 16)),
+            ("first_layer", (1, DPM_FRAMES, 8, DPM_SIZE, DPM_SIZE)),
+            ("second_layer", (1, DPM_FRAMES, 8, DPM_SIZE // 2, DPM_SIZE // 2)),
+            ("features", (1, DPM_FRAMES * 8 * (DPM_SIZE // 4) ** 2)),
             ("scores", (1, 2)),
         ),
     )

@@ -5,6 +5,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
+from ..artifacts import DPM_FRAMES, DPM_SIZE
+
 
 class ConvLSTM(nn.Module):
     r"""One ConvLSTM layer run over a sequence, as the public DPM code's cell:
@@ -55,8 +57,8 @@ class DPM(nn.Module):
     public preprocessing does not normalize). Output ``probs`` [B, 2].
     """
 
-    frames = 5
-    size = 64
+    frames = DPM_FRAMES
+    size = DPM_SIZE
 
     def __init__(self):
         super().__init__()
@@ -65,7 +67,7 @@ class DPM(nn.Module):
         self.convlstm2 = ConvLSTM(8, 8, 5, stride=2)
         self.bnorm3d_2 = nn.BatchNorm3d(self.frames)
         self.convlstm3 = ConvLSTM(8, 8, 5, stride=2)
-        self.linear1 = nn.Linear(self.frames * 8 * 16 * 16, 64)
+        self.linear1 = nn.Linear(self.frames * 8 * (self.size // 4) ** 2, 64)
         self.linear2 = nn.Linear(64, 2)
 
     def first_layer(self, frames: Tensor) -> Tensor:

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..artifacts import DPM_FRAMES
 from ..datasets import Clip
 from ..padding import pad_graph
 from ..scenes import random_clip, synthetic_frames
@@ -55,7 +56,7 @@ def dpm_inputs(recorded: Clip | None = None, source: str = "") -> Inputs:
     """One 5-frame window per query, stride 1."""
     if recorded is None:
         frames = synthetic_frames(np.random.default_rng(CLIP_SEED), CLIP_FRAMES)
-        windows = np.stack([frames[t : t + 5] for t in range(CLIP_FRAMES - 4)])
+        windows = np.stack([frames[t : t + DPM_FRAMES] for t in range(CLIP_FRAMES - DPM_FRAMES + 1)])
         description = {
             "source": "synthetic clip: rendered 64x64 grayscale road frames (sg2vec_edge.scenes); "
             "pass --frames for a recorded one",

@@ -3,10 +3,8 @@ meter's samples over both, and the profile file (written whole or not at all).""
 
 from __future__ import annotations
 
-import json
 import os
 import platform
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,8 +20,6 @@ from . import PROFILE_SCHEMA
 from .host import host_metadata
 from .inputs import dpm_inputs, sg2vec_inputs
 from .timing import single_stream, warm_up
-
-RUNTIMES = ("onnxruntime", "torchscript", "eager")
 
 
 @dataclass(frozen=True)
@@ -110,6 +106,7 @@ def power_figures(meter: Meter, samples, windows: dict, ait_mean_ms: float) -> d
     run = window_energy(samples, windows["run"], channels, meter.name)
     power, energy = summarize(idle, run, ait_mean_ms)
     info = meter.describe(samples)
+    info["clock"] = samples.clock
     info["samples"] = {"idle": idle.samples, "run": run.samples}
     info["window_energy_j"] = {"idle": idle.energy_j, "run": run.energy_j}
     separate = {}
@@ -122,30 +119,24 @@ def power_figures(meter: Meter, samples, windows: dict, ait_mean_ms: float) -> d
     return {"power_w": power, "energy_per_frame_mj": energy, "meter": info}
 
 
-def profile_model(
-    model: str,
-    runtime: str,
-    artifacts: Path,
-    target: Target,
-    meter: Meter,
-    meter_reason: str,
-    timing: TimingSettings,
-    progress: Callable[[str], None],
-    recorded: tuple = (),
-) -> dict:
-    """Profile one model; ``recorded`` is (Clip, its file) to time on, else a synthetic clip."""
-    path = artifact_path(artifacts, model, runtime)
-    facts = read_facts(path)
-    if timing.cpus:
+def _pin(cpus: tuple[int, ...] | None) -> None:
+    if cpus:
         try:
-            os.sched_setaffinity(0, set(timing.cpus))
+            os.sched_setaffinity(0, set(cpus))
         except (OSError, ValueError) as exc:
-            raise UserError(f"cannot pin to CPUs {list(timing.cpus)}: {exc}") from exc
-    session = _open(path, runtime, facts, timing.threads)
-    inputs = sg2vec_inputs(facts, *recorded) if model == "sg2vec" else dpm_inputs(*recorded)
-    query = _query(session, facts, inputs.feeds)
-    measured_power = not isinstance(meter, NullMeter)
+            raise UserError(f"cannot pin to CPUs {list(cpus)}: {exc}") from exc
 
+
+@dataclass(frozen=True)
+class Measured:
+    windows: dict  # name -> Window
+    warmup_ns: list
+    measurement: object  # timing.Measurement
+    samples: object  # the meter's Samples
+
+
+def _measure(model: str, runtime: str, query, meter: Meter, timing: TimingSettings, progress) -> Measured:
+    """The idle window, the warm-up and the timed run, with ``meter`` sampling throughout."""
     meter.start()
     try:
         windows = {}
@@ -164,7 +155,6 @@ def profile_model(
                 timing.min_queries,
                 timing.duration_s,
                 first_index=len(warm),
-                warmup_latencies_ns=warm,
                 progress=lambda n, s: progress(
                     f"{model}: {s:.0f} s, {n} queries (runs to {timing.duration_s:g} s and "
                     f"{timing.min_queries} queries)"
@@ -173,9 +163,26 @@ def profile_model(
         )
     finally:
         samples = meter.stop()
-    stats = measurement.stats_ms()
+    return Measured(windows, warm, measurement, samples)
 
-    profile = {
+
+def _warnings(measured: Measured, target: Target, facts: dict) -> list[str]:
+    warnings = measured.measurement.warnings()
+    mismatch = host_mismatch(target)
+    if mismatch:
+        warnings.append(mismatch)
+    if facts["target"]["name"] != target.name:
+        warnings.append(f"the artifact was exported for target {facts['target']['name']}, not {target.name}")
+    if target.power.note:
+        warnings.append(target.power.note)
+    return warnings
+
+
+def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, measured: Measured) -> dict:
+    """The profile's timing part (power is added when a meter sampled)."""
+    stats = measured.measurement.stats_ms()
+    warm = measured.warmup_ns
+    return {
         "schema": PROFILE_SCHEMA,
         "model": model,
         "runtime": runtime,
@@ -192,7 +199,7 @@ def profile_model(
         "batch_size": 1,
         "ait_ms": {k: stats[k] for k in ("mean", "p50", "p90", "p99", "std", "n")},
         "latency_ms": {"min": stats["min"], "max": stats["max"]},
-        "latencies_ns": list(measurement.latencies_ns),
+        "latencies_ns": list(measured.measurement.latencies_ns),
         "warmup": {
             "queries": len(warm),
             "duration_s": sum(warm) / 1e9,
@@ -204,64 +211,32 @@ def profile_model(
         "power_w": None,
         "energy_per_frame_mj": None,
         "meter": None,
-        "meter_choice": meter_reason,
-        "windows": {name: window.as_dict() for name, window in windows.items()},
-        "timing": timing.as_dict(),
-        "inputs": inputs.description,
-        "warnings": measurement.warnings(),
+        "windows": {name: window.as_dict() for name, window in measured.windows.items()},
+        "target_matches_host": host_mismatch(target) is None,
+        "warnings": _warnings(measured, target, facts),
     }
-    mismatch = host_mismatch(target)
-    profile["target_matches_host"] = mismatch is None
-    if mismatch:
-        profile["warnings"].append(mismatch)
-    if facts["target"]["name"] != target.name:
-        profile["warnings"].append(f"the artifact was exported for target {facts['target']['name']}, not {target.name}")
-    if target.power.note:
-        profile["warnings"].append(target.power.note)
-    if measured_power:
-        profile.update(power_figures(meter, samples, windows, stats["mean"]))
+
+
+def profile_model(
+    model: str,
+    runtime: str,
+    artifacts: Path,
+    target: Target,
+    meter: Meter,
+    meter_reason: str,
+    timing: TimingSettings,
+    progress: Callable[[str], None],
+    recorded: tuple = (),
+) -> dict:
+    """Profile one model; ``recorded`` is (Clip, its file) to time on, else a synthetic clip."""
+    path = artifact_path(artifacts, model, runtime)
+    facts = read_facts(path, model)
+    _pin(timing.cpus)
+    session = _open(path, runtime, facts, timing.threads)
+    inputs = sg2vec_inputs(facts, *recorded) if model == "sg2vec" else dpm_inputs(*recorded)
+    measured = _measure(model, runtime, _query(session, facts, inputs.feeds), meter, timing, progress)
+    profile = _record(model, runtime, path, facts, target, measured)
+    profile.update(meter_choice=meter_reason, timing=timing.as_dict(), inputs=inputs.description)
+    if not isinstance(meter, NullMeter):
+        profile.update(power_figures(meter, measured.samples, measured.windows, profile["ait_ms"]["mean"]))
     return profile
-
-
-def _staged(profile: dict, folder: Path) -> str:
-    """``profile`` written whole to a temporary file in ``folder``; its path."""
-    handle, temporary = tempfile.mkstemp(dir=folder, prefix=".profile-", suffix=".json")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            # allow_nan=False: NaN is not JSON, and no profile number may be NaN or inf.
-            json.dump(profile, stream, indent=1, sort_keys=True, allow_nan=False)
-            stream.write("\n")
-    except BaseException:
-        os.unlink(temporary)
-        raise
-    return temporary
-
-
-def write_profile(profile: dict, out_dir: Path) -> Path:
-    """Write ``profile`` as a new file in ``out_dir``: whole (a temporary file, then a
-    hard link that fails rather than replace), never over an existing profile."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
-    stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
-    temporary = _staged(profile, out_dir)
-    try:
-        for attempt in range(1, 1000):
-            final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
-            try:
-                os.link(temporary, final)
-                return final
-            except FileExistsError:
-                continue
-        raise UserError(f"too many profiles named {stem}* in {out_dir}")
-    finally:
-        os.unlink(temporary)
-
-
-def write_updated(profile: dict, path: Path) -> None:
-    """Replace ``path`` with ``profile`` atomically (filling in power afterwards)."""
-    temporary = _staged(profile, path.parent)
-    try:
-        os.replace(temporary, path)
-    except BaseException:
-        os.unlink(temporary)
-        raise

@@ -4,7 +4,6 @@ real per-query latencies."""
 
 from __future__ import annotations
 
-import math
 import statistics
 import time
 from dataclasses import dataclass
@@ -13,24 +12,24 @@ from typing import Callable
 
 @dataclass(frozen=True)
 class Measurement:
-    """Raw per-query latencies, warm-up kept apart; statistics are derived."""
+    """Raw per-query latencies (warm-up excluded); statistics are derived."""
 
     latencies_ns: tuple[int, ...]
-    warmup_latencies_ns: tuple[int, ...]
-    wall_s: float  # the timed loop's length, warm-up excluded
 
     def stats_ms(self) -> dict:
         values = sorted(v / 1e6 for v in self.latencies_ns)
         n = len(values)
 
-        def percentile(q: float) -> float:  # nearest rank, as MLPerf reports
-            return values[min(n - 1, max(0, math.ceil(q * n) - 1))]
+        def percentile(percent: int) -> float:
+            # Nearest rank, as MLPerf reports: the ceil(percent * n / 100)-th smallest, in
+            # integers (0.9 * 10 is 9.000000000000002 in floating point, whose ceil is 10).
+            return values[max(0, -(-percent * n // 100) - 1)]
 
         return {
             "mean": statistics.fmean(values),
-            "p50": percentile(0.50),
-            "p90": percentile(0.90),
-            "p99": percentile(0.99),
+            "p50": percentile(50),
+            "p90": percentile(90),
+            "p99": percentile(99),
             "std": statistics.pstdev(values),
             "min": values[0],
             "max": values[-1],
@@ -66,7 +65,6 @@ def single_stream(
     min_queries: int,
     min_duration_s: float,
     first_index: int = 0,
-    warmup_latencies_ns: tuple = (),
     clock: Callable[[], int] = time.perf_counter_ns,
     progress: Callable[[int, float], None] | None = None,
     progress_every_s: float = 2.0,
@@ -89,4 +87,4 @@ def single_stream(
         if progress and end >= next_report:
             progress(len(latencies), (end - start) / 1e9)
             next_report = end + int(progress_every_s * 1e9)
-    return Measurement(tuple(latencies), tuple(warmup_latencies_ns), (clock() - start) / 1e9)
+    return Measurement(tuple(latencies))

@@ -2,37 +2,20 @@
 
 Rows are (source, model): one source per measured setting (host, runtime, threads)
 and one per reference (the paper's figures); AIT has a column per target. Ratios
-(x faster, % smaller, % less power, % less energy per frame) compare sg2vec with DPM
-only inside one source, so a ratio never mixes hosts or runtimes.
+(x faster, % smaller, % less power, % less energy per frame) compare an sg2vec and a
+DPM profile only when they share source, target, runtime and meter, so a ratio never
+mixes hosts, boards, runtimes or meters; the footer says which profiles got none.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
-from pathlib import Path
 
 from ..artifacts import MODELS
 from ..errors import UserError
-from ..profiling import PROFILE_SCHEMA
 
 FORMATS = ("markdown", "csv", "latex")
 LABELS = {"sg2vec": "sg2vec", "dpm": "DPM"}
-
-
-def load_profile(path: str | Path) -> dict:
-    path = Path(path)
-    try:
-        profile = json.loads(path.read_text())
-    except OSError as exc:
-        raise UserError(f"cannot read profile {path}: {exc.strerror}") from exc
-    except ValueError as exc:
-        raise UserError(f"{path} is not JSON ({exc}): give profile files written by 'sg2vec-edge profile'") from exc
-    if not isinstance(profile, dict) or profile.get("schema") != PROFILE_SCHEMA:
-        raise UserError(f"{path} is not a {PROFILE_SCHEMA} profile")
-    if profile.get("model") not in MODELS:
-        raise UserError(f"{path}: unknown model {profile.get('model')!r}")
-    return profile
 
 
 def source_of(profile: dict) -> str:
@@ -51,11 +34,14 @@ class Row:
     size_kb: float | None
     power_w: float | None  # net
     energy_mj: float | None  # net per frame
-    power_target: str | None
 
 
 def _untrained(profile: dict) -> bool:
     return ((profile.get("artifact") or {}).get("weights") or {}).get("kind") == "untrained"
+
+
+def _target(profile: dict) -> str:
+    return profile.get("target_label") or profile["target"]
 
 
 def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
@@ -63,8 +49,8 @@ def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
     notes = []
     for profile in profiles:
         key = (source_of(profile), profile["model"])
-        row = rows.setdefault(key, Row(key[0], key[1], {}, None, None, None, None))
-        target = profile.get("target_label") or profile["target"]
+        row = rows.setdefault(key, Row(key[0], key[1], {}, None, None, None))
+        target = _target(profile)
         if target in row.ait_ms:
             notes.append(f"{key[0]}: more than one {profile['model']} profile for {target}; the last one is shown")
         row.ait_ms[target] = profile["ait_ms"]["mean"]
@@ -72,35 +58,46 @@ def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
         if profile.get("power_w"):
             row.power_w = profile["power_w"]["net"]
             row.energy_mj = profile["energy_per_frame_mj"]["net"]
-            row.power_target = target
     ordered = sorted(rows.values(), key=lambda r: (r.source.startswith("measured"), r.source, MODELS.index(r.model)))
     return ordered, notes
 
 
-def ratios(rows: list[Row]) -> list[str]:
-    """The paper's derived claims, per source that has both models."""
-    lines = []
-    for source in dict.fromkeys(r.source for r in rows):
-        pair = {r.model: r for r in rows if r.source == source}
-        if set(pair) != set(MODELS):
-            continue
-        sg, dpm = pair["sg2vec"], pair["dpm"]
-        parts = []
-        for target in sg.ait_ms:
-            if target in dpm.ait_ms:
-                parts.append(
-                    f"{dpm.ait_ms[target] / sg.ait_ms[target]:.1f}x faster on {target} "
-                    f"({1000 / sg.ait_ms[target]:,.0f} vs {1000 / dpm.ait_ms[target]:,.0f} frames/s)"
-                )
-        if sg.size_kb and dpm.size_kb:
-            parts.append(f"{100 * (1 - sg.size_kb / dpm.size_kb):.1f}% smaller model")
-        if sg.power_w is not None and dpm.power_w:
-            parts.append(f"{100 * (1 - sg.power_w / dpm.power_w):.1f}% less power")
-        if sg.energy_mj is not None and dpm.energy_mj:
-            parts.append(f"{100 * (1 - sg.energy_mj / dpm.energy_mj):.1f}% less energy per frame")
-        if parts:
-            lines.append(f"{source}: sg2vec vs DPM: " + ", ".join(parts))
-    return lines
+def _setting(profile: dict) -> tuple[str, str, str, str]:
+    """What two profiles must share for a ratio of theirs to mean anything."""
+    return source_of(profile), _target(profile), profile["runtime"], (profile.get("meter") or {}).get("kind", "none")
+
+
+def _compare(sg: dict, dpm: dict) -> list[str]:
+    sg_ait, dpm_ait = sg["ait_ms"]["mean"], dpm["ait_ms"]["mean"]
+    parts = [f"{dpm_ait / sg_ait:.1f}x faster ({1000 / sg_ait:,.0f} vs {1000 / dpm_ait:,.0f} frames/s)"]
+    if sg.get("size_kb") and dpm.get("size_kb"):
+        parts.append(f"{100 * (1 - sg['size_kb'] / dpm['size_kb']):.1f}% smaller model")
+    for key, label in (("power_w", "less power"), ("energy_per_frame_mj", "less energy per frame")):
+        ours, theirs = ((p.get(key) or {}).get("net") for p in (sg, dpm))
+        if ours is not None and theirs:
+            parts.append(f"{100 * (1 - ours / theirs):.1f}% {label}")
+    return parts
+
+
+def ratios(profiles: list[dict]) -> list[str]:
+    """The paper's derived claims, between an sg2vec and a DPM profile of one source,
+    target, runtime and meter; then each profile left without such a partner."""
+    groups: dict[tuple, dict] = {}
+    for profile in profiles:
+        groups.setdefault(_setting(profile), {})[profile["model"]] = profile
+    present = {p["model"] for p in profiles}
+    lines, skipped = [], []
+    for (source, target, runtime, meter), pair in groups.items():
+        if set(pair) == set(MODELS):
+            lines.append(f"{source}, on {target}: sg2vec vs DPM: " + ", ".join(_compare(pair["sg2vec"], pair["dpm"])))
+        elif set(MODELS) <= present:
+            (model,) = pair
+            other = next(m for m in MODELS if m != model)
+            skipped.append(
+                f"no ratio for {LABELS[model]} of {source} on {target} (runtime {runtime}, meter {meter}): "
+                f"no {LABELS[other]} profile of the same source, target, runtime and meter"
+            )
+    return lines + skipped
 
 
 def _number(value: float | None, digits: int, grouping: str = ",") -> str:
@@ -128,7 +125,7 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
             "Size: artifact bytes / 1000. Power: net W, run window minus idle window. "
             "Energy/frame: net power x AIT, in mJ.",
         ]
-        + ratios(rows)
+        + ratios(profiles)
         + notes
     )
     for source in sorted({source_of(p) for p in profiles if _untrained(p)}):

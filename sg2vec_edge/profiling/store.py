@@ -1,0 +1,156 @@
+"""Profile files: read with every field the commands use checked, written whole
+(a temporary file, then a link or rename), never over another profile."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+from ..artifacts import MODELS
+from ..errors import UserError
+from ..files import cannot
+from . import PROFILE_SCHEMA
+
+_WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
+
+
+class ProfileError(UserError):
+    """A profile file that is not one this tool wrote, or that was damaged."""
+
+
+def _is_number(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: bool = False):
+    """profile[key] (``key`` dotted through nested tables) if ``test`` holds for it."""
+    value = profile
+    for part in key.split("."):
+        if not isinstance(value, dict) or part not in value:
+            if nullable and value is None:
+                return None
+            raise ProfileError(f"{path}: no {key}: give a profile file written by 'sg2vec-edge profile'")
+        value = value[part]
+    if value is None and nullable:
+        return None
+    if not test(value):
+        raise ProfileError(f"{path}: {key} must be {wanted}, not {json.dumps(value)[:40]}: the file is damaged")
+    return value
+
+
+def _validate(path: Path, profile) -> dict:
+    if not isinstance(profile, dict) or profile.get("schema") != PROFILE_SCHEMA:
+        raise ProfileError(f"{path} is not a {PROFILE_SCHEMA} profile: give a file written by 'sg2vec-edge profile'")
+    _check(path, profile, "model", lambda v: v in MODELS, f"one of {', '.join(MODELS)}")
+    for key in ("runtime", "target"):
+        _check(path, profile, key, lambda v: isinstance(v, str) and v != "", "a name")
+    _check(path, profile, "ait_ms.mean", lambda v: _is_number(v) and v > 0, "a positive number of ms")
+    _check(path, profile, "size_kb", lambda v: _is_number(v) and v > 0, "a positive number", nullable=True)
+    if _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
+        for key in ("idle", "run"):
+            _check(path, profile, f"power_w.{key}", lambda v: _is_number(v) and v >= 0, "watts, 0 or more", True)
+        _check(path, profile, "power_w.net", _is_number, "a number of watts")
+        _check(path, profile, "energy_per_frame_mj", lambda v: isinstance(v, dict), "a table")
+        for key in ("gross", "net"):
+            _check(path, profile, f"energy_per_frame_mj.{key}", _is_number, "a number of mJ", nullable=True)
+    if "reference" in profile:
+        _check(path, profile, "reference.label", lambda v: isinstance(v, str), "a string")
+    else:
+        _check(path, profile, "host.cpu", lambda v: isinstance(v, str), "a string")
+        _check(path, profile, "timing.intra_op_threads", lambda v: isinstance(v, int) and v > 0, "a whole number")
+    for key in ("target_label", "meter.kind"):  # optional: checked where present
+        if profile.get(key.split(".")[0]) is not None:
+            _check(path, profile, key, lambda v: isinstance(v, str), "a string")
+    return profile
+
+
+def load_profile(path: str | Path) -> dict:
+    path = Path(path)
+    try:
+        profile = json.loads(path.read_text(), parse_constant=_refuse_constant)
+    except OSError as exc:
+        raise cannot("read profile", path, exc) from exc
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ProfileError(f"{path} is not JSON ({exc}): give profile files written by 'sg2vec-edge profile'") from None
+    return _validate(path, profile)
+
+
+def _refuse_constant(name: str):
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def run_windows(path: Path, profile: dict) -> dict:
+    """The profile's idle and run windows (what ``energy`` places a meter log against)."""
+    windows = {}
+    for name in ("idle", "run"):
+        for key in _WINDOW_KEYS:
+            _check(path, profile, f"windows.{name}.{key}", _is_number, "a number of seconds")
+        window = profile["windows"][name]
+        if not window["end_monotonic"] > window["start_monotonic"]:
+            raise ProfileError(f"{path}: windows.{name} ends before it starts: the file is damaged")
+        windows[name] = window
+    return windows
+
+
+def _staged(profile: dict, folder: Path) -> str:
+    """``profile`` written whole to a temporary file in ``folder``; its path."""
+    try:
+        handle, temporary = tempfile.mkstemp(dir=folder, prefix=".profile-", suffix=".json")
+    except OSError as exc:
+        raise cannot("write a profile into", folder, exc) from exc
+    try:
+        with os.fdopen(handle, "w") as stream:
+            # allow_nan=False: NaN is not JSON, and no profile number may be NaN or inf.
+            json.dump(profile, stream, indent=1, sort_keys=True, allow_nan=False)
+            stream.write("\n")
+    except OSError as exc:
+        os.unlink(temporary)
+        raise cannot("write a profile into", folder, exc, "free some space and run again") from exc
+    except BaseException:
+        os.unlink(temporary)
+        raise
+    return temporary
+
+
+def write_profile(profile: dict, out_dir: Path) -> Path:
+    """Write ``profile`` as a new file in ``out_dir``: whole (a temporary file, then a
+    hard link that fails rather than replace), never over an existing profile."""
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise cannot("create", out_dir, exc, "choose another --out") from exc
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
+    stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
+    temporary = _staged(profile, out_dir)
+    try:
+        for attempt in range(1, 1000):
+            final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
+            try:
+                os.link(temporary, final)
+                return final
+            except FileExistsError:
+                continue
+            except OSError as exc:
+                raise cannot("write", final, exc) from exc
+        raise UserError(f"too many profiles named {stem}* in {out_dir}")
+    finally:
+        os.unlink(temporary)
+
+
+def write_updated(profile: dict, path: Path) -> None:
+    """Replace ``path`` with ``profile`` atomically (filling in power afterwards)."""
+    if not path.parent.is_dir():
+        raise UserError(f"no folder {path.parent} for {path}: create it or choose another --out")
+    temporary = _staged(profile, path.parent)
+    try:
+        os.replace(temporary, path)
+    except OSError as exc:
+        os.unlink(temporary)
+        raise cannot("write", path, exc) from exc
+    except BaseException:
+        os.unlink(temporary)
+        raise
