@@ -14,5 +14,5 @@ TOMLDecodeError = tomllib.TOMLDecodeError
 
 
 def read_toml(path: Path) -> dict:
-    """The table of a TOML file; raises OSError or TOMLDecodeError."""
+    """The table of a TOML file; raises OSError, UnicodeDecodeError or TOMLDecodeError."""
     return tomllib.loads(path.read_text())

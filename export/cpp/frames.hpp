@@ -13,11 +13,14 @@ struct Frame {
   std::vector<float> node_features, node_mask, adjacency;
 };
 
-// The integer after "key": in the manifest JSON a model carries.
-inline int64_t json_int(const std::string& json, const std::string& key) {
-  auto at = json.find("\"" + key + "\":");
-  if (at == std::string::npos) throw std::runtime_error("no " + key + " in the model's metadata");
-  return std::stoll(json.substr(at + key.size() + 3));
+// A whole number from one of the model's flat metadata keys (n_max, num_features,
+// num_relations, lstm_dim), which the exporter writes as text.
+inline int64_t metadata_int(const std::string& text, const std::string& key) {
+  size_t used = 0;
+  const int64_t value = text.empty() ? 0 : std::stoll(text, &used);
+  if (text.empty() || used != text.size() || value <= 0)
+    throw std::runtime_error("the model's metadata has no whole number under " + key + ": export it again");
+  return value;
 }
 
 inline std::vector<Frame> read_frames(const std::string& path, int64_t n_max, int64_t f, int64_t r) {

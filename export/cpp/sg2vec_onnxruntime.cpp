@@ -22,11 +22,11 @@ int main(int argc, char** argv) {
     Ort::AllocatorWithDefaultOptions allocator;
     auto metadata = session.GetModelMetadata();
     auto lookup = [&](const char* key) {
-      return std::stoll(metadata.LookupCustomMetadataMapAllocated(key, allocator).get());
+      auto value = metadata.LookupCustomMetadataMapAllocated(key, allocator);
+      return metadata_int(value ? value.get() : "", key);
     };
     const int64_t n_max = lookup("n_max"), f = lookup("num_features"), r = lookup("num_relations");
-    const std::string facts = metadata.LookupCustomMetadataMapAllocated("sg2vec_edge.manifest", allocator).get();
-    const int64_t state = json_int(facts, "lstm_dim");
+    const int64_t state = lookup("lstm_dim");
     std::vector<float> h(state, 0.0f), c(state, 0.0f);
     auto memory = Ort::MemoryInfo::CreateCpu(OrtArenaAllocator, OrtMemTypeDefault);
     const char* inputs[] = {"node_features", "node_mask", "adjacency", "h0", "c0"};

@@ -14,12 +14,12 @@ int main(int argc, char** argv) {
     return 2;
   }
   try {
-    torch::jit::ExtraFilesMap extra{{"manifest.json", ""}};
+    torch::jit::ExtraFilesMap extra{{"n_max", ""}, {"num_features", ""}, {"num_relations", ""}, {"lstm_dim", ""}};
     auto model = torch::jit::load(argv[1], torch::kCPU, extra);
     model.eval();
-    const std::string& facts = extra["manifest.json"];
-    const int64_t n_max = json_int(facts, "n_max"), f = json_int(facts, "F"), r = json_int(facts, "R");
-    const int64_t state = json_int(facts, "lstm_dim");
+    auto lookup = [&](const char* key) { return metadata_int(extra[key], key); };
+    const int64_t n_max = lookup("n_max"), f = lookup("num_features"), r = lookup("num_relations");
+    const int64_t state = lookup("lstm_dim");
     auto h = torch::zeros({1, 1, state}), c = torch::zeros({1, 1, state});
     torch::NoGradGuard no_grad;
     for (auto& frame : read_frames(argv[2], n_max, f, r)) {
