@@ -1,0 +1,675 @@
+"""The bad-input contract, command by command: exit status 2, exactly one line on
+stderr, no traceback, nothing written or left behind, earlier files intact; and
+no damaged meter log ever gives a number.
+
+A table of bad inputs runs each through the real command line in a scratch folder
+that holds a good export and a good profile; hypothesis then feeds the readers of
+CSV logs, target files and profiles with malformed inputs in-process; full and
+read-only filesystems are real tmpfs mounts (as root; skipped elsewhere).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import pickle
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from conftest import QUICK, REPO, assert_user_error, run_cli
+from sg2vec_edge.energy import Window, window_energy
+from sg2vec_edge.errors import UserError
+from sg2vec_edge.meters.csvlog import PRESETS, parse_log
+from sg2vec_edge.profiling.store import load_profile
+from sg2vec_edge.report.table import render
+from sg2vec_edge.targets import load_target
+from sg2vec_edge.tomlfile import read_toml
+
+T0 = 1_765_000_000.0
+
+
+def snapshot(root: Path) -> dict[str, str]:
+    """Every file under ``root`` -> its sha256 (folders as 'dir')."""
+    found = {}
+    for path in sorted(root.rglob("*")):
+        key = str(path.relative_to(root))
+        found[key] = "dir" if path.is_dir() else hashlib.sha256(path.read_bytes()).hexdigest()
+    return found
+
+
+def measured_profile(**changes) -> dict:
+    """A profile as 'sg2vec-edge profile --meter none' writes it (the fields the
+    table and energy read), with ``changes`` applied."""
+    profile = {
+        "schema": "sg2vec-edge.profile/1",
+        "model": "sg2vec",
+        "runtime": "onnxruntime",
+        "target": "host",
+        "host": {"cpu": "CPU X"},
+        "timing": {"intra_op_threads": 1},
+        "ait_ms": {"mean": 0.25, "p50": 0.25, "p90": 0.3, "p99": 0.4, "std": 0.01, "n": 4000},
+        "size_kb": 310.0,
+        "power_w": None,
+        "energy_per_frame_mj": None,
+        "meter": None,
+        "warnings": [],
+        "windows": {
+            "idle": {"start": T0, "end": T0 + 5, "start_monotonic": 100.0, "end_monotonic": 105.0},
+            "run": {"start": T0 + 5, "end": T0 + 15, "start_monotonic": 105.0, "end_monotonic": 115.0},
+        },
+    }
+    profile.update(changes)
+    return profile
+
+
+def generic_log(power, times=None) -> str:
+    times = times if times is not None else [T0 - 1 + 0.5 * i for i in range(len(power))]
+    return "timestamp,power\n" + "".join(f"{t},{p}\n" for t, p in zip(times, power))
+
+
+GOOD_POWER = [2.0] * 36  # 0.5 s apart from T0 - 1: covers both windows
+
+
+def host_target(**onnx) -> str:
+    table = {"exporter": '"dynamo"', "opset": "18", **onnx}
+    lines = "".join(f"{k} = {v}\n" for k, v in table.items())
+    return f'name = "mine"\ndescription = "x"\narch = "any"\n\n[onnx]\n{lines}'
+
+
+def scene_graph_pickle(clips) -> bytes:
+    return pickle.dumps((clips, ["car"]), protocol=4)
+
+
+def good_frame() -> dict:
+    return {
+        "node_features": np.eye(6, 8, dtype=np.float32),
+        "edge_index": np.array([[4, 5], [0, 4]]),
+        "edge_attr": np.array([11, 0]),
+    }
+
+
+# Each case: (id, files to create in the scratch folder: name -> text or bytes, argv).
+# The scratch folder already holds export/ (a good export of both models) and good.json.
+CASES = [
+    # export: target files of the wrong types or impossible opsets
+    (
+        "target onnx is a number",
+        {"mine.toml": 'name = "mine"\ndescription = "x"\narch = "any"\nonnx = 5\n'},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "onnx must be a table, not 5",
+    ),
+    (
+        "target opset is a word",
+        {"mine.toml": host_target(opset='"eighteen"')},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "onnx.opset must be a whole number, not 'eighteen'",
+    ),
+    (
+        "target meters is a string",
+        {"mine.toml": host_target() + '\n[power]\nmeters = "rapl"\n'},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "power.meters must be an array of strings",
+    ),
+    (
+        "legacy opset 5",
+        {"mine.toml": host_target(exporter='"legacy"', opset="5")},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "legacy exporter writes these models at opsets 9 to 17",
+    ),
+    (
+        "dynamo opset 99",
+        {"mine.toml": host_target(opset="99")},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "dynamo exporter writes these models at opsets 18 to 23",
+    ),
+    (
+        "opset without export_opset",
+        {"mine.toml": host_target(exporter='"legacy"', opset="7")},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "legacy exporter writes these models at opsets 9 to 17",
+    ),
+    (
+        "ir_version 99",
+        {"mine.toml": host_target(ir_version="99")},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "onnx.ir_version must be from 3 to 10",
+    ),
+    (
+        "target is not TOML",
+        {"mine.toml": "name = \n"},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "cannot read target file mine.toml",
+    ),
+    (
+        "target is binary",
+        {"mine.toml": bytes(range(256))},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "cannot read target file mine.toml",
+    ),
+    (
+        "target is a folder",
+        {"dir.toml/x": "x"},
+        ["export", "--target", "dir.toml", "--out", "new"],
+        "cannot read target file dir.toml",
+    ),
+    ("unknown target", {}, ["export", "--target", "jetson-thor", "--out", "new"], "choose one of agx-orin"),
+    ("--out is a file", {"taken": "x"}, ["export", "--out", "taken/sub"], "is not a folder"),
+    (
+        "checkpoint is garbage",
+        {"ckpt.pt": b"\x80\x04garbage"},
+        ["export", "--model", "sg2vec", "--checkpoint", "ckpt.pt", "--out", "new"],
+        "ckpt.pt",
+    ),
+    (
+        "checkpoint is a folder",
+        {"ckpt/x": "x"},
+        ["export", "--model", "dpm", "--checkpoint", "ckpt", "--out", "new"],
+        "ckpt",
+    ),
+    ("--max-nodes 0", {}, ["export", "--max-nodes", "0"], "must be at least 1"),
+    ("--pooling-ratio 2", {}, ["export", "--pooling-ratio", "2"], "must be in (0, 1]"),
+    # profile: damaged or swapped artifacts, bad clips, meters and folders; all before measuring
+    (
+        "truncated onnx",
+        {"export/sg2vec.onnx": "TRUNCATE"},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
+        "the file is damaged or not an export",
+    ),
+    (
+        "truncated torchscript",
+        {"export/dpm.torchscript.pt": "TRUNCATE"},
+        ["profile", "--target", "host", "--model", "dpm", "--runtime", "torchscript", "--meter", "none", *QUICK],
+        "the file is damaged or not an export",
+    ),
+    (
+        "the second model's file is damaged",
+        {"export/dpm.onnx": "TRUNCATE"},
+        ["profile", "--target", "host", "--meter", "none", *QUICK],
+        "dpm.onnx (",
+    ),
+    (
+        "dpm.onnx copied over sg2vec.onnx",
+        {"export/sg2vec.onnx": "COPY export/dpm.onnx"},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
+        "holds the dpm model, not sg2vec",
+    ),
+    (
+        "clip frames as lists",
+        {"clip.pkl": scene_graph_pickle([{"sequence": [[1, 2, 3]], "label": 1}])},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", "clip.pkl", *QUICK],
+        "frame 0 is a list, not a dict of arrays",
+    ),
+    (
+        "clip without frames",
+        {"clip.pkl": scene_graph_pickle([{"sequence": [], "label": 0}])},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", "clip.pkl", *QUICK],
+        "'sequence' must be a non-empty list of frames",
+    ),
+    (
+        "clip label 'collision'",
+        {"clip.pkl": scene_graph_pickle([{"sequence": [good_frame()], "label": "collision"}])},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", "clip.pkl", *QUICK],
+        "the label must be 0 (safe) or 1 (collision), not 'collision'",
+    ),
+    (
+        "clip with ragged features",
+        {"clip.pkl": scene_graph_pickle([{"sequence": [{**good_frame(), "node_features": [[1.0], [1.0, 2.0]]}]}])},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", "clip.pkl", *QUICK],
+        "must be numeric and rectangular",
+    ),
+    (
+        "clip with NaN features",
+        {"clip.pkl": scene_graph_pickle([{"sequence": [{**good_frame(), "node_features": np.full((6, 8), np.nan)}]}])},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", "clip.pkl", *QUICK],
+        "node_features hold NaN or infinite values",
+    ),
+    (
+        "DPM labels 'yes'",
+        {"frames.pkl": pickle.dumps([(np.zeros((2, 5, 64, 64)), ["yes", "yes"], "c1")])},
+        ["profile", "--target", "host", "--model", "dpm", "--meter", "none", "--frames", "frames.pkl", *QUICK],
+        "the label must be 0 (safe) or 1 (collision), not 'yes'",
+    ),
+    (
+        "DPM windows of text",
+        {"frames.pkl": pickle.dumps([("pixels", [0], "c1")])},
+        ["profile", "--target", "host", "--model", "dpm", "--meter", "none", "--frames", "frames.pkl", *QUICK],
+        "the windows must be a numeric array",
+    ),
+    (
+        "meter log is a folder",
+        {"log.csv/x": "x"},
+        ["profile", "--target", "host", "--meter", "csv:log.csv", *QUICK],
+        "is not a file",
+    ),
+    (
+        "meter log in a missing folder",
+        {},
+        ["profile", "--target", "host", "--meter", "csv:nowhere/log.csv", *QUICK],
+        "does not exist",
+    ),
+    (
+        "nvml for a CPU runtime",
+        {},
+        ["profile", "--target", "host", "--meter", "nvml", *QUICK],
+        "meter nvml cannot be used",
+    ),
+    (
+        "profile --out is a file",
+        {"taken": "x"},
+        ["profile", "--target", "host", "--meter", "none", "--out", "taken", *QUICK],
+        "is not a folder",
+    ),
+    (
+        "bad CSV format file",
+        {"fmt.toml": 'delimiter = "::"\npower_column = "w"\n'},
+        ["profile", "--target", "host", "--meter", "csv:log.csv", "--csv-format", "fmt.toml", *QUICK],
+        "delimiter must be one character",
+    ),
+    (
+        "--clip-index past the end",
+        {"clip.pkl": scene_graph_pickle([{"sequence": [good_frame()], "label": 1}])},
+        ["profile", "--target", "host", "--meter", "none", "--clip", "clip.pkl", "--clip-index", "3", *QUICK],
+        "holds 1 clips",
+    ),
+    # table: profiles that are not ones this tool wrote
+    ("table: not JSON", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
+    ("table: binary", {"p.json": bytes(range(256))}, ["table", "p.json"], "is not JSON"),
+    ("table: missing file", {}, ["table", "nothing.json"], "cannot read profile nothing.json"),
+    ("table: a folder", {"p.json/x": "x"}, ["table", "p.json"], "cannot read profile p.json"),
+    (
+        "table: no ait_ms",
+        {"p.json": json.dumps({**measured_profile(), "ait_ms": None})},
+        ["table", "p.json"],
+        "ait_ms.mean",
+    ),
+    (
+        "table: string for a number",
+        {"p.json": json.dumps(measured_profile(size_kb="big"))},
+        ["table", "p.json"],
+        "size_kb must be a positive number",
+    ),
+    (
+        "table: NaN literal",
+        {"p.json": json.dumps(measured_profile()).replace("0.25", "NaN", 1)},
+        ["table", "p.json"],
+        "NaN is not a number JSON allows",
+    ),
+    (
+        "table: negative idle watts",
+        {
+            "p.json": json.dumps(
+                measured_profile(
+                    power_w={"idle": -1.0, "run": 2.0, "net": 3.0}, energy_per_frame_mj={"gross": 1.0, "net": 1.0}
+                )
+            )
+        },
+        ["table", "p.json"],
+        "power_w.idle must be watts, 0 or more",
+    ),
+    (
+        "table: unknown model",
+        {"p.json": json.dumps(measured_profile(model="yolo"))},
+        ["table", "p.json"],
+        "model must be one of sg2vec, dpm",
+    ),
+    # energy: profiles without windows, bad destinations, damaged logs
+    (
+        "energy: no windows",
+        {"p.json": json.dumps(measured_profile(windows=None)), "log.csv": generic_log(GOOD_POWER)},
+        ["energy", "p.json", "--meter", "csv:log.csv"],
+        "no windows.idle.start",
+    ),
+    (
+        "energy: --out into a missing folder",
+        {"log.csv": generic_log(GOOD_POWER)},
+        ["energy", "good.json", "--meter", "csv:log.csv", "--out", "missing/p.json"],
+        "no folder missing",
+    ),
+    ("energy: not a csv meter", {}, ["energy", "good.json", "--meter", "rapl"], "give --meter csv:PATH"),
+    (
+        "energy: binary log",
+        {"log.csv": bytes(range(256)) * 4},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "is not a text CSV file",
+    ),
+    (
+        "energy: NaN watts",
+        {"log.csv": generic_log(GOOD_POWER[:10] + ["nan"] + GOOD_POWER[11:])},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "not a physical reading",
+    ),
+    (
+        "energy: inf watts",
+        {"log.csv": generic_log(GOOD_POWER[:10] + ["inf"] + GOOD_POWER[11:])},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "not a physical reading",
+    ),
+    (
+        "energy: negative watts",
+        {"log.csv": generic_log(GOOD_POWER[:10] + [-5.0] + GOOD_POWER[11:])},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "not a physical reading",
+    ),
+    (
+        "energy: clock steps back",
+        {"log.csv": generic_log(GOOD_POWER, [T0 - 1 + 0.5 * i - (3.0 if i > 20 else 0) for i in range(36)])},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "is not after the previous row's",
+    ),
+    (
+        "energy: log ends early",
+        {"log.csv": generic_log(GOOD_POWER[:12])},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "do not cover the idle window",
+    ),
+    (
+        "energy: a reference profile",
+        {"log.csv": generic_log(GOOD_POWER)},
+        [
+            "energy",
+            str(REPO / "profiles" / "reference" / "paper-px2-dpm.json"),
+            "--meter",
+            "csv:log.csv",
+            "--out",
+            "x.json",
+        ],
+        "is a reference profile",
+    ),
+]
+
+
+@pytest.fixture(scope="module")
+def good_export(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("good") / "export"
+    assert run_cli("export", "--out", str(out)).returncode == 0
+    return out
+
+
+def _materialize(scratch: Path, files: dict) -> None:
+    for name, content in files.items():
+        path = scratch / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        if content == "TRUNCATE":
+            path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+        elif isinstance(content, str) and content.startswith("COPY "):
+            shutil.copyfile(scratch / content[5:], path)
+        elif isinstance(content, bytes):
+            path.write_bytes(content)
+        else:
+            path.write_text(content)
+
+
+@pytest.mark.parametrize("files,argv,message", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
+def test_each_bad_input_exits_2_with_one_line_and_leaves_everything_as_it_was(
+    good_export, tmp_path, files, argv, message
+):
+    shutil.copytree(good_export, tmp_path / "export")
+    (tmp_path / "good.json").write_text(json.dumps(measured_profile()))
+    _materialize(tmp_path, files)
+    before = snapshot(tmp_path)
+    result = run_cli(*argv, cwd=tmp_path)
+    assert_user_error(result, message)
+    assert "idle window" not in result.stdout  # refused before any measuring
+    assert snapshot(tmp_path) == before  # nothing written, nothing left behind, nothing damaged
+
+
+# --- generated malformed inputs, in-process ---------------------------------------------------
+
+_CELL = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-10, 10**10).map(str),
+    st.sampled_from(["", "nan", "inf", "-inf", "1e309", "abc", "2.0", "-5", " ", '"', "1,2"]),
+    st.text(alphabet=st.characters(blacklist_categories=("Cs",)), max_size=6),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    rows=st.lists(st.tuples(_CELL, _CELL), min_size=0, max_size=40),
+    good_rows=st.integers(0, 40),
+)
+def test_a_malformed_csv_log_gives_a_finite_physical_number_or_one_line(tmp_path, rows, good_rows):
+    lines = [(repr(T0 - 1 + 0.5 * i), "2.0") for i in range(good_rows)] + list(rows)
+    path = tmp_path / "log.csv"
+    path.write_text("timestamp,power\n" + "".join(f"{t},{p}\n" for t, p in lines))
+    window = Window("run", T0, T0 + 5, 0.0, 5.0)
+    try:
+        energy = window_energy(parse_log(path, PRESETS["generic"]), window, ["power"], "csv")
+    except UserError as exc:
+        assert "\n" not in str(exc) and str(exc)
+        return
+    assert math.isfinite(energy.power_w) and energy.power_w >= 0
+    assert math.isfinite(energy.energy_j) and energy.energy_j >= 0
+
+
+_TOML_VALUE = st.one_of(
+    st.integers(-5, 100),
+    st.floats(allow_nan=False, allow_infinity=False, width=32),
+    st.booleans(),
+    st.text(alphabet="abcdefghijklmnopqrstuvwxyz-_ ", max_size=10),
+    st.lists(st.integers(0, 30), max_size=3),
+    st.lists(st.text(alphabet="abcdefgrapl", max_size=6), max_size=3),
+)
+
+
+def _toml_scalar(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_scalar(v) for v in value) + "]"
+    return repr(value)
+
+
+def _toml(table: dict) -> str:
+    top = "".join(f"{k} = {_toml_scalar(v)}\n" for k, v in table.items() if not isinstance(v, dict))
+    sections = "".join(
+        f"\n[{k}]\n" + "".join(f"{kk} = {_toml_scalar(vv)}\n" for kk, vv in v.items())
+        for k, v in table.items()
+        if isinstance(v, dict)
+    )
+    return top + sections
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    target=st.sampled_from(["host", "px2", "nano", "agx-orin"]),
+    key=st.sampled_from(
+        [
+            "name",
+            "description",
+            "arch",
+            "tensorrt",
+            "colour",
+            "onnx",
+            "power",
+            "onnx.exporter",
+            "onnx.opset",
+            "onnx.export_opset",
+            "onnx.ir_version",
+            "onnx.allowed_ops",
+            "onnx.extra",
+            "power.meters",
+            "power.total_rails",
+            "power.note",
+        ]
+    ),
+    value=st.one_of(st.none(), _TOML_VALUE),
+)
+def test_a_mutated_target_file_loads_or_gives_one_line(tmp_path, target, key, value):
+    table = read_toml(REPO / "targets" / f"{target}.toml")
+    table = {k: dict(v) if isinstance(v, dict) else v for k, v in table.items()}
+    head, _, tail = key.partition(".")
+    holder, name = (table.setdefault(head, {}), tail) if tail else (table, head)
+    if not isinstance(holder, dict):
+        return
+    if value is None:
+        holder.pop(name, None)
+    else:
+        holder[name] = value
+    path = tmp_path / f"{target}.toml"
+    path.write_text(_toml(table))
+    try:
+        loaded = load_target(str(path))
+    except UserError as exc:
+        assert "\n" not in str(exc) and str(path) in str(exc)
+        return
+    assert isinstance(loaded.onnx.opset, int) and all(isinstance(m, str) for m in loaded.power.meters)
+
+
+_JSON_SCALAR = st.one_of(st.none(), st.booleans(), st.integers(-3, 10**6), st.floats(-1e6, 1e6), st.text(max_size=5))
+_JSON_VALUE = st.one_of(
+    _JSON_SCALAR,
+    st.lists(_JSON_SCALAR, max_size=3),
+    st.dictionaries(st.sampled_from(["mean", "net", "idle", "run", "kind", "label", "cpu", "x"]), _JSON_SCALAR),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(
+    key=st.sampled_from(
+        [
+            "schema",
+            "model",
+            "runtime",
+            "target",
+            "host",
+            "host.cpu",
+            "timing",
+            "timing.intra_op_threads",
+            "ait_ms",
+            "ait_ms.mean",
+            "size_kb",
+            "power_w",
+            "power_w.net",
+            "power_w.idle",
+            "energy_per_frame_mj",
+            "energy_per_frame_mj.net",
+            "meter",
+            "meter.kind",
+            "target_label",
+            "reference",
+            "reference.label",
+        ]
+    ),
+    value=st.one_of(st.just("DELETE"), _JSON_VALUE),
+)
+def test_a_mutated_profile_renders_or_gives_one_line(tmp_path, key, value):
+    profile = measured_profile(
+        power_w={"idle": 1.0, "run": 3.0, "net": 2.0},
+        energy_per_frame_mj={"gross": 0.75, "net": 0.5},
+        meter={"kind": "rapl"},
+    )
+    head, _, tail = key.partition(".")
+    holder, name = (profile.get(head), tail) if tail else (profile, head)
+    if not isinstance(holder, dict):
+        return
+    if value == "DELETE":
+        holder.pop(name, None)
+    else:
+        holder[name] = value
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(profile))
+    try:
+        text = render([load_profile(path), load_profile(path)], "csv")
+    except UserError as exc:
+        assert "\n" not in str(exc) and str(exc)
+        return
+    body = [row for row in csv.reader(io.StringIO(text)) if row and not row[0].startswith("#")][1:]
+    for row in body:
+        assert all(cell == "-" or math.isfinite(float(cell)) for cell in row[2:]), row
+
+
+# --- full and read-only filesystems ---------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def tmpfs(size: str, readonly: bool = False):
+    """A tmpfs of ``size`` mounted on a fresh folder, unmounted and removed afterwards."""
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    mountpoint = Path(tempfile.mkdtemp(prefix="sg2vec-edge-tmpfs-"))
+    options = f"size={size}" + (",ro" if readonly else "")
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mountpoint)], capture_output=True)
+    if mounted.returncode != 0:
+        mountpoint.rmdir()
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    try:
+        yield mountpoint
+    finally:
+        subprocess.run(["umount", "-l", str(mountpoint)], check=True)
+        mountpoint.rmdir()
+
+
+def fill(folder: Path) -> None:
+    """Write into ``folder`` until its filesystem has no byte left."""
+    with open(folder / "filler", "wb") as handle:
+        with contextlib.suppress(OSError):
+            while True:
+                handle.write(b"\0" * 65536)
+                handle.flush()
+
+
+@pytest.mark.parametrize("state", ["read-only", "full", "too small for the export"])
+def test_export_onto_a_filesystem_that_cannot_take_it(tmp_path, state):
+    size = "2m" if state == "too small for the export" else "1m"
+    with tmpfs(size, readonly=state == "read-only") as mountpoint:
+        if state == "full":
+            fill(mountpoint)
+        before = snapshot(mountpoint)
+        result = run_cli("export", "--out", str(mountpoint / "export"), cwd=tmp_path)
+        expected = {
+            "read-only": "Read-only file system",
+            "full": "No space left",
+            "too small for the export": "No space left",
+        }
+        assert_user_error(result, str(mountpoint), expected[state])
+        assert snapshot(mountpoint) == before
+
+
+@pytest.mark.parametrize("state", ["read-only", "full"])
+def test_profile_refuses_an_unwritable_out_before_measuring(good_export, tmp_path, state):
+    with tmpfs("1m", readonly=state == "read-only") as mountpoint:
+        if state == "full":
+            fill(mountpoint)
+        before = snapshot(mountpoint)
+        result = run_cli(
+            "profile",
+            "--target",
+            "host",
+            "--meter",
+            "none",
+            "--artifacts",
+            str(good_export),
+            "--out",
+            str(mountpoint / "profiles"),
+            *QUICK,
+            cwd=tmp_path,
+        )
+        assert_user_error(result, str(mountpoint), "Read-only" if state == "read-only" else "No space left")
+        assert "idle window" not in result.stdout
+        assert snapshot(mountpoint) == before
+
+
+def test_energy_into_a_read_only_folder_leaves_the_profile_as_it_was(tmp_path):
+    (tmp_path / "log.csv").write_text(generic_log(GOOD_POWER))
+    with tmpfs("1m") as mountpoint:
+        (mountpoint / "p.json").write_text(json.dumps(measured_profile()))
+        subprocess.run(["mount", "-o", "remount,ro", str(mountpoint)], check=True)
+        before = snapshot(mountpoint)
+        result = run_cli("energy", str(mountpoint / "p.json"), "--meter", f"csv:{tmp_path / 'log.csv'}", cwd=tmp_path)
+        assert_user_error(result, str(mountpoint), "Read-only file system")
+        assert snapshot(mountpoint) == before
