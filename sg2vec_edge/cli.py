@@ -230,7 +230,7 @@ def _profile(args) -> int:
     from .artifacts import read_facts
     from .files import check_writable
     from .meters import choose
-    from .profiling.session import TimingSettings, artifact_path, host_mismatch, profile_model
+    from .profiling.session import TimingSettings, artifact_path, profile_model
     from .profiling.store import load_profile, write_profile
     from .report.table import render
     from .targets import load_target
@@ -247,9 +247,6 @@ def _profile(args) -> int:
         _export_models(missing, target, args.artifacts, DEFAULT_MAX_NODES)
     for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
         read_facts(artifact_path(args.artifacts, name, args.runtime), name)
-    mismatch = host_mismatch(target)
-    if mismatch:
-        _err(f"warning: {mismatch}")
     print(reason)
     timing = TimingSettings(
         duration_s=args.duration,

@@ -123,11 +123,12 @@ def test_a_board_without_a_module_input_rail_needs_rail(fake_tegrastats):
             "NC 0mW/0mW VDDQ_VDD2_1V8AO 402mW/402mW"
         ]
     )
-    meter = TegrastatsMeter(interval_ms=20)
+    with pytest.raises(RailError, match="no module-input rail .* --rail"):
+        TegrastatsMeter(interval_ms=20).start()  # before any window is measured
+    meter = TegrastatsMeter(interval_ms=20, rails=("VDD_GPU_SOC", "VDD_CPU_CV"))
     samples, _, _ = measure(meter, 0.2, 0.2)
     assert "NC" not in samples.channels
-    with pytest.raises(RailError, match="no module-input rail .* --rail"):
-        meter.channels(samples)
+    assert meter.channels(samples) == ["VDD_GPU_SOC", "VDD_CPU_CV"]
 
 
 def test_tegrastats_without_rails_asks_for_root(fake_tegrastats):
@@ -191,6 +192,23 @@ def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
     with_dram = RaplMeter(tmp_path, include_dram=True)
     assert with_dram.channels(samples) == ["package-0", "package-0/dram"]
     assert meter.describe(samples)["reported_separately"] == ["psys"]
+
+
+def test_a_rapl_counter_that_turns_to_garbage_mid_run_is_one_line_never_a_number(tmp_path):
+    files = make_rapl_tree(tmp_path, 10**9)
+    meter = RaplMeter(tmp_path, interval_s=0.02)
+    meter.start()
+    time.sleep(0.1)
+    files["package-0"].write_text("garbage\n")
+    time.sleep(0.1)
+    with pytest.raises(UserError, match="reading the rapl meter failed while sampling .ValueError: invalid literal"):
+        meter.stop()
+
+
+def test_a_bad_rail_fails_when_sampling_starts(fake_tegrastats):
+    fake_tegrastats(real_lines("ORIN_NANO")[:1])
+    with pytest.raises(RailError, match="rail VDD_GPU is not in the tegrastats output"):
+        TegrastatsMeter(interval_ms=20, rails=("VDD_GPU",)).start()
 
 
 def test_rapl_unavailable_reasons(tmp_path):

@@ -179,8 +179,8 @@ def test_a_rail_that_does_not_exist(artifacts, tmp_path, tegrastats_bin):
         bin_dir=tegrastats_bin,
         FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, "XAVIER_NX", 0)),
     )
-    assert result.returncode == 2
-    assert "rail VDD_GPU is not in the tegrastats output (rails: VDD_IN, VDD_CPU_GPU_CV, VDD_SOC)" in result.stderr
+    assert_user_error(result, "rail VDD_GPU is not in the tegrastats output (rails: VDD_IN, VDD_CPU_GPU_CV, VDD_SOC)")
+    assert "idle window" not in result.stdout  # refused at the meter's first line, before measuring
     assert profiles_in(out) == []
 
 

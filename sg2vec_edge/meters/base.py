@@ -15,7 +15,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..energy import Samples
+from ..energy import MeterDataError, Samples
+from ..errors import first_line
 
 
 class Meter:
@@ -53,10 +54,17 @@ class NullMeter(Meter):
 
 class Poller:
     """Calls ``read()`` every ``interval_s`` on a thread, stamping each reading with
-    ``clock()``. A read error ends the session with that error, never a 0."""
+    ``clock()``. A read error ends the session with that error (as a one-line
+    MeterDataError naming ``source``), never a 0."""
 
-    def __init__(self, read: Callable[[], dict], interval_s: float, clock: Callable[[], float] = time.monotonic):
-        self.read, self.interval_s, self.clock = read, interval_s, clock
+    def __init__(
+        self,
+        read: Callable[[], dict],
+        interval_s: float,
+        source: str,
+        clock: Callable[[], float] = time.monotonic,
+    ):
+        self.read, self.interval_s, self.source, self.clock = read, interval_s, source, clock
         self.times: list[float] = []
         self.readings: list[dict] = []
         self.error: BaseException | None = None
@@ -74,8 +82,17 @@ class Poller:
         except BaseException as exc:  # noqa: BLE001 - handed to stop()
             self.error = exc
 
+    def _failed(self, exc: BaseException) -> MeterDataError:
+        return MeterDataError(
+            f"reading the {self.source} meter failed while sampling ({type(exc).__name__}: {first_line(exc)}): "
+            "check the device, or measure with another meter"
+        )
+
     def start(self) -> None:
-        self._sample()  # a reading at the very start, so the first window is covered
+        try:
+            self._sample()  # a reading at the very start, so the first window is covered
+        except Exception as exc:  # noqa: BLE001 - sysfs, NVML: whatever the reader raises
+            raise self._failed(exc) from exc
         self._thread = threading.Thread(target=self._loop, daemon=True)
         self._thread.start()
 
@@ -83,8 +100,11 @@ class Poller:
         self._stop.set()
         if self._thread:
             self._thread.join()
-        if self.error:
-            raise self.error
-        self._sample()
+        try:
+            if self.error:
+                raise self.error
+            self._sample()
+        except Exception as exc:  # noqa: BLE001 - as in start()
+            raise self._failed(exc) from exc
         names = list(self.readings[0])
         return np.array(self.times), {n: np.array([r[n] for r in self.readings], dtype=np.float64) for n in names}

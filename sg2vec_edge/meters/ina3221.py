@@ -70,7 +70,8 @@ class Ina3221Meter(Meter):
 
     def start(self) -> None:
         rails = discover(self.root)
-        self._poller = Poller(lambda: {n: _read(how) for n, how in rails.items()}, self.interval_s)
+        select_rails(list(rails), self.rails, self.total_rails, "INA3221 sysfs")  # a bad --rail fails now
+        self._poller = Poller(lambda: {n: _read(how) for n, how in rails.items()}, self.interval_s, self.name)
         self._poller.start()
 
     def stop(self) -> Samples:

@@ -52,7 +52,7 @@ class NvmlMeter(Meter):
         except Exception:  # noqa: BLE001 - not supported before Volta
             self.mode = "power"
             read = lambda: {"gpu": nvml.nvmlDeviceGetPowerUsage(handle) / 1000.0}  # noqa: E731 - mW -> W
-        self._poller = Poller(read, self.interval_s)
+        self._poller = Poller(read, self.interval_s, self.name)
         self._poller.start()
 
     def stop(self) -> Samples:

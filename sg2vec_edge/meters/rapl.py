@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..energy import Samples
+from ..energy import MeterDataError, Samples
+from ..errors import first_line
 from .base import Meter, Poller
 
 DEFAULT_ROOT = Path("/sys/class/powercap")
@@ -69,9 +70,14 @@ class RaplMeter(Meter):
 
     def start(self) -> None:
         zones = self.zones()
-        self._ranges = {z: float((p / "max_energy_range_uj").read_text()) for z, p in zones.items()}
+        try:
+            self._ranges = {z: float((p / "max_energy_range_uj").read_text()) for z, p in zones.items()}
+        except (OSError, ValueError) as exc:
+            raise MeterDataError(
+                f"cannot read a RAPL max_energy_range_uj under {self.root}: {first_line(exc)}"
+            ) from exc
         self._poller = Poller(
-            lambda: {z: int((p / "energy_uj").read_text()) for z, p in zones.items()}, self.interval_s
+            lambda: {z: int((p / "energy_uj").read_text()) for z, p in zones.items()}, self.interval_s, self.name
         )
         self._poller.start()
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..energy import MeterDataError, Samples
 from .base import Meter
-from .rails import TOTAL_RAILS, select_rails
+from .rails import TOTAL_RAILS, RailError, select_rails
 
 # ``NAME cur/avg`` (L4T <= 32, mW without unit), ``NAME curmW/avgmW`` (JetPack 5/6),
 # ``NAME curmW/avgmW/maxmW`` (JetPack 7). The first number is instantaneous; the
@@ -77,6 +77,22 @@ class TegrastatsMeter(Meter):
         deadline = time.monotonic() + 5.0 + 3 * self.interval_ms / 1000.0
         while not self._lines and time.monotonic() < deadline and self._process.poll() is None:
             time.sleep(0.005)  # the windows start once sampling has
+        first = parse_rails(self._lines[0][1]) if self._lines else {}
+        if first:
+            try:  # a bad --rail fails before the idle window, not after the run
+                select_rails(list(first), self.rails, self.total_rails, "tegrastats")
+            except RailError:
+                self._end()
+                raise
+
+    def _end(self) -> None:
+        self._process.terminate()
+        try:
+            self._process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            self._process.kill()
+            self._process.wait()
+        self._reader.join(timeout=5)
 
     def stop(self) -> Samples:
         # Wait for one line past the end, so the last window is covered.
@@ -88,13 +104,7 @@ class TegrastatsMeter(Meter):
             and self._process.poll() is None
         ):
             time.sleep(0.005)
-        self._process.terminate()
-        try:
-            self._process.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self._process.kill()
-            self._process.wait()
-        self._reader.join(timeout=5)
+        self._end()
         parsed = [(t, parse_rails(line)) for t, line in self._lines]
         with_rails = [(t, r) for t, r in parsed if r]
         if not self._lines:
