@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -173,12 +174,19 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _seconds(text: str) -> float:
+def _finite(text: str) -> float:
     try:
         value = float(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"'{text}' is not a number of seconds") from None
-    if not 0.0 < value <= 86_400 or value != value:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a number") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, not {text}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    value = _finite(text)
+    if not 0.0 < value <= 86_400:
         raise argparse.ArgumentTypeError(f"must be more than 0 and at most 86400 s, got {text}")
     return value
 
@@ -197,8 +205,8 @@ def _add_meter_options(parser: argparse.ArgumentParser) -> None:
         help="the log's layout: generic, ptdaemon, ptdaemon-dmy, monsoon, um25c, "
         "or a format .toml file (default: detected from the first line)",
     )
-    group.add_argument("--csv-offset", type=float, default=0.0, help="seconds to add to the meter's clock")
-    group.add_argument("--csv-start", type=float, help="Unix time of the log's start (Monsoon's ms-since-start)")
+    group.add_argument("--csv-offset", type=_finite, default=0.0, help="seconds to add to the meter's clock")
+    group.add_argument("--csv-start", type=_finite, help="Unix time of the log's start (Monsoon's ms-since-start)")
     group.add_argument("--tegrastats-interval", type=_positive_int, default=100, help="ms (default 100)")
     group.add_argument("--rapl-root", default=MeterOptions.rapl_root, help=argparse.SUPPRESS)
     group.add_argument("--rapl-dram", action="store_true", help="add the RAPL dram zones to the packages")
@@ -230,7 +238,7 @@ def _profile(args) -> int:
     from .artifacts import read_facts
     from .files import check_writable
     from .meters import choose
-    from .profiling.session import TimingSettings, artifact_path, profile_model
+    from .profiling.session import TimingSettings, artifact_path, check_windows, profile_model
     from .profiling.store import load_profile, write_profile
     from .report.table import render
     from .targets import load_target
@@ -245,9 +253,6 @@ def _profile(args) -> int:
     if missing:
         print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
         _export_models(missing, target, args.artifacts, DEFAULT_MAX_NODES)
-    for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
-        read_facts(artifact_path(args.artifacts, name, args.runtime), name)
-    print(reason)
     timing = TimingSettings(
         duration_s=args.duration,
         idle_s=args.idle,
@@ -256,6 +261,10 @@ def _profile(args) -> int:
         threads=args.threads,
         cpus=args.cpus,
     )
+    check_windows(meter, timing)
+    for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
+        read_facts(artifact_path(args.artifacts, name, args.runtime), name)
+    print(reason)
     written = []
     for name in names:
         profile = profile_model(

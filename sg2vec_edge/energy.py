@@ -20,6 +20,8 @@ from .errors import UserError
 
 # Fewer samples than this inside a window cannot describe its power.
 MIN_SAMPLES = 5
+# No board or PC this tool profiles draws this much: a reading above it is a damaged log.
+MAX_POWER_W = 100_000.0
 
 
 class MeterDataError(UserError):
@@ -132,13 +134,16 @@ class WindowEnergy:
     samples: int
 
 
-def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, channel: str, meter: str) -> None:
+def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, wraps: bool, channel: str, meter: str) -> None:
     """Refuse a sample that is no physical reading: NaN or infinite time or value, a
-    time not after the one before, or negative power (counters may fall: they wrap)."""
+    time not after the one before, negative power or more than MAX_POWER_W, or a
+    counter that falls without a wrap range to explain it."""
     bad = ~np.isfinite(times_s) | ~np.isfinite(values)
     bad[1:] |= ~(np.diff(times_s) > 0)
     if kind == "power":
-        bad |= values < 0
+        bad |= (values < 0) | (values > MAX_POWER_W)
+    elif not wraps:
+        bad[1:] |= np.diff(values) < 0
     if bad.any():
         index = int(np.argmax(bad))
         raise MeterDataError(
@@ -155,17 +160,20 @@ def window_energy(samples: Samples, window: Window, channels: list[str], meter: 
     times = np.asarray(samples.times_s, dtype=np.float64)
     start, end = window.edges(samples.clock)
     values = {name: np.asarray(samples.channels[name], dtype=np.float64) for name in channels}
+    wrap_ranges = samples.counter_range or {}
     for name, channel in values.items():
-        _check_values(times, channel, samples.kind, name, meter)
+        _check_values(times, channel, samples.kind, name in wrap_ranges, name, meter)
     _check_coverage(times, window, samples.clock, meter)
     total = 0.0
     for name, channel in values.items():
         if samples.kind == "power":
             total += integrate_power_j(times, channel, start, end)
         else:
-            wrap_range = (samples.counter_range or {}).get(name)
+            wrap_range = wrap_ranges.get(name)
             joules = (unwrap_counter(channel, wrap_range) if wrap_range else channel) * samples.counter_scale_j
             total += counter_energy_j(times, joules, start, end)
+    if not np.isfinite(total):  # finite readings whose sum overflows: no physical log holds them
+        raise MeterDataError(f"the {meter} samples sum to a non-finite energy over the {window.name} window")
     # Mean power over the span integrated (on a wall clock, start + duration rounds at 1e-7 s).
     return WindowEnergy(total, total / (end - start), samples_inside(times, start, end))
 

@@ -272,6 +272,22 @@ CASES = [
         "is not a folder",
     ),
     (
+        "--csv-offset nan",
+        {},
+        ["profile", "--target", "host", "--meter", "csv:log.csv", "--csv-offset", "nan", *QUICK],
+        "must be a finite number, not nan",
+    ),
+    (
+        "idle window too short for the meter",
+        {
+            "rapl/intel-rapl:0/name": "package-0\n",
+            "rapl/intel-rapl:0/energy_uj": "0\n",
+            "rapl/intel-rapl:0/max_energy_range_uj": "1000000\n",
+        },
+        ["profile", "--target", "host", "--meter", "rapl", "--rapl-root", "rapl", *QUICK, "--idle", "0.3"],
+        "--idle 0.3 s is too short for meter rapl, which samples every 0.1 s",
+    ),
+    (
         "bad CSV format file",
         {"fmt.toml": 'delimiter = "::"\npower_column = "w"\n'},
         ["profile", "--target", "host", "--meter", "csv:log.csv", "--csv-format", "fmt.toml", *QUICK],
@@ -360,6 +376,21 @@ CASES = [
         "energy: negative watts",
         {"log.csv": generic_log(GOOD_POWER[:10] + [-5.0] + GOOD_POWER[11:])},
         ["energy", "good.json", "--meter", "csv:log.csv"],
+        "not a physical reading",
+    ),
+    (
+        "energy: a megawatt",
+        {"log.csv": generic_log(GOOD_POWER[:10] + [2e6] + GOOD_POWER[11:])},
+        ["energy", "good.json", "--meter", "csv:log.csv"],
+        "not a physical reading",
+    ),
+    (
+        "energy: a cumulative energy column that falls",
+        {
+            "fmt.toml": 'time_column = "t"\nenergy_column = "j"\n',
+            "log.csv": "t,j\n" + "".join(f"{T0 - 1 + 0.5 * i},{30 - i if i == 12 else i}\n" for i in range(36)),
+        },
+        ["energy", "good.json", "--meter", "csv:log.csv", "--csv-format", "fmt.toml"],
         "not a physical reading",
     ),
     (

@@ -267,7 +267,7 @@ def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment
         (["--target", "tx9000"], "unknown target 'tx9000'"),
         (["--duration", "0"], "must be more than 0"),
         (["--idle", "-1"], "must be more than 0"),
-        (["--duration", "soon"], "is not a number of seconds"),
+        (["--duration", "soon"], "'soon' is not a number"),
         (["--min-queries", "0"], "must be at least 1"),
     ],
 )

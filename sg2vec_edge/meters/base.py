@@ -26,6 +26,11 @@ class Meter:
     def unavailable(self) -> str | None:
         return None
 
+    def sample_period_s(self) -> float | None:
+        """Seconds between the samples this meter takes (None: it takes none, or an
+        external meter logs at its own rate)."""
+        return getattr(self, "interval_s", None)
+
     def start(self) -> None:
         raise NotImplementedError
 

@@ -51,6 +51,9 @@ class TegrastatsMeter(Meter):
         self.total_rails = tuple(total_rails)
         self._lines: list[tuple[float, str]] = []
 
+    def sample_period_s(self) -> float:
+        return self.interval_ms / 1000.0
+
     def unavailable(self) -> str | None:
         if shutil.which(self.command) is None:
             return (

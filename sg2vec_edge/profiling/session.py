@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Callable
 
 from ..artifacts import artifact_names, file_sha256, read_facts
-from ..energy import Window, summarize, window_energy
+from ..energy import MIN_SAMPLES, Window, summarize, window_energy
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
@@ -117,6 +117,20 @@ def power_figures(meter: Meter, samples, windows: dict, ait_mean_ms: float) -> d
     if separate:
         info["separate_power_w"] = separate
     return {"power_w": power, "energy_per_frame_mj": energy, "meter": info}
+
+
+def check_windows(meter: Meter, timing: TimingSettings) -> None:
+    """Refuse, before measuring, windows too short for the meter to sample them."""
+    period = meter.sample_period_s()
+    if not period:
+        return
+    needed = (MIN_SAMPLES + 1) * period
+    for option, seconds in (("--idle", timing.idle_s), ("--duration", timing.duration_s)):
+        if seconds < needed:
+            raise UserError(
+                f"{option} {seconds:g} s is too short for meter {meter.name}, which samples every {period:g} s: "
+                f"give at least {needed:g} s ({MIN_SAMPLES} samples a window)"
+            )
 
 
 def _pin(cpus: tuple[int, ...] | None) -> None:
