@@ -125,6 +125,17 @@ def _source(path: Path, layout: str) -> dict:
     return {"kind": "checkpoint", "path": str(path), "sha256": file_sha256(path), "layout": layout}
 
 
+def _check_model(path: Path, state: dict, expected: dict, model: str) -> None:
+    """Refuse a state_dict that shares no module with ``model`` (another model's, or
+    none at all), before any message blames a known bug of the public code."""
+    modules = sorted({k.split(".")[0] for k in expected})
+    if not any(k.split(".")[0] in modules for k in state):
+        raise CheckpointError(
+            f"{path} holds none of {model}'s weights ({', '.join(m + '.*' for m in modules)}): "
+            f"give a {model} checkpoint, or the --model it is for"
+        )
+
+
 def load_sg2vec(path: Path, pooling_ratio: float) -> Weights:
     state = _read(path)
     notices = []
@@ -134,6 +145,7 @@ def load_sg2vec(path: Path, pooling_ratio: float) -> Weights:
             f"ignored {len(unused)} tensors of modules the public sg2vec code never uses (attn, lstm_decoder)"
         )
     state = {k: v for k, v in state.items() if k not in unused}
+    _check_model(path, state, Sg2vec(Sg2vecConfig()).state_dict(), "sg2vec")
     if not any(k.startswith("conv.") for k in state):
         raise CheckpointError(f"{path} {_SG2VEC_CONV_BUG}")
     if "conv.0.weight" not in state or state["conv.0.weight"].dim() != 3:
@@ -153,6 +165,7 @@ def load_dpm(path: Path) -> Weights:
         for prefix in _DPM_PUBLIC_PREFIXES:
             key = key.removeprefix(prefix)
         mapped[key.replace(".cell_list.0.", ".")] = value
+    _check_model(path, mapped, DPM().state_dict(), "dpm")
     if not any(k.startswith("convlstm") for k in mapped):
         raise CheckpointError(f"{path} {_DPM_CELL_BUG}")
     _match(mapped, DPM().state_dict(), path)

@@ -119,6 +119,10 @@ def load_target(name_or_path: str) -> Target:
     if target.onnx.exporter not in EXPORTERS:
         raise TargetError(f"{where}: onnx.exporter must be one of {', '.join(EXPORTERS)}, not '{target.onnx.exporter}'")
     _check_opsets(target.onnx, where)
+    if target.onnx.allowed_ops == ():
+        raise TargetError(
+            f"{where}: onnx.allowed_ops is empty: list the ops the board's importer takes, or drop the key"
+        )
     unknown_meters = sorted(set(target.power.meters) - set(METER_NAMES))
     if unknown_meters:
         raise TargetError(f"{where}: unknown meter(s) {', '.join(unknown_meters)}; known: {', '.join(METER_NAMES)}")

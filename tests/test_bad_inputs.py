@@ -147,6 +147,12 @@ CASES = [
         "onnx.ir_version must be from 3 to 10",
     ),
     (
+        "empty op list",
+        {"mine.toml": host_target(allowed_ops="[]")},
+        ["export", "--target", "mine.toml", "--out", "new"],
+        "onnx.allowed_ops is empty",
+    ),
+    (
         "target is not TOML",
         {"mine.toml": "name = \n"},
         ["export", "--target", "mine.toml", "--out", "new"],

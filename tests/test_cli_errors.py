@@ -133,9 +133,14 @@ def test_public_dpm_checkpoint_without_its_convlstm_stack(tmp_path, out):
     assert_user_error(result, "no ConvLSTM weights", "plain Python list")
 
 
-def test_an_sg2vec_checkpoint_given_as_dpm(pyg_checkpoints, out):
+def test_an_sg2vec_checkpoint_given_as_dpm_and_back(tmp_path, pyg_checkpoints, out):
+    # Not blamed on the public code's plain-list bug: it is simply another model's file.
     result = export_into(out, "--model", "dpm", "--checkpoint", str(pyg_checkpoints[8]))
-    assert_user_error(result, "no ConvLSTM weights")
+    assert_user_error(result, "holds none of dpm's weights (bnorm3d_1.*", "or the --model it is for")
+    dpm = save(tmp_path, "dpm.pt", default_weights("dpm").state_dict)
+    result = export_into(out, "--model", "sg2vec", "--checkpoint", str(dpm))
+    assert_user_error(result, "holds none of sg2vec's weights (conv.*, fc1.*")
+    assert_nothing_written(out)
 
 
 def test_checkpoint_needs_one_model(pyg_checkpoints, out):
