@@ -19,11 +19,35 @@ def cannot(action: str, path: Path, exc: OSError, fix: str = "") -> UserError:
     return UserError(f"cannot {action} {path}: {reason}" + (f": {fix}" if fix else ""))
 
 
-def _nearest_existing(path: Path) -> Path:
-    path = path.absolute()
+def _missing(path: Path) -> list[Path]:
+    """``path`` and its parents that do not exist, deepest first."""
+    missing, path = [], path.absolute()
     while not path.exists() and path != path.parent:
+        missing.append(path)
         path = path.parent
-    return path
+    return missing
+
+
+def _nearest_existing(path: Path) -> Path:
+    missing = _missing(path)
+    return missing[-1].parent if missing else path.absolute()
+
+
+def create_folder(folder: Path) -> list[Path]:
+    """Create ``folder`` with its parents; the folders created, deepest first, for
+    :func:`remove_empty` to take back after a failure."""
+    created = _missing(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    return created
+
+
+def remove_empty(created: list[Path]) -> None:
+    """Remove the folders :func:`create_folder` made, while they are empty."""
+    for folder in created:
+        try:
+            folder.rmdir()
+        except OSError:
+            return
 
 
 def check_writable(folder: Path, option: str) -> None:

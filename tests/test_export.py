@@ -265,3 +265,23 @@ def test_jetpack_5_flavour_is_legacy_opset_17_for_both_models(tmp_path):
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["models"]["dpm"]["target"]["onnx"]["exporter"] == "legacy"
     assert manifest["models"]["dpm"]["parity"]["failures"] == []
+
+
+def test_an_exporter_failure_is_one_line_naming_the_opset_and_leaves_nothing(tmp_path, monkeypatch):
+    from sg2vec_edge.checkpoints import default_weights
+    from sg2vec_edge.errors import ExportError
+    from sg2vec_edge.exporters import pipeline
+
+    def broken(*args, **kwargs):  # as onnxscript fails on an opset it has no translation for
+        raise RuntimeError("no translation of aten::lstm at this opset\nand 16 more lines")
+
+    monkeypatch.setattr(pipeline, "export_onnx", broken)
+    out = tmp_path / "new" / "export"
+    request = pipeline.ExportRequest((default_weights("dpm"),), load_target("jetson-trt8"), out, 32)
+    with pytest.raises(ExportError) as error:
+        pipeline.run_export(request)
+    assert str(error.value) == (
+        "dpm: the legacy exporter failed at opset 13 (no translation of aten::lstm at this opset): "
+        "nothing was written; choose another opset in the target file"
+    )
+    assert not out.exists() and list(tmp_path.iterdir()) == []

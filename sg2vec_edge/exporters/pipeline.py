@@ -22,7 +22,7 @@ import numpy as np
 from ..artifacts import DPM_FRAMES, DPM_SIZE, EXTRA_FILE, METADATA_KEY, artifact_names, file_sha256
 from ..checkpoints import Weights
 from ..errors import ExportError, first_line
-from ..files import cannot, check_writable
+from ..files import cannot, check_writable, create_folder, remove_empty
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 from ..targets import Target
 from ..versions import library_versions
@@ -229,13 +229,12 @@ def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda 
     """Export every model of the request; return the manifest that was written."""
     out_dir = request.out_dir
     check_writable(out_dir, "--out")
-    created = not out_dir.exists()
+    created = []
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        created = create_folder(out_dir)
         workdir = Path(tempfile.mkdtemp(prefix=".sg2vec-edge-export-", dir=out_dir))
     except OSError as exc:
-        if created:
-            shutil.rmtree(out_dir, ignore_errors=True)
+        remove_empty(created)
         raise cannot("write into", out_dir, exc, "choose another --out") from exc
     try:
         models, artifacts = {}, []
@@ -258,5 +257,4 @@ def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda 
         raise cannot("write the export into", out_dir, exc, "free some space or choose another --out") from exc
     finally:
         shutil.rmtree(workdir, ignore_errors=True)
-        if created and not any(out_dir.iterdir()):
-            out_dir.rmdir()
+        remove_empty(created)

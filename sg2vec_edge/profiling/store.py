@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..artifacts import MODELS
 from ..errors import UserError
-from ..files import cannot
+from ..files import cannot, create_folder, remove_empty
 from . import PROFILE_SCHEMA
 
 _WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
@@ -120,12 +120,20 @@ def write_profile(profile: dict, out_dir: Path) -> Path:
     """Write ``profile`` as a new file in ``out_dir``: whole (a temporary file, then a
     hard link that fails rather than replace), never over an existing profile."""
     try:
-        out_dir.mkdir(parents=True, exist_ok=True)
+        created = create_folder(out_dir)
     except OSError as exc:
         raise cannot("create", out_dir, exc, "choose another --out") from exc
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
     stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
-    temporary = _staged(profile, out_dir)
+    try:
+        return _link_new(_staged(profile, out_dir), out_dir, stem)
+    except BaseException:
+        remove_empty(created)
+        raise
+
+
+def _link_new(temporary: str, out_dir: Path, stem: str) -> Path:
+    """Link ``temporary`` to the first free name ``stem[-N].json``, then remove it."""
     try:
         for attempt in range(1, 1000):
             final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
