@@ -165,10 +165,11 @@ def load_dpm(path: Path) -> Weights:
         for prefix in _DPM_PUBLIC_PREFIXES:
             key = key.removeprefix(prefix)
         mapped[key.replace(".cell_list.0.", ".")] = value
-    _check_model(path, mapped, DPM().state_dict(), "dpm")
+    expected = DPM().state_dict()
+    _check_model(path, mapped, expected, "dpm")
     if not any(k.startswith("convlstm") for k in mapped):
         raise CheckpointError(f"{path} {_DPM_CELL_BUG}")
-    _match(mapped, DPM().state_dict(), path)
+    _match(mapped, expected, path)
     layout = "public DPM code (camera_models.0.*)" if public else "sg2vec-edge"
     return Weights("dpm", mapped, _source(path, layout))
 

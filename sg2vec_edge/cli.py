@@ -348,8 +348,6 @@ def _energy(args) -> int:
         raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
     windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
     destination = args.out or args.profile
-    if not destination.parent.is_dir():
-        raise UserError(f"--out {destination}: no folder {destination.parent}: create it or choose another --out")
     check_writable(destination.parent, "--out")
     device = RUNTIME_DEVICES.get(profile["runtime"], "cpu")
     meter, _ = choose(args.meter, (), _meter_options(args), device)

@@ -110,13 +110,12 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
     return facts
 
 
-def _write_checked(weights: Weights, module, spec: ModelSpec, flavour, workdir: Path, progress) -> tuple:
-    """Write both files into ``workdir`` and check them, parity included: (the ONNX
-    model, the parity report); raises ExportError listing every problem."""
+def _write_checked(weights: Weights, module, spec: ModelSpec, flavour, paths: dict, progress) -> tuple:
+    """Write both files (``paths``: format -> path) and check them, parity included:
+    (the ONNX model, the parity report); raises ExportError listing every problem."""
     import onnx
 
-    names = artifact_names(weights.model)
-    onnx_path, ts_path = workdir / names["onnx"], workdir / names["torchscript"]
+    onnx_path, ts_path = paths["onnx"], paths["torchscript"]
     progress(f"{weights.model}: exporting ONNX ({flavour.exporter} exporter, opset {flavour.opset}) and TorchScript")
     try:
         onnx_model = export_onnx(module, _sample(spec), spec, flavour)
@@ -157,18 +156,18 @@ def _flat_facts(facts: dict) -> dict[str, str]:
     return flat
 
 
-def _embed_facts(weights: Weights, spec: ModelSpec, onnx_model, embedded: dict, workdir: Path) -> None:
-    """Rewrite both checked files with their facts embedded (``embedded``: format ->
-    JSON text), and prove the rewritten files compute exactly what the checked ones did."""
+def _embed_facts(weights: Weights, spec: ModelSpec, onnx_model, facts: dict, described: dict, paths: dict) -> None:
+    """Rewrite both checked files with ``facts`` embedded (each with its format's
+    ``described`` artifact entry), and prove the rewritten files compute exactly what
+    the checked ones did."""
     import onnx
 
-    names = artifact_names(weights.model)
-    onnx_path, ts_path = workdir / names["onnx"], workdir / names["torchscript"]
-    checked = _outputs(onnx_path, ts_path, spec)
-    flat = _flat_facts(json.loads(embedded["onnx"]))
-    onnx.save(embed_metadata(onnx_model, {METADATA_KEY: embedded["onnx"], **flat}), onnx_path)
-    save_torchscript(weights, ts_path, {EXTRA_FILE: embedded["torchscript"], **flat})
-    rewritten = _outputs(onnx_path, ts_path, spec)
+    embedded = {fmt: json.dumps({**facts, "artifact": entry}, sort_keys=True) for fmt, entry in described.items()}
+    flat = _flat_facts(facts)
+    checked = _outputs(paths["onnx"], paths["torchscript"], spec)
+    onnx.save(embed_metadata(onnx_model, {METADATA_KEY: embedded["onnx"], **flat}), paths["onnx"])
+    save_torchscript(weights, paths["torchscript"], {EXTRA_FILE: embedded["torchscript"], **flat})
+    rewritten = _outputs(paths["onnx"], paths["torchscript"], spec)
     for key, value in checked.items():
         if not np.array_equal(value, rewritten[key]):
             raise ExportError(f"{weights.model}: the files with metadata compute another {key} than the checked ones")
@@ -179,28 +178,22 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
     module = weights.build()
     spec = spec_for(weights, request.max_nodes)
     flavour = request.target.onnx
-    onnx_model, parity = _write_checked(weights, module, spec, flavour, workdir, progress)
+    names = artifact_names(weights.model)
+    paths = {fmt: workdir / name for fmt, name in names.items()}
+    onnx_model, parity = _write_checked(weights, module, spec, flavour, paths, progress)
 
     facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
     facts["parity"] = parity.as_dict()
-    names = artifact_names(weights.model)
     formats = {
         "onnx": {"opset": opset_of(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
         "torchscript": {"loader": "torch::jit::load", "scripted": True},
     }
     described = {fmt: {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()} for fmt in formats}
-    _embed_facts(
-        weights,
-        spec,
-        onnx_model,
-        {fmt: json.dumps({**facts, "artifact": described[fmt]}, sort_keys=True) for fmt in formats},
-        workdir,
-    )
-    artifacts = []
-    for fmt in formats:
-        path = workdir / names[fmt]
-        entry = {"file": names[fmt], "model": weights.model, "format": fmt}
-        artifacts.append({**entry, "sha256": file_sha256(path), "bytes": path.stat().st_size, **described[fmt]})
+    _embed_facts(weights, spec, onnx_model, facts, described, paths)
+    artifacts = [
+        {"model": weights.model, **entry, "sha256": file_sha256(paths[fmt]), "bytes": paths[fmt].stat().st_size}
+        for fmt, entry in described.items()
+    ]
     return facts, artifacts
 
 
