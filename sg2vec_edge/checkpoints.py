@@ -90,7 +90,7 @@ def _read(path: Path) -> dict:
             "so it is no torch.save() file or it holds pickled objects that could run code; "
             "save a plain state_dict with torch.save(model.state_dict(), path)"
         ) from exc
-    except (RuntimeError, EOFError, OSError, ValueError) as exc:
+    except Exception as exc:  # noqa: BLE001 - on a foreign file torch.load raises IndexError, KeyError, ...
         raise CheckpointError(f"cannot read {path} as a torch.save() file: {first_line(exc)}") from exc
     if not isinstance(loaded, dict) or not all(isinstance(k, str) for k in loaded):
         raise CheckpointError(f"{path} holds a {type(loaded).__name__}, not a state_dict (a dict of tensors)")

@@ -179,6 +179,12 @@ CASES = [
         "ckpt.pt",
     ),
     (
+        "checkpoint is a text file",
+        {"ckpt.pt": "root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1:daemon:/usr/sbin:/usr/sbin/nologin\n"},
+        ["export", "--model", "dpm", "--checkpoint", "ckpt.pt", "--out", "new"],
+        "cannot read ckpt.pt as a torch.save() file",
+    ),
+    (
         "checkpoint is a folder",
         {"ckpt/x": "x"},
         ["export", "--model", "dpm", "--checkpoint", "ckpt", "--out", "new"],
