@@ -19,13 +19,15 @@ from sg2vec_edge.checkpoints import default_weights
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
 from sg2vec_edge.meters.base import NullMeter
 from sg2vec_edge.models import Sg2vecConfig
-from sg2vec_edge.profiling.session import TimingSettings, profile_model
+from sg2vec_edge.profiling.session import TimingSettings, prepare_runtime, profile_model
 from sg2vec_edge.targets import load_target
 
 
 def ait(folder: Path, model: str, runtime: str, timing: TimingSettings) -> float:
+    """Mean AIT of ``model`` in ``runtime``, measured by the profiler itself (no meter)."""
+    setup = prepare_runtime(runtime, (), None, False, print)
     profile = profile_model(
-        model, runtime, folder, load_target("host"), NullMeter(), "benchmark", timing, lambda message: None
+        model, setup, folder, load_target("host"), NullMeter(), "benchmark", timing, lambda message: None
     )
     return profile["ait_ms"]["mean"]
 

@@ -8,10 +8,11 @@ import sys
 from pathlib import Path
 
 from .artifacts import MODELS
-from .errors import UserError
+from .errors import UserError, first_line
+from .files import cannot
 from .meters import MeterOptions
 from .padding import DEFAULT_MAX_NODES
-from .runtimes import RUNTIME_DEVICES
+from .runtimes import RUNTIMES
 
 PROG = "sg2vec-edge"
 MAX_NODES_LIMIT = 512
@@ -94,10 +95,18 @@ def _add_profile(commands) -> None:
     profile.add_argument("--model", choices=(*MODELS, "all"), default="all")
     profile.add_argument(
         "--runtime",
-        choices=tuple(RUNTIME_DEVICES),
+        choices=tuple(RUNTIMES),
         default="onnxruntime",
-        help="onnxruntime (default), torchscript, or eager PyTorch with the exported weights",
+        help="onnxruntime (default), torchscript, eager PyTorch with the exported weights, the C++ harness "
+        "(cpp-onnxruntime, cpp-libtorch; built on first use), or TensorRT's trtexec",
     )
+    profile.add_argument(
+        "--providers",
+        help="ONNX Runtime's execution providers in order, e.g. tensorrt,cuda,cpu (default cpu); "
+        "one this install lacks is an error",
+    )
+    profile.add_argument("--trtexec", type=Path, help="the trtexec program (default: on PATH or /usr/src/tensorrt/bin)")
+    profile.add_argument("--fp16", action="store_true", help="trtexec: build the engine with FP16 kernels allowed")
     profile.add_argument(
         "--meter",
         default="auto",
@@ -166,10 +175,19 @@ def _add_energy(commands) -> None:
     energy.set_defaults(handler=_energy)
 
 
+def _add_check(commands) -> None:
+    check = commands.add_parser(
+        "check", help="will these ONNX files parse on a target's runtime? one line per problem, exit 1 if any"
+    )
+    check.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
+    check.add_argument("files", nargs="+", type=Path, metavar="FILE.onnx")
+    check.set_defaults(handler=_check)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Export sg2vec and DPM for edge boards, and profile them.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_add_export, _add_profile, _add_table, _add_energy):
+    for add in (_add_export, _add_profile, _add_table, _add_energy, _add_check):
         add(commands)
     return parser
 
@@ -238,15 +256,18 @@ def _profile(args) -> int:
     from .artifacts import read_facts
     from .files import check_writable
     from .meters import choose
-    from .profiling.session import TimingSettings, artifact_path, check_windows, profile_model
+    from .profiling.session import TimingSettings, artifact_path, check_windows, prepare_runtime, profile_model
     from .profiling.store import load_profile, write_profile
     from .report.table import render
+    from .runtimes import provider_names, runtime_device
     from .targets import load_target
 
     target = load_target(args.target)
     names = MODELS if args.model == "all" else (args.model,)
     # Every input is checked before the first idle window, so that nothing fails after minutes of measuring.
-    meter, reason = choose(args.meter, target.power.meters, _meter_options(args, target), RUNTIME_DEVICES[args.runtime])
+    providers = provider_names(args.providers) if args.providers else ()
+    device = runtime_device(args.runtime, providers)
+    meter, reason = choose(args.meter, target.power.meters, _meter_options(args, target), device)
     recorded = _recorded_clips(args)
     check_writable(args.out, "--out")
     missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
@@ -264,12 +285,13 @@ def _profile(args) -> int:
     check_windows(meter, timing)
     for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
         read_facts(artifact_path(args.artifacts, name, args.runtime), name)
+    setup = prepare_runtime(args.runtime, providers, args.trtexec, args.fp16, print)
     print(reason)
     written = []
     for name in names:
         profile = profile_model(
             name,
-            args.runtime,
+            setup,
             args.artifacts,
             target,
             meter,
@@ -290,10 +312,8 @@ def _profile(args) -> int:
 
 def _profile_summary(profile: dict) -> str:
     ait = profile["ait_ms"]
-    line = (
-        f"{profile['model']}: AIT {ait['mean']:.4f} ms (p90 {ait['p90']:.4f}, n {ait['n']}), "
-        f"{profile['size_kb']:.0f} KB"
-    )
+    p90 = f"p90 {ait['p90']:.4f}, " if ait.get("p90") is not None else ""
+    line = f"{profile['model']}: AIT {ait['mean']:.4f} ms ({p90}n {ait['n']}), {profile['size_kb']:.0f} KB"
     if profile["power_w"]:
         line += f", {profile['power_w']['net']:.3f} W net, {profile['energy_per_frame_mj']['net']:.3f} mJ/frame net"
     return line
@@ -349,8 +369,10 @@ def _energy(args) -> int:
     windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
     destination = args.out or args.profile
     check_writable(destination.parent, "--out")
-    device = RUNTIME_DEVICES.get(profile["runtime"], "cpu")
-    meter, _ = choose(args.meter, (), _meter_options(args), device)
+    from .runtimes import runtime_device
+
+    runtime = profile["runtime"] if profile["runtime"] in RUNTIMES else "onnxruntime"
+    meter, _ = choose(args.meter, (), _meter_options(args), runtime_device(runtime, profile.get("providers", ())))
     figures = power_figures(meter, meter.read(), windows, profile["ait_ms"]["mean"])
     profile.update(figures)
     profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
@@ -360,6 +382,33 @@ def _energy(args) -> int:
         f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}"
     )
     return 0
+
+
+def _check(args) -> int:
+    import onnx
+    from google.protobuf.message import DecodeError
+
+    from .compat import check_model, summary
+    from .targets import load_target
+
+    target = load_target(args.target)
+    models = {}
+    for path in args.files:  # every file is read before any is reported on
+        try:
+            models[path] = onnx.load(str(path), load_external_data=False)
+        except OSError as exc:
+            raise cannot("read", path, exc) from exc
+        except (DecodeError, ValueError, RuntimeError) as exc:
+            raise UserError(f"{path} is not an ONNX file ({first_line(exc)}): give a .onnx model") from exc
+    failed = False
+    for path, model in models.items():
+        problems = check_model(model, target)
+        for problem in problems:
+            print(f"{path}: {problem}")
+        if not problems:
+            print(f"{path}: {summary(model, target)}")
+        failed = failed or bool(problems)
+    return 1 if failed else 0
 
 
 def _export(args) -> int:

@@ -1,12 +1,14 @@
 """Runtimes that execute a model on named NumPy inputs: ONNX Runtime, TorchScript, eager.
 
 One small interface, ``run(inputs) -> outputs`` (dicts of name -> array), shared by
-the export parity check, the clip runner and the profiler.
+the export parity check, the clip runner and the profiler. ``RUNTIMES`` lists every
+runtime ``profile`` can time, those run outside Python included.
 """
 
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -17,9 +19,54 @@ from .errors import UserError, first_line
 
 Arrays = dict[str, np.ndarray]
 
-# Runtime name (``profile --runtime``) -> the device it computes on, which a meter
-# must cover for its power to be the model's.
-RUNTIME_DEVICES = {"onnxruntime": "cpu", "torchscript": "cpu", "eager": "cpu"}
+
+@dataclass(frozen=True)
+class RuntimeInfo:
+    artifact: str  # the format it runs: "onnx" or "torchscript"
+    device: str  # what it computes on, which a meter must cover for its power to be the model's
+    label: str  # how the table names it: C++ and TensorRT rows apart from Python's
+
+
+# ``profile --runtime`` names.
+RUNTIMES = {
+    "onnxruntime": RuntimeInfo("onnx", "cpu", "ONNX Runtime from Python"),
+    "torchscript": RuntimeInfo("torchscript", "cpu", "TorchScript from Python"),
+    "eager": RuntimeInfo("torchscript", "cpu", "eager PyTorch"),
+    "cpp-onnxruntime": RuntimeInfo("onnx", "cpu", "ONNX Runtime from the C++ harness"),
+    "cpp-libtorch": RuntimeInfo("torchscript", "cpu", "LibTorch from the C++ harness"),
+    "trtexec": RuntimeInfo("onnx", "gpu", "TensorRT (trtexec)"),
+}
+# ONNX Runtime's execution providers by their short names (``--providers``); those
+# not named here are taken by their full names.
+PROVIDERS = {"cpu": "CPUExecutionProvider", "cuda": "CUDAExecutionProvider", "tensorrt": "TensorrtExecutionProvider"}
+GPU_PROVIDERS = ("CUDAExecutionProvider", "TensorrtExecutionProvider")
+
+
+def runtime_device(runtime: str, providers: Sequence[str] = ()) -> str:
+    """What ``runtime`` computes on: the GPU when ONNX Runtime is given a GPU provider first."""
+    if providers and providers[0] in GPU_PROVIDERS:
+        return "gpu"
+    return RUNTIMES[runtime].device
+
+
+def provider_names(text: str) -> tuple[str, ...]:
+    """``--providers tensorrt,cuda,cpu`` as ONNX Runtime's names, checked against those
+    this install has: a missing one is an error, never a silent fall-back to the CPU."""
+    import onnxruntime as ort
+
+    wanted = tuple(PROVIDERS.get(p.strip().lower(), p.strip()) for p in text.split(","))
+    if "" in wanted:
+        raise UserError(f"--providers takes names separated by commas, e.g. tensorrt,cuda,cpu, not '{text}'")
+    available = ort.get_available_providers()
+    missing = [p for p in wanted if p not in available]
+    if missing:
+        raise UserError(
+            f"ONNX Runtime {ort.__version__} here has no {', '.join(missing) or 'provider named'}: it has "
+            f"{', '.join(available)} (a Jetson needs NVIDIA's onnxruntime-gpu wheel for CUDA and TensorRT)"
+        )
+    if len(set(wanted)) != len(wanted):
+        raise UserError(f"--providers names a provider twice: {text}")
+    return wanted
 
 
 class OnnxRuntime:
@@ -29,7 +76,13 @@ class OnnxRuntime:
     written; ``True`` enables all of them, as a deployment would.
     """
 
-    def __init__(self, path: str | Path | bytes, optimize: bool = True, intra_op_threads: int = 0):
+    def __init__(
+        self,
+        path: str | Path | bytes,
+        optimize: bool = True,
+        intra_op_threads: int = 0,
+        providers: Sequence[str] = ("CPUExecutionProvider",),
+    ):
         import onnxruntime as ort
 
         options = ort.SessionOptions()
@@ -39,7 +92,15 @@ class OnnxRuntime:
         options.intra_op_num_threads = intra_op_threads
         options.log_severity_level = 3
         model = path if isinstance(path, bytes) else str(path)  # a file, or a serialized model
-        self.session = ort.InferenceSession(model, options, providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(model, options, providers=list(providers))
+        # A provider that fails to start is dropped with a log line only: refuse that.
+        dropped = [p for p in providers if p not in self.session.get_providers()]
+        if dropped:
+            raise UserError(
+                f"ONNX Runtime could not start {', '.join(dropped)} for {path if not isinstance(path, bytes) else 'the model'} "
+                "(its libraries, e.g. CUDA or TensorRT, are missing or do not match): fix that or leave it out of --providers"
+            )
+        self.providers = tuple(self.session.get_providers())
         self.input_names = [i.name for i in self.session.get_inputs()]
         self.output_names = [o.name for o in self.session.get_outputs()]
 

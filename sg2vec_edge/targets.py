@@ -34,10 +34,19 @@ class OnnxFlavour:
     export_opset: int | None = None
     ir_version: int | None = None  # None: what the exporter writes
     allowed_ops: tuple[str, ...] | None = None  # None: any standard op
+    # What ``check`` holds any ONNX file to (export-targets.md): the highest opset the
+    # board's parser takes (None: ``opset``), and TopK's limits.
+    max_opset: int | None = None
+    topk_max_k: int | None = None
+    topk_k_constant: bool = False  # K must be an initializer or Constant
 
     @property
     def exporter_opset(self) -> int:
         return self.export_opset or self.opset
+
+    @property
+    def highest_opset(self) -> int:
+        return self.max_opset or self.opset
 
 
 @dataclass(frozen=True)
@@ -93,6 +102,8 @@ def _check_opsets(flavour: OnnxFlavour, path: str) -> None:
         raise TargetError(f"{path}: onnx.opset must be from {MIN_OPSET} to {high}, not {flavour.opset}")
     if flavour.opset != flavour.exporter_opset and flavour.export_opset is None:
         raise TargetError(f"{path}: onnx.opset differs from what is exported: set onnx.export_opset")
+    if flavour.max_opset is not None and flavour.max_opset < flavour.opset:
+        raise TargetError(f"{path}: onnx.max_opset {flavour.max_opset} is below onnx.opset {flavour.opset}")
     if flavour.ir_version is not None and not IR_VERSIONS[0] <= flavour.ir_version <= IR_VERSIONS[1]:
         raise TargetError(
             f"{path}: onnx.ir_version must be from {IR_VERSIONS[0]} to {IR_VERSIONS[1]}, not {flavour.ir_version}"

@@ -185,6 +185,8 @@ def test_an_export_that_fails_validation_writes_nothing_and_keeps_earlier_files(
         '[onnx]\nexporter = "legacy"\nopset = 13\nallowed_ops = ["Add"]\n'
     )
     result = export_into(out, "--model", "sg2vec", "--target", str(target))
-    assert_user_error(result, "sg2vec failed validation, nothing was written", "ops the target cannot import")
+    assert_user_error(
+        result, "sg2vec failed validation, nothing was written", "is not in the op list of strict's importer"
+    )
     assert sorted(p.name for p in out.iterdir()) == ["sg2vec.onnx"]
     assert (out / "sg2vec.onnx").read_bytes() == b"earlier artifact"

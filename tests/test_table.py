@@ -52,7 +52,7 @@ def test_measured_rows_sit_beside_the_reference_and_ratios_stay_within_one_sourc
     assert "on xavier-nx: sg2vec vs DPM: 10.0x faster" in text
     assert "50.0% less power" in text and "95.0% less energy" in text
     assert text.count("sg2vec vs DPM") == 3  # one measured pair, the paper's pc and px2; the lone torchscript row none
-    assert "no ratio for DPM of measured: CPU X, torchscript, 1 thread(s) on xavier-nx" in text
+    assert "no ratio for DPM of measured: CPU X, TorchScript from Python, 1 thread(s) on xavier-nx" in text
 
 
 @pytest.mark.parametrize(
@@ -68,7 +68,7 @@ def test_no_ratio_across_targets_or_meters_and_the_skip_is_said(dpm):
     text = render([measured("sg2vec", "host", 0.5, 308, 1.0, 0.5), dpm])
     assert "sg2vec vs DPM" not in text and "less power" not in text
     assert (
-        "no ratio for sg2vec of measured: CPU X, onnxruntime, 1 thread(s) on host (runtime onnxruntime, meter rapl)"
+        "no ratio for sg2vec of measured: CPU X, ONNX Runtime from Python, 1 thread(s) on host (runtime onnxruntime, meter rapl)"
         in text
     )
     assert "no DPM profile of the same source, target, runtime and meter" in text
@@ -88,7 +88,7 @@ def test_table_command(tmp_path):
     path.write_text(json.dumps(measured("sg2vec", "host", 0.2, 308)))
     result = run_cli("table", str(path), "--format", "csv")
     assert result.returncode == 0, result.stderr
-    assert 'sg2vec,"measured: CPU X, onnxruntime, 1 thread(s)"' in result.stdout
+    assert 'sg2vec,"measured: CPU X, ONNX Runtime from Python, 1 thread(s)"' in result.stdout
     assert "paper" in result.stdout
     assert "paper" not in run_cli("table", str(path), "--no-reference").stdout
 

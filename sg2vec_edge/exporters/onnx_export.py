@@ -8,7 +8,8 @@ import warnings
 
 import onnx
 
-from ..targets import OnnxFlavour
+from ..compat import check_model
+from ..targets import OnnxFlavour, Target
 from . import onnx_passes
 from .specs import ModelSpec
 
@@ -70,8 +71,10 @@ def _signature(values) -> list[tuple[str, tuple[int, ...]]]:
     return out
 
 
-def check_onnx(model: onnx.ModelProto, spec: ModelSpec, flavour: OnnxFlavour) -> list[str]:
-    """Every way the written model differs from what was asked (empty: none)."""
+def check_onnx(model: onnx.ModelProto, spec: ModelSpec, target: Target) -> list[str]:
+    """Every way the written model differs from what was asked, or would not load on
+    ``target`` (``sg2vec-edge check``'s report); empty: none."""
+    flavour = target.onnx
     problems = []
     try:
         onnx.checker.check_model(model, full_check=True)
@@ -81,10 +84,6 @@ def check_onnx(model: onnx.ModelProto, spec: ModelSpec, flavour: OnnxFlavour) ->
         problems.append(f"opset is {opset_of(model)}, the target asks for {flavour.opset}")
     if flavour.ir_version and model.ir_version != flavour.ir_version:
         problems.append(f"IR version is {model.ir_version}, the target asks for {flavour.ir_version}")
-    if flavour.allowed_ops:
-        extra = sorted({n.op_type for n in model.graph.node} - set(flavour.allowed_ops))
-        if extra:
-            problems.append(f"ops the target cannot import: {', '.join(extra)}")
     initializers = {i.name for i in model.graph.initializer}
     inputs = _signature(i for i in model.graph.input if i.name not in initializers)
     if inputs != [(n, tuple(s)) for n, s in spec.inputs]:
@@ -92,9 +91,7 @@ def check_onnx(model: onnx.ModelProto, spec: ModelSpec, flavour: OnnxFlavour) ->
     outputs = _signature(model.graph.output)
     if outputs != [(n, tuple(s)) for n, s in spec.outputs]:
         problems.append(f"outputs are {outputs}, expected {list(spec.outputs)}")
-    if any(i.data_location == onnx.TensorProto.EXTERNAL for i in model.graph.initializer):
-        problems.append("weights are stored as external data; a single file was asked for")
-    return problems
+    return problems + check_model(model, target)
 
 
 def embed_metadata(model: onnx.ModelProto, metadata: dict[str, str]) -> onnx.ModelProto:

@@ -110,11 +110,12 @@ def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, targ
     return facts
 
 
-def _write_checked(weights: Weights, module, spec: ModelSpec, flavour, paths: dict, progress) -> tuple:
+def _write_checked(weights: Weights, module, spec: ModelSpec, target: Target, paths: dict, progress) -> tuple:
     """Write both files (``paths``: format -> path) and check them, parity included:
     (the ONNX model, the parity report); raises ExportError listing every problem."""
     import onnx
 
+    flavour = target.onnx
     onnx_path, ts_path = paths["onnx"], paths["torchscript"]
     progress(f"{weights.model}: exporting ONNX ({flavour.exporter} exporter, opset {flavour.opset}) and TorchScript")
     try:
@@ -124,7 +125,7 @@ def _write_checked(weights: Weights, module, spec: ModelSpec, flavour, paths: di
             f"{weights.model}: the {flavour.exporter} exporter failed at opset {flavour.exporter_opset} "
             f"({first_line(exc)}): nothing was written; choose another opset in the target file"
         ) from exc
-    problems = check_onnx(onnx_model, spec, flavour)
+    problems = check_onnx(onnx_model, spec, target)
     onnx.save(onnx_model, onnx_path)
     save_torchscript(weights, ts_path)
 
@@ -180,7 +181,7 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
     flavour = request.target.onnx
     names = artifact_names(weights.model)
     paths = {fmt: workdir / name for fmt, name in names.items()}
-    onnx_model, parity = _write_checked(weights, module, spec, flavour, paths, progress)
+    onnx_model, parity = _write_checked(weights, module, spec, request.target, paths, progress)
 
     facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
     facts["parity"] = parity.as_dict()

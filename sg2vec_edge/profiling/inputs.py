@@ -20,6 +20,7 @@ CLIP_SEED = 0
 class Inputs:
     feeds: list  # one dict of named arrays per query, cycled
     description: dict
+    source: object  # what the feeds were made of: sg2vec's scene graphs, DPM's windows [n, 5, 64, 64]
 
 
 def _recorded(clip: Clip, source: str) -> dict:
@@ -49,7 +50,7 @@ def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -
         nodes_mean=float(np.mean(nodes)),
         per_query="one frame, LSTM state carried, reset at the clip's start",
     )
-    return Inputs(feeds, description)
+    return Inputs(feeds, description, clip)
 
 
 def dpm_inputs(recorded: Clip | None = None, source: str = "") -> Inputs:
@@ -67,4 +68,4 @@ def dpm_inputs(recorded: Clip | None = None, source: str = "") -> Inputs:
         description = _recorded(recorded, source)
     feeds = [{"frames": np.ascontiguousarray(w[None, :, None], dtype=np.float32)} for w in windows]
     description.update(windows=len(feeds), per_query="one 5-frame window, stride 1")
-    return Inputs(feeds, description)
+    return Inputs(feeds, description, windows)

@@ -1,20 +1,24 @@
 """One profile: an idle window, a warm-up, a timed SingleStream run window, the
-meter's samples over both, and the profile file (written whole or not at all)."""
+meter's samples over both, and the profile file (written whole or not at all). The
+warm-up and the run happen in this process (the Python runtimes) or in a child
+process that reports them (the C++ harness, trtexec); the idle window is always here."""
 
 from __future__ import annotations
 
 import os
 import platform
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+from .. import cpp_harness
 from ..artifacts import artifact_names, file_sha256, read_facts
 from ..energy import MIN_SAMPLES, Window, summarize, window_energy
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
-from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
+from ..runtimes import RUNTIMES, OnnxRuntime, TorchModuleRuntime, load_torchscript
 from ..targets import Target
 from . import PROFILE_SCHEMA
 from .host import host_metadata
@@ -43,18 +47,44 @@ class TimingSettings:
 
 
 def artifact_path(artifacts: Path, model: str, runtime: str) -> Path:
-    return artifacts / artifact_names(model)["onnx" if runtime == "onnxruntime" else "torchscript"]
+    return artifacts / artifact_names(model)[RUNTIMES[runtime].artifact]
 
 
-def _open(path: Path, runtime: str, facts: dict, threads: int):
+@dataclass(frozen=True)
+class RuntimeSetup:
+    """A runtime ready to time: what ``profile`` found and checked for it before measuring."""
+
+    name: str
+    providers: tuple[str, ...] = ()  # ONNX Runtime's execution providers, in order
+    binary: Path | None = None  # the C++ harness
+    trtexec: object | None = None  # a trtexec.Trtexec
+
+
+def prepare_runtime(name: str, providers: tuple[str, ...], trtexec_path, fp16: bool, progress) -> RuntimeSetup:
+    """Build or find what ``name`` needs, so that nothing is missing after a model was measured."""
+    if providers and name != "onnxruntime":
+        raise UserError("--providers chooses ONNX Runtime's execution providers: it needs --runtime onnxruntime")
+    if fp16 and name != "trtexec":
+        raise UserError("--fp16 builds a TensorRT engine in half precision: it needs --runtime trtexec")
+    if name in cpp_harness.BINARIES:
+        return RuntimeSetup(name, binary=cpp_harness.build(name, progress))
+    if name == "trtexec":
+        from .. import trtexec
+
+        return RuntimeSetup(name, trtexec=trtexec.find(trtexec_path, fp16))
+    return RuntimeSetup(name, providers=providers)
+
+
+def _open(path: Path, setup: RuntimeSetup, facts: dict, threads: int):
     names = ([i["name"] for i in facts["artifact"]["inputs"]], [o["name"] for o in facts["artifact"]["outputs"]])
-    if runtime == "onnxruntime":
-        return OnnxRuntime(path, optimize=True, intra_op_threads=threads)
+    if setup.name == "onnxruntime":
+        providers = setup.providers or ("CPUExecutionProvider",)
+        return OnnxRuntime(path, optimize=True, intra_op_threads=threads, providers=providers)
     import torch  # only the torch runtimes need it: a board timing ONNX files has none
 
     torch.set_num_threads(threads)
     module = load_torchscript(path)
-    if runtime == "eager":
+    if setup.name == "eager":
         from ..checkpoints import build_model
 
         # The TorchScript file holds the exported weights; eager runs them in the Python model.
@@ -81,6 +111,55 @@ def _query(runtime, facts: dict, feeds: list) -> Callable[[int], None]:
         state["h0"], state["c0"] = out["h1"], out["c1"]
 
     return query
+
+
+@dataclass(frozen=True)
+class Timed:
+    """What a runtime's timed run gives: the warm-up, the run and its window, and
+    what the profile records of how it ran (``runtime_facts``)."""
+
+    warmup_ns: tuple
+    measurement: object  # timing.Measurement or timing.RunAverages
+    window: Window
+    runtime_facts: dict
+    no_power: str = ""  # why the run window's power is not the model's, if it is not
+
+
+def _python_run(path: Path, setup: RuntimeSetup, facts: dict, inputs, timing: TimingSettings, progress):
+    """A timed run of a Python runtime: warm-up and SingleStream in this process."""
+    session = _open(path, setup, facts, timing.threads)
+    query = _query(session, facts, inputs.feeds)
+    ran = {"providers": list(session.providers)} if setup.name == "onnxruntime" else {}
+
+    def timed() -> Timed:
+        warm = warm_up(query, timing.warmup_queries)
+        window, measurement = _window(
+            "run",
+            lambda: single_stream(
+                query,
+                timing.min_queries,
+                timing.duration_s,
+                first_index=len(warm),
+                progress=lambda n, s: progress(
+                    f"{facts['model']}: {s:.0f} s, {n} queries (runs to {timing.duration_s:g} s and "
+                    f"{timing.min_queries} queries)"
+                ),
+            ),
+        )
+        return Timed(warm, measurement, window, ran)
+
+    return timed
+
+
+def _harness_run(path: Path, setup: RuntimeSetup, facts: dict, inputs, timing: TimingSettings, folder: Path):
+    """A timed run of the C++ harness, as a child process on the same inputs."""
+    inputs_file = cpp_harness.write_inputs(facts["model"], inputs.source, folder)
+
+    def timed() -> Timed:
+        run = cpp_harness.run(setup.binary, path, inputs_file, len(inputs.feeds), timing)
+        return Timed(run.warmup_ns, run.measurement, run.window, {"harness": run.facts})
+
+    return timed
 
 
 def _window(name: str, action: Callable[[], object]) -> tuple[Window, object]:
@@ -144,44 +223,29 @@ def _pin(cpus: tuple[int, ...] | None) -> None:
 @dataclass(frozen=True)
 class Measured:
     windows: dict  # name -> Window
-    warmup_ns: list
-    measurement: object  # timing.Measurement
+    timed: Timed
     samples: object  # the meter's Samples
 
 
-def _measure(model: str, runtime: str, query, meter: Meter, timing: TimingSettings, progress) -> Measured:
-    """The idle window, the warm-up and the timed run, with ``meter`` sampling throughout."""
+def _measure(model: str, runtime: str, timed: Callable[[], Timed], meter: Meter, timing: TimingSettings, progress):
+    """The idle window, then the runtime's warm-up and timed run, with ``meter`` sampling throughout."""
     meter.start()
     try:
-        windows = {}
         # Always measured, so that an external meter's log can still be applied later.
         progress(f"{model}: idle window, {timing.idle_s:g} s")
-        windows["idle"], _ = _window("idle", lambda: time.sleep(timing.idle_s))
+        idle, _ = _window("idle", lambda: time.sleep(timing.idle_s))
         progress(
             f"{model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
             f"{timing.min_queries} queries and {timing.duration_s:g} s"
         )
-        warm = warm_up(query, timing.warmup_queries)
-        windows["run"], measurement = _window(
-            "run",
-            lambda: single_stream(
-                query,
-                timing.min_queries,
-                timing.duration_s,
-                first_index=len(warm),
-                progress=lambda n, s: progress(
-                    f"{model}: {s:.0f} s, {n} queries (runs to {timing.duration_s:g} s and "
-                    f"{timing.min_queries} queries)"
-                ),
-            ),
-        )
+        run = timed()
     finally:
         samples = meter.stop()
-    return Measured(windows, warm, measurement, samples)
+    return Measured({"idle": idle, "run": run.window}, run, samples)
 
 
 def _warnings(measured: Measured, target: Target, facts: dict) -> list[str]:
-    warnings = measured.measurement.warnings()
+    warnings = measured.timed.measurement.warnings()
     mismatch = host_mismatch(target)
     if mismatch:
         warnings.append(mismatch)
@@ -194,8 +258,8 @@ def _warnings(measured: Measured, target: Target, facts: dict) -> list[str]:
 
 def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, measured: Measured) -> dict:
     """The profile's timing part (power is added when a meter sampled)."""
-    stats = measured.measurement.stats_ms()
-    warm = measured.warmup_ns
+    stats = measured.timed.measurement.stats_ms()
+    warm = measured.timed.warmup_ns
     return {
         "schema": PROFILE_SCHEMA,
         "model": model,
@@ -213,7 +277,7 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
         "batch_size": 1,
         "ait_ms": {k: stats[k] for k in ("mean", "p50", "p90", "p99", "std", "n")},
         "latency_ms": {"min": stats["min"], "max": stats["max"]},
-        "latencies_ns": list(measured.measurement.latencies_ns),
+        "latencies_ns": list(measured.timed.measurement.latencies_ns),
         "warmup": {
             "queries": len(warm),
             "duration_s": sum(warm) / 1e9,
@@ -233,7 +297,7 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
 
 def profile_model(
     model: str,
-    runtime: str,
+    setup: RuntimeSetup,
     artifacts: Path,
     target: Target,
     meter: Meter,
@@ -243,14 +307,23 @@ def profile_model(
     recorded: tuple = (),
 ) -> dict:
     """Profile one model; ``recorded`` is (Clip, its file) to time on, else a synthetic clip."""
-    path = artifact_path(artifacts, model, runtime)
+    path = artifact_path(artifacts, model, setup.name)
     facts = read_facts(path, model)
     _pin(timing.cpus)
-    session = _open(path, runtime, facts, timing.threads)
     inputs = sg2vec_inputs(facts, *recorded) if model == "sg2vec" else dpm_inputs(*recorded)
-    measured = _measure(model, runtime, _query(session, facts, inputs.feeds), meter, timing, progress)
-    profile = _record(model, runtime, path, facts, target, measured)
+    with tempfile.TemporaryDirectory(prefix="sg2vec-edge-inputs-") as folder:
+        if setup.binary:
+            timed = _harness_run(path, setup, facts, inputs, timing, Path(folder))
+        elif setup.trtexec:
+            timed = setup.trtexec.prepare(path, timing, Path(folder), progress)
+        else:
+            timed = _python_run(path, setup, facts, inputs, timing, progress)
+        measured = _measure(model, setup.name, timed, meter, timing, progress)
+    profile = _record(model, setup.name, path, facts, target, measured)
     profile.update(meter_choice=meter_reason, timing=timing.as_dict(), inputs=inputs.description)
-    if not isinstance(meter, NullMeter):
+    profile.update(measured.timed.runtime_facts)
+    if measured.timed.no_power:
+        profile["warnings"].append(measured.timed.no_power)
+    elif not isinstance(meter, NullMeter):
         profile.update(power_figures(meter, measured.samples, measured.windows, profile["ait_ms"]["mean"]))
     return profile

@@ -62,6 +62,22 @@ def _validate(path: Path, profile) -> dict:
     else:
         _check(path, profile, "host.cpu", lambda v: isinstance(v, str), "a string")
         _check(path, profile, "timing.intra_op_threads", lambda v: isinstance(v, int) and v > 0, "a whole number")
+    if profile.get("providers") is not None:
+        _check(
+            path,
+            profile,
+            "providers",
+            lambda v: isinstance(v, list) and all(isinstance(p, str) for p in v),
+            "a list of names",
+        )
+    if profile.get("trtexec") is not None:
+        _check(
+            path,
+            profile,
+            "trtexec",
+            lambda v: isinstance(v, dict) and isinstance(v.get("fp16"), bool),
+            "a table with fp16",
+        )
     for key in ("target_label", "meter.kind"):  # optional: checked where present
         if profile.get(key.split(".")[0]) is not None:
             _check(path, profile, key, lambda v: isinstance(v, str), "a string")

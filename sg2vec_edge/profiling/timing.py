@@ -50,6 +50,31 @@ class Measurement:
         return notes
 
 
+@dataclass(frozen=True)
+class RunAverages:
+    """What a benchmark that prints only per-run averages gives (trtexec of TensorRT 4
+    and 5): each value the mean of ``runs_per_average`` queries. The mean is exact;
+    percentiles and spread of single queries are unknown, so they are None."""
+
+    averages_ms: tuple[float, ...]
+    runs_per_average: int
+    latencies_ns: tuple = ()
+
+    def stats_ms(self) -> dict:
+        unknown = dict.fromkeys(("p50", "p90", "p99", "std", "min", "max"))
+        return {
+            **unknown,
+            "mean": statistics.fmean(self.averages_ms),
+            "n": len(self.averages_ms) * self.runs_per_average,
+        }
+
+    def warnings(self) -> list[str]:
+        return [
+            f"only per-run averages ({len(self.averages_ms)} of {self.runs_per_average} queries each): "
+            "single-query percentiles and spread are unknown"
+        ]
+
+
 def warm_up(query: Callable[[int], None], count: int, clock: Callable[[], int] = time.perf_counter_ns) -> tuple:
     """Queries 0 .. count-1, timed but kept out of the statistics."""
     latencies = []

@@ -18,12 +18,27 @@ FORMATS = ("markdown", "csv", "latex")
 LABELS = {"sg2vec": "sg2vec", "dpm": "DPM"}
 
 
+def runtime_label(profile: dict) -> str:
+    """The runtime as the table names it: C++ and TensorRT rows apart from Python's,
+    with the execution providers or precision that ran."""
+    from ..runtimes import RUNTIMES
+
+    known = RUNTIMES.get(profile["runtime"])
+    label = known.label if known else profile["runtime"]
+    providers = [p.replace("ExecutionProvider", "") for p in profile.get("providers") or []]
+    if providers and providers != ["CPU"]:
+        label += f" [{', '.join(providers)}]"
+    if (profile.get("trtexec") or {}).get("fp16"):
+        label += " FP16"
+    return label
+
+
 def source_of(profile: dict) -> str:
     if profile.get("reference"):
         return profile["reference"]["label"]
     host = profile.get("host", {})
     threads = profile.get("timing", {}).get("intra_op_threads")
-    return f"measured: {host.get('cpu', '?')}, {profile['runtime']}, {threads} thread(s)"
+    return f"measured: {host.get('cpu', '?')}, {runtime_label(profile)}, {threads} thread(s)"
 
 
 @dataclass

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# ONNX Runtime's C/C++ headers for building sg2vec_onnxruntime against the pip
+# ONNX Runtime's C/C++ headers for building harness_onnxruntime against the pip
 # wheel's libonnxruntime.so (the wheel ships no headers). Debian bookworm has no
 # onnxruntime package; trixie's libonnxruntime-dev does, and an older header API
 # works with a newer library (the C API is versioned through OrtGetApiBase).

@@ -1,0 +1,80 @@
+"""The C++ harness against the Python loop, for the same artifact and runtime, in one run.
+
+    python benchmarks/cpp_vs_python.py [--duration S] [--rounds N]
+
+For each model and each runtime pair (ONNX Runtime from Python vs the C++ harness
+on ONNX Runtime's C++ API; TorchScript from Python vs the harness on LibTorch), the
+mean AIT of each, measured by the profiler itself, alternating Python and C++ for
+``--rounds`` rounds so that the machine's drift falls on both alike; then their
+ratio and what the Python loop adds per query (Python mean minus C++ mean). Prints
+a table and writes the figures as JSON (``--json``). A benchmark, not a test:
+nothing is asserted. The harness is built on first use, as ``profile`` builds it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import statistics
+import tempfile
+from pathlib import Path
+
+from ait_ratios import ait
+
+from sg2vec_edge.checkpoints import default_weights
+from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
+from sg2vec_edge.models import Sg2vecConfig
+from sg2vec_edge.padding import DEFAULT_MAX_NODES
+from sg2vec_edge.profiling.host import host_metadata
+from sg2vec_edge.profiling.session import TimingSettings
+from sg2vec_edge.targets import load_target
+
+PAIRS = (("onnxruntime", "cpp-onnxruntime"), ("torchscript", "cpp-libtorch"))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=3.0, help="run window per measurement, s")
+    parser.add_argument("--rounds", type=int, default=3, help="Python/C++ alternations per pair")
+    parser.add_argument("--json", type=Path, help="write the figures here")
+    args = parser.parse_args()
+    timing = TimingSettings(duration_s=args.duration, idle_s=0.01, warmup_queries=100, min_queries=500)
+    rows = []
+    with tempfile.TemporaryDirectory() as scratch:
+        folder = Path(scratch)
+        weights = tuple(default_weights(m, Sg2vecConfig()) for m in ("sg2vec", "dpm"))
+        run_export(ExportRequest(weights, load_target("host"), folder, DEFAULT_MAX_NODES))
+        for model in ("sg2vec", "dpm"):
+            for python, cpp in PAIRS:
+                means = {python: [], cpp: []}
+                for _ in range(args.rounds):
+                    for runtime in (python, cpp):
+                        means[runtime].append(ait(folder, model, runtime, timing))
+                py, cc = (statistics.median(means[r]) for r in (python, cpp))
+                rows.append(
+                    {
+                        "model": model,
+                        "python_runtime": python,
+                        "cpp_runtime": cpp,
+                        "python_ait_ms": py,
+                        "cpp_ait_ms": cc,
+                        "python_over_cpp": py / cc,
+                        "python_adds_us_per_query": 1000 * (py - cc),
+                        "rounds_ms": means,
+                    }
+                )
+    print(f"{host_metadata()['cpu']}, {platform.machine()}, 1 intra-op thread, median of {args.rounds} rounds")
+    print("| model | runtime | Python AIT (ms) | C++ AIT (ms) | Python / C++ | Python adds per query (us) |")
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(
+            f"| {r['model']} | {r['python_runtime']} vs {r['cpp_runtime']} | {r['python_ait_ms']:.4f} | "
+            f"{r['cpp_ait_ms']:.4f} | {r['python_over_cpp']:.2f} | {r['python_adds_us_per_query']:.1f} |"
+        )
+    if args.json:
+        args.json.write_text(json.dumps({"host": host_metadata(), "timing": timing.as_dict(), "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
