@@ -192,9 +192,9 @@ def build(runtime: str, progress: Callable[[str], None]) -> Path:
                 )
         try:
             os.rename(work, folder)
-        except OSError:
+        except OSError as exc:
             if not binary.is_file():  # not another profile that built it meanwhile
-                raise
+                raise cannot("move the built harness into", folder, exc) from exc
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return binary
