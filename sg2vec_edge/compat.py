@@ -23,7 +23,7 @@ def _runtime(target: Target) -> str:
     return f"TensorRT {target.tensorrt}" if target.tensorrt else "ONNX Runtime"
 
 
-def _default_opset(model) -> int | None:
+def default_opset(model) -> int | None:
     return next((o.version for o in model.opset_import if o.domain in ("", "ai.onnx")), None)
 
 
@@ -47,7 +47,7 @@ def _bindings(model) -> list:
 
 def _opset_problems(model, target: Target) -> list[str]:
     flavour, problems = target.onnx, []
-    opset = _default_opset(model)
+    opset = default_opset(model)
     if opset is None:
         problems.append("no default-domain opset import: the file is not a usable ONNX model")
     elif opset > flavour.highest_opset:
@@ -81,7 +81,7 @@ def _op_problems(model, target: Target) -> list[str]:
     """Ops the importer lacks, and ops whose meaning at the file's opset is newer than
     any the importer knows (Clip-13 takes min and max as inputs; TensorRT 4 knows Clip-6)."""
     problems, runtime = [], _runtime(target)
-    opset, highest = _default_opset(model), target.onnx.highest_opset
+    opset, highest = default_opset(model), target.onnx.highest_opset
     ops = Counter((n.domain or "ai.onnx", n.op_type) for n in model.graph.node)
     for (domain, op), count in sorted(ops.items()):
         nodes = f"{count} node{'s' if count > 1 else ''}"
@@ -183,6 +183,6 @@ def summary(model, target: Target) -> str:
     """One line for a clean file."""
     ops = {n.op_type for n in model.graph.node}
     return (
-        f"clean for {target.name} ({_runtime(target)}): opset {_default_opset(model)}, IR {model.ir_version}, "
+        f"clean for {target.name} ({_runtime(target)}): opset {default_opset(model)}, IR {model.ir_version}, "
         f"{len(model.graph.node)} nodes of {len(ops)} op types, static shapes, single file"
     )

@@ -8,7 +8,6 @@ from __future__ import annotations
 import glob
 import hashlib
 import json
-import math
 import os
 import shutil
 import signal
@@ -27,6 +26,7 @@ from .energy import Window
 from .errors import UserError
 from .files import cannot
 from .profiling.timing import Measurement
+from .typed import is_number
 
 HARNESS_SCHEMA = "sg2vec-edge.harness/1"
 INPUTS_HEADER = "sg2vec-edge-inputs 1"
@@ -303,8 +303,7 @@ def parse(stdout: str, binary: Path, count: int, min_queries: int, lifetime: tup
         values = np.empty(0)
     if values.ndim != 2 or values.shape[0] != count or not np.isfinite(values).all():
         raise damaged(f"outputs that are not {count} rows of finite numbers")
-    facts = {k: v for k, v in result.items() if isinstance(v, (str, int, float)) and not isinstance(v, bool)}
-    facts = {k: v for k, v in facts.items() if not (isinstance(v, float) and not math.isfinite(v))}
+    facts = {k: v for k, v in result.items() if isinstance(v, str) or is_number(v)}
     facts["binary"] = str(binary)
     duration = end - start
     system_start = window["start_system_ns"] / 1e9

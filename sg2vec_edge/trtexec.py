@@ -19,6 +19,7 @@ from pathlib import Path
 from .energy import Window
 from .errors import UserError
 from .profiling.timing import Measurement, RunAverages
+from .typed import is_number
 
 DEFAULT_PATHS = ("/usr/src/tensorrt/bin/trtexec",)
 WARMUP_MS = 500
@@ -70,7 +71,7 @@ def parse_times(text: str, source: str) -> tuple[tuple[float, ...], tuple[float,
     latencies, computes = [], []
     for record in records if isinstance(records, list) else [None]:
         values = [record.get(k) if isinstance(record, dict) else None for k in ("latencyMs", "computeMs")]
-        if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in values):
+        if not all(is_number(v) for v in values):
             raise TrtexecError(f"{source}: a record without finite latencyMs and computeMs: {str(record)[:80]}")
         if not values[0] > 0 or values[1] < 0:
             raise TrtexecError(f"{source}: a record with a latency that is not positive: {str(record)[:80]}")

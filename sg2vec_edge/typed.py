@@ -18,6 +18,11 @@ _WANTED = {str: "a string", int: "a whole number", float: "a number", bool: "tru
 _PLURAL = {str: "strings", int: "whole numbers", float: "numbers", bool: "booleans"}
 
 
+def is_number(value) -> bool:
+    """A finite int or float from JSON or TOML (a bool is no number)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def _describe(value) -> str:
     if isinstance(value, list):
         return "an array"
@@ -43,7 +48,7 @@ def _convert(value, hint, file: str, key: str, error: type[UserError]):
         return tuple(_convert(item, args[0], file, f"{key}[{i}]", error) for i, item in enumerate(value))
     ok = isinstance(value, hint) and not (hint is int and isinstance(value, bool))
     if hint is float:
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        ok = is_number(value)
         value = float(value) if ok else value
     if not ok:
         raise error(f"{file}: {key} must be {_WANTED[hint]}, not {_describe(value)}")

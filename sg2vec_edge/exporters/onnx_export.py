@@ -8,7 +8,7 @@ import warnings
 
 import onnx
 
-from ..compat import check_model
+from ..compat import check_model, default_opset
 from ..targets import OnnxFlavour, Target
 from . import onnx_passes
 from .specs import ModelSpec
@@ -59,10 +59,6 @@ def export_onnx(module, sample: tuple, spec: ModelSpec, flavour: OnnxFlavour) ->
     return model
 
 
-def opset_of(model: onnx.ModelProto) -> int:
-    return next(o.version for o in model.opset_import if o.domain in ("", "ai.onnx"))
-
-
 def _signature(values) -> list[tuple[str, tuple[int, ...]]]:
     out = []
     for value in values:
@@ -80,8 +76,8 @@ def check_onnx(model: onnx.ModelProto, spec: ModelSpec, target: Target) -> list[
         onnx.checker.check_model(model, full_check=True)
     except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as exc:
         problems.append(f"onnx.checker: {str(exc).splitlines()[0]}")
-    if opset_of(model) != flavour.opset:
-        problems.append(f"opset is {opset_of(model)}, the target asks for {flavour.opset}")
+    if default_opset(model) != flavour.opset:
+        problems.append(f"opset is {default_opset(model)}, the target asks for {flavour.opset}")
     if flavour.ir_version and model.ir_version != flavour.ir_version:
         problems.append(f"IR version is {model.ir_version}, the target asks for {flavour.ir_version}")
     initializers = {i.name for i in model.graph.initializer}

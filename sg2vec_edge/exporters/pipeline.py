@@ -21,13 +21,14 @@ import numpy as np
 
 from ..artifacts import DPM_FRAMES, DPM_SIZE, EXTRA_FILE, METADATA_KEY, artifact_names, file_sha256
 from ..checkpoints import Weights
+from ..compat import default_opset
 from ..errors import ExportError, first_line
 from ..files import cannot, check_writable, create_folder, remove_empty
 from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 from ..targets import Target
 from ..versions import library_versions
 from ..vocab import vocabulary_for
-from .onnx_export import check_onnx, embed_metadata, export_onnx, opset_of
+from .onnx_export import check_onnx, embed_metadata, export_onnx
 from .parity import verify
 from .specs import ModelSpec, dpm_spec, sg2vec_spec
 from .torchscript_export import save_torchscript
@@ -186,7 +187,7 @@ def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progr
     facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
     facts["parity"] = parity.as_dict()
     formats = {
-        "onnx": {"opset": opset_of(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
+        "onnx": {"opset": default_opset(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
         "torchscript": {"loader": "torch::jit::load", "scripted": True},
     }
     described = {fmt: {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()} for fmt in formats}

@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import json
-import math
 import os
 import tempfile
 import time
@@ -13,6 +12,7 @@ from pathlib import Path
 from ..artifacts import MODELS
 from ..errors import UserError
 from ..files import cannot, create_folder, remove_empty
+from ..typed import is_number
 from . import PROFILE_SCHEMA
 
 _WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
@@ -20,10 +20,6 @@ _WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
 
 class ProfileError(UserError):
     """A profile file that is not one this tool wrote, or that was damaged."""
-
-
-def _is_number(value) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: bool = False):
@@ -48,15 +44,15 @@ def _validate(path: Path, profile) -> dict:
     _check(path, profile, "model", lambda v: v in MODELS, f"one of {', '.join(MODELS)}")
     for key in ("runtime", "target"):
         _check(path, profile, key, lambda v: isinstance(v, str) and v != "", "a name")
-    _check(path, profile, "ait_ms.mean", lambda v: _is_number(v) and v > 0, "a positive number of ms")
-    _check(path, profile, "size_kb", lambda v: _is_number(v) and v > 0, "a positive number", nullable=True)
+    _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")
+    _check(path, profile, "size_kb", lambda v: is_number(v) and v > 0, "a positive number", nullable=True)
     if _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
         for key in ("idle", "run"):
-            _check(path, profile, f"power_w.{key}", lambda v: _is_number(v) and v >= 0, "watts, 0 or more", True)
-        _check(path, profile, "power_w.net", _is_number, "a number of watts")
+            _check(path, profile, f"power_w.{key}", lambda v: is_number(v) and v >= 0, "watts, 0 or more", True)
+        _check(path, profile, "power_w.net", is_number, "a number of watts")
         _check(path, profile, "energy_per_frame_mj", lambda v: isinstance(v, dict), "a table")
         for key in ("gross", "net"):
-            _check(path, profile, f"energy_per_frame_mj.{key}", _is_number, "a number of mJ", nullable=True)
+            _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
     if "reference" in profile:
         _check(path, profile, "reference.label", lambda v: isinstance(v, str), "a string")
     else:
@@ -104,7 +100,7 @@ def run_windows(path: Path, profile: dict) -> dict:
     windows = {}
     for name in ("idle", "run"):
         for key in _WINDOW_KEYS:
-            _check(path, profile, f"windows.{name}.{key}", _is_number, "a number of seconds")
+            _check(path, profile, f"windows.{name}.{key}", is_number, "a number of seconds")
         window = profile["windows"][name]
         if not window["end_monotonic"] > window["start_monotonic"]:
             raise ProfileError(f"{path}: windows.{name} ends before it starts: the file is damaged")
