@@ -23,7 +23,7 @@ import numpy as np
 
 from .data import bundled
 from .energy import Window
-from .errors import UserError
+from .errors import UserError, telling_line
 from .files import cannot
 from .profiling.timing import Measurement
 from .typed import is_number
@@ -32,6 +32,8 @@ HARNESS_SCHEMA = "sg2vec-edge.harness/1"
 INPUTS_HEADER = "sg2vec-edge-inputs 1"
 BINARIES = {"cpp-onnxruntime": "harness_onnxruntime", "cpp-libtorch": "harness_libtorch"}
 HEADER = "onnxruntime_cxx_api.h"
+# What a failed build's output names first: a missing header, a CMake error (with its message line).
+BUILD_FAILURE_MARKERS = ("fatal error:", "CMake Error", "error:", "No such file")
 
 
 class HarnessError(UserError):
@@ -89,7 +91,7 @@ def _onnxruntime_headers(progress: Callable[[str], None]) -> Path:
         ["bash", str(sources() / "fetch-onnxruntime-headers.sh"), str(fetched.parent)], capture_output=True, text=True
     )
     if done.returncode != 0 or not (fetched / HEADER).is_file():
-        reason = (done.stderr.strip().splitlines() or ["no output"])[-1]
+        reason = telling_line(done.stderr)
         raise HarnessError(
             f"cannot fetch ONNX Runtime's C++ headers from Debian ({reason}): set ONNXRUNTIME_ROOT to an "
             "unpacked ONNX Runtime release with include/"
@@ -188,7 +190,7 @@ def build(runtime: str, progress: Callable[[str], None]) -> Path:
                 sys.stderr.write(done.stdout)  # the build's output, shown only when it failed
                 raise HarnessError(
                     f"building the C++ harness for {runtime} failed (cmake's output is above): "
-                    f"{_build_failure(done.stdout)}"
+                    f"{telling_line(done.stdout, BUILD_FAILURE_MARKERS)}"
                 )
         try:
             os.rename(work, folder)
@@ -198,17 +200,6 @@ def build(runtime: str, progress: Callable[[str], None]) -> Path:
     finally:
         shutil.rmtree(work, ignore_errors=True)
     return binary
-
-
-def _build_failure(output: str) -> str:
-    """The line of a failed build that names what is missing."""
-    lines = [line.strip() for line in output.splitlines() if line.strip()]
-    for marker in ("fatal error:", "CMake Error", "error:", "No such file"):
-        for i, line in enumerate(lines):
-            if marker in line:
-                detail = lines[i + 1] if marker == "CMake Error" and i + 1 < len(lines) else ""
-                return f"{line} {detail}".strip()[:240]
-    return lines[-1][:240] if lines else "no output"
 
 
 def write_inputs(model: str, source, folder: Path) -> Path:
@@ -260,7 +251,7 @@ def run(binary: Path, artifact: Path, inputs: Path, count: int, timing) -> Harne
     before = time.monotonic()
     done = subprocess.run(command, capture_output=True, text=True)
     after = time.monotonic()
-    said = (done.stderr.strip().splitlines() or ["no message"])[-1][:300]
+    said = telling_line(done.stderr)
     if done.returncode < 0:
         raise HarnessError(
             f"the C++ harness {binary} was killed by {signal.Signals(-done.returncode).name} ({said}): "

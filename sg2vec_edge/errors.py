@@ -25,6 +25,19 @@ class ExportError(UserError):
     """An artifact that failed validation; nothing was written."""
 
 
+def telling_line(output: str, markers: tuple[str, ...] = ()) -> str:
+    """The line of a failed program's output that says why, for a one-line error: the
+    first holding the earliest of ``markers`` that occurs (with the next line when it
+    ends in a colon, as compilers and parsers continue), else the last line."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    for marker in markers:
+        for i, line in enumerate(lines):
+            if marker in line:
+                follow = lines[i + 1] if line.endswith(":") and i + 1 < len(lines) else ""
+                return f"{line} {follow}".strip()[:300]
+    return lines[-1][:300] if lines else "no output"
+
+
 def first_line(exc: BaseException) -> str:
     """The first line of a foreign exception's message (its type name if it has
     none), short enough for a one-line error."""

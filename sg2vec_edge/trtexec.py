@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .energy import Window
-from .errors import UserError
+from .errors import UserError, telling_line
 from .profiling.timing import Measurement, RunAverages
 from .typed import is_number
 
@@ -51,13 +51,7 @@ def version_of(output: str) -> str | None:
 
 def failure(output: str) -> str:
     """The line of a failed trtexec run that says why (the parser's error, else the first [E])."""
-    lines = [line.strip() for line in output.splitlines() if line.strip()]
-    for marker in ("No importer registered", "ERROR:", "[E]"):
-        for i, line in enumerate(lines):
-            if marker in line:
-                follow = lines[i + 1] if line.endswith(":") and i + 1 < len(lines) else ""
-                return f"{line} {follow}".strip()[:300]
-    return lines[-1][:300] if lines else "no output"
+    return telling_line(output, ("No importer registered", "ERROR:", "[E]"))
 
 
 def parse_times(text: str, source: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
