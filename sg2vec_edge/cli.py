@@ -12,7 +12,7 @@ from .errors import UserError, first_line
 from .files import cannot
 from .meters import MeterOptions
 from .padding import DEFAULT_MAX_NODES
-from .runtimes import RUNTIMES
+from .runtimes import RUNTIMES, provider_names, runtime_device
 
 PROG = "sg2vec-edge"
 MAX_NODES_LIMIT = 512
@@ -259,7 +259,6 @@ def _profile(args) -> int:
     from .profiling.session import TimingSettings, artifact_path, check_windows, prepare_runtime, profile_model
     from .profiling.store import load_profile, write_profile
     from .report.table import render
-    from .runtimes import provider_names, runtime_device
     from .targets import load_target
 
     target = load_target(args.target)
@@ -369,10 +368,8 @@ def _energy(args) -> int:
     windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
     destination = args.out or args.profile
     check_writable(destination.parent, "--out")
-    from .runtimes import runtime_device
-
-    runtime = profile["runtime"] if profile["runtime"] in RUNTIMES else "onnxruntime"
-    meter, _ = choose(args.meter, (), _meter_options(args), runtime_device(runtime, profile.get("providers", ())))
+    device = runtime_device(profile["runtime"], profile.get("providers", ()))
+    meter, _ = choose(args.meter, (), _meter_options(args), device)
     figures = power_figures(meter, meter.read(), windows, profile["ait_ms"]["mean"])
     profile.update(figures)
     profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"

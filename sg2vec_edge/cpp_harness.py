@@ -102,22 +102,18 @@ def _onnxruntime_headers(progress: Callable[[str], None]) -> Path:
 def _onnxruntime_library() -> Path:
     """The library Python's ONNX Runtime loads (so both harnesses time one build of
     it), or ``$ONNXRUNTIME_ROOT/lib``'s."""
+    import onnxruntime
+
     root = os.environ.get("ONNXRUNTIME_ROOT")
     pattern = (
         os.path.join(root, "lib", "libonnxruntime.so*")
         if root and os.path.isdir(os.path.join(root, "lib"))
-        else os.path.join(os.path.dirname(_module_file("onnxruntime")), "capi", "libonnxruntime.so.*")
+        else os.path.join(os.path.dirname(onnxruntime.__file__), "capi", "libonnxruntime.so.*")
     )
     found = sorted(p for p in glob.glob(pattern) if not os.path.islink(p))
     if not found:
         raise HarnessError(f"no ONNX Runtime library matches {pattern}: reinstall onnxruntime or set ONNXRUNTIME_ROOT")
     return Path(found[-1]).resolve()
-
-
-def _module_file(name: str) -> str:
-    import importlib
-
-    return importlib.import_module(name).__file__
 
 
 def _configuration(runtime: str, progress: Callable[[str], None]) -> tuple[list[str], dict]:

@@ -43,10 +43,11 @@ GPU_PROVIDERS = ("CUDAExecutionProvider", "TensorrtExecutionProvider")
 
 
 def runtime_device(runtime: str, providers: Sequence[str] = ()) -> str:
-    """What ``runtime`` computes on: the GPU when ONNX Runtime is given a GPU provider first."""
+    """What ``runtime`` computes on: the GPU when ONNX Runtime is given a GPU provider
+    first; the CPU for a runtime this version does not name (an older profile's)."""
     if providers and providers[0] in GPU_PROVIDERS:
         return "gpu"
-    return RUNTIMES[runtime].device
+    return RUNTIMES[runtime].device if runtime in RUNTIMES else "cpu"
 
 
 def provider_names(text: str) -> tuple[str, ...]:

@@ -128,17 +128,20 @@ class Trtexec:
         facts = {"path": str(self.path), "fp16": self.fp16}
         if self.load_engine:
             progress(f"building a TensorRT engine from {onnx} with trtexec (not timed)")
-            quiet = ["--skipInference"] if self.skip_inference else ["--iterations=1", "--avgRuns=1"]
-            if self.export_times and not self.skip_inference:
+            if self.skip_inference:
+                quiet = ["--skipInference"]
+            elif self.export_times:  # TensorRT 6 to 8.3: the shortest run they allow
                 quiet = ["--iterations=1", "--duration=0", "--warmUp=0"]
+            else:  # TensorRT 5.1
+                quiet = ["--iterations=1", "--avgRuns=1"]
             self._run([f"--onnx={onnx}", f"--saveEngine={engine}", *precision, *quiet], f"build an engine from {onnx}")
             model = [f"--loadEngine={engine}"]
         else:
             model = [f"--onnx={onnx}", *precision]  # TensorRT 4 cannot load a saved engine
         times = folder / "times.json"
-        per_query = [f"--warmUp={WARMUP_MS}", f"--duration={math.ceil(timing.duration_s)}", f"--exportTimes={times}"]
         if self.export_times:
-            repeat = [*per_query, f"--iterations={timing.min_queries}"]
+            repeat = [f"--warmUp={WARMUP_MS}", f"--duration={math.ceil(timing.duration_s)}", f"--exportTimes={times}"]
+            repeat.append(f"--iterations={timing.min_queries}")
         else:  # no duration option: enough runs of RUNS_PER_AVERAGE for --min-queries
             runs = max(1, math.ceil(timing.min_queries / RUNS_PER_AVERAGE))
             repeat = [f"--iterations={runs}", f"--avgRuns={RUNS_PER_AVERAGE}"]
