@@ -21,6 +21,15 @@ def scaled_weight(model: onnx.ModelProto, name: str, factor: float) -> onnx.Mode
     return model
 
 
+def scaled_shape(model: onnx.ModelProto, shape: tuple[int, ...], factor: float) -> onnx.ModelProto:
+    """The one initializer of ``shape`` times ``factor``: for weights that export
+    folds into one constant under a name of its own (a layer's stacked relation
+    and root transforms)."""
+    matches = [i.name for i in model.graph.initializer if tuple(i.dims) == shape]
+    assert len(matches) == 1, f"initializers of shape {shape}: {matches}"
+    return scaled_weight(model, matches[0], factor)
+
+
 def _rewire_input(model: onnx.ModelProto, name: str, nodes: list, new_name: str) -> onnx.ModelProto:
     """Every consumer of graph input ``name`` reads ``new_name`` instead, which
     ``nodes`` (inserted first) compute from it."""

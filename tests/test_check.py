@@ -45,9 +45,11 @@ def test_host_flavour_against_px2_names_its_ops(default_export):
     lines = result.stdout.splitlines()
     assert any("opset 18: TensorRT 4.x on px2 parses opsets up to 7" in line for line in lines)
     assert any("IR version 10: px2 takes IR version 3 or lower" in line for line in lines)
-    # Ops whose meaning changed after opset 7, each named with both versions
+    # Ops whose meaning changed after opset 7, each named with both versions and its count
+    clips = sum(n.op_type == "Clip" for n in onnx.load(str(default_export[0] / "sg2vec.onnx")).graph.node)
     assert any(
-        "op Clip (4 nodes) is Clip-13 at opset 18, but TensorRT 4.x on px2 knows Clip-6" in line for line in lines
+        f"op Clip ({clips} nodes) is Clip-13 at opset 18, but TensorRT 4.x on px2 knows Clip-6" in line
+        for line in lines
     )
     assert any("op Split (1 node) is Split-18" in line for line in lines)
 

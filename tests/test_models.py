@@ -72,6 +72,7 @@ def test_pooling_keeps_ceil_ratio_n_nodes_and_breaks_ties_by_index():
 
 
 def test_pooling_ranks_by_the_pre_activation_where_tanh_saturates():
+    from sg2vec_edge.models.rgcn import relational_adjacency
     from sg2vec_edge.models.sagpool import DenseSAGPool
 
     pool = DenseSAGPool(1, 1, ratio=0.25)
@@ -81,9 +82,10 @@ def test_pooling_ranks_by_the_pre_activation_where_tanh_saturates():
         pool.gnn.bias.zero_()
     x = torch.tensor([[[20.0], [30.0], [10.0], [-5.0]]])
     assert torch.tanh(x[0, :3]).eq(1.0).all()
-    pooled = pool(x, torch.zeros(1, 1, 4, 4), torch.ones(1, 4))
+    mask = torch.ones(1, 4)
+    factor = pool(x, relational_adjacency(torch.zeros(1, 1, 4, 4), mask), mask)
     # k = ceil(0.25 * 4) = 1: the highest z (node 1), not the lowest index among tanh ties.
-    assert pooled[0, :, 0].tolist() == [0.0, 30.0, 0.0, 0.0]
+    assert factor[0].tolist() == [0.0, 1.0, 0.0, 0.0]
 
 
 def test_dpm_equals_the_public_dpm_structure(tmp_path):

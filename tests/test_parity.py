@@ -19,7 +19,8 @@ from sg2vec_edge.checkpoints import default_weights, load_checkpoint
 from sg2vec_edge.exporters.onnx_export import export_onnx
 from sg2vec_edge.exporters.parity import EPS32, PYTORCH32, ambiguous_top_k, check_parity, verify
 from sg2vec_edge.exporters.pipeline import PARITY_SEED, spec_for
-from sg2vec_edge.models import Sg2vec, sagpool
+from sg2vec_edge.models import rgcn, sagpool
+from sg2vec_edge.models import sg2vec as sg2vec_module
 from sg2vec_edge.targets import load_target
 
 ARTIFACT_RUNTIMES = {"torchscript", "onnxruntime (optimizations off)", "onnxruntime (all optimizations)"}
@@ -124,7 +125,16 @@ def test_the_exported_sg2vec_passes_its_own_check(sg2vec_flavours, flavour, tmp_
 SG2VEC_MUTATIONS = {
     **{
         f"{name} x1.01": (lambda m, n=name: mutations.scaled_weight(m, n, 1.01))
-        for name in ("conv.0.weight", "conv.1.weight", "pool1.gnn.root", "fc1.weight", "fc2.weight")
+        for name in ("fc1.weight", "fc2.weight")
+    },
+    # Each layer's relation and root transforms, stacked into one constant [(R + 1) * F_in, F_out].
+    **{
+        f"{name} x1.01": (lambda m, s=shape: mutations.scaled_shape(m, s, 1.01))
+        for name, shape in (
+            ("conv.0 stacked", (104, 64)),
+            ("conv.1 stacked", (832, 64)),
+            ("pool1.gnn stacked", (13, 128)),
+        )
     },
     "src and dst swapped": mutations.swapped_src_dst,
     **{f"relation {r} dropped": (lambda m, r=r: mutations.dropped_relation(m, r, 12)) for r in (0, 4, 11)},
@@ -157,31 +167,21 @@ def _rank(score, mask):
     return ((above + (1.0 - above - sagpool.positive(-diff)) * earlier) * mask.unsqueeze(-1)).sum(-2)
 
 
-class _DstMaskOnly(Sg2vec):
-    """Masks the adjacency's dst rows only: padded sources still count in the degree."""
-
-    def encode(self, node_features, node_mask, adjacency):
-        row_mask = node_mask.unsqueeze(-1)
-        adjacency = adjacency * row_mask.unsqueeze(1)
-        x, outputs = node_features * row_mask, []
-        for conv in self.conv:
-            x = torch.relu(conv(x, adjacency)) * row_mask
-            outputs.append(x)
-        return torch.cat(outputs, dim=-1), adjacency
+def _padded_sources_counted(adjacency, node_mask):
+    """Degrees over every source slot, padded ones included (their columns still zeroed)."""
+    return rgcn.relational_adjacency(adjacency, torch.ones_like(node_mask)) * node_mask.unsqueeze(1)
 
 
 @pytest.mark.parametrize("flavour", ["host", "px2"])
-@pytest.mark.parametrize("bug", ["k baked in for N_max nodes", "adjacency masked on the dst side only"])
+@pytest.mark.parametrize("bug", ["k baked in for N_max nodes", "padded sources counted in the degree"])
 def test_a_sg2vec_exported_with_a_graph_bug_is_refused(sg2vec_flavours, flavour, bug, monkeypatch, tmp_path):
     module, spec, _ = sg2vec_flavours[flavour]
     if bug.startswith("k baked"):
         monkeypatch.setattr(sagpool, "top_k_mask", _baked_k)
-        mutant = module
     else:
-        mutant = _DstMaskOnly(module.config).eval()
-        mutant.load_state_dict(module.state_dict())
+        monkeypatch.setattr(sg2vec_module, "relational_adjacency", _padded_sources_counted)
     sample = tuple(torch.ones(shape) for _, shape in spec.inputs)  # a full graph, n = N_max
-    model = export_onnx(mutant, sample, spec, load_target(flavour).onnx)
+    model = export_onnx(module, sample, spec, load_target(flavour).onnx)
     monkeypatch.undo()
     assert _refused(module, spec, model, tmp_path / "mutant.onnx"), bug
 

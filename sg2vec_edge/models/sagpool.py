@@ -29,11 +29,12 @@ def top_k_mask(score: Tensor, mask: Tensor, ratio: float) -> Tensor:
     """
     num_nodes = score.size(-1)
     index = torch.arange(num_nodes, dtype=score.dtype, device=score.device)
-    earlier = positive(index.unsqueeze(0) - index.unsqueeze(1))  # [u, v] = 1 if u < v
-    diff = score.unsqueeze(-1) - score.unsqueeze(-2)  # [B, u, v] = s_u - s_v
-    above = positive(diff)
-    tie = 1.0 - above - positive(-diff)
-    rank = ((above + tie * earlier) * mask.unsqueeze(-1)).sum(-2)
+    later = positive(index.unsqueeze(1) - index.unsqueeze(0))  # [u, v] = 1 if u > v
+    # [u, v] = 1 if u > v and s_u > s_v. Then u ranks above v when higher[u, v] = 1,
+    # or when u < v and not higher[v, u] (s_u >= s_v): one comparison serves both.
+    higher = positive(score.unsqueeze(-1) - score.unsqueeze(-2)) * later
+    ahead = higher - higher.transpose(-1, -2) + later.t()
+    rank = torch.matmul(mask.unsqueeze(-2), ahead).squeeze(-2)  # valid nodes ranked above each v
     k = torch.ceil(mask.sum(-1, keepdim=True) * ratio)
     return positive(k - rank) * mask
 
@@ -50,8 +51,8 @@ class DenseSAGPool(nn.Module):
     z > 9, and a rank among such ties would follow the last bit of each runtime's
     tanh (ONNX Runtime and PyTorch round differently there).
 
-    Instead of gathering the kept rows, returns X [B, N, F] with every row not kept
-    (and every padded row) set to zero, so that a sum readout equals PyG's.
+    Instead of gathering the kept rows, returns each row's factor, zero for a row
+    not kept (and every padded row), so that a sum readout equals PyG's.
     """
 
     def __init__(self, in_channels: int, num_relations: int, ratio: float):
@@ -63,12 +64,13 @@ class DenseSAGPool(nn.Module):
 
     def scores(self, x: Tensor, adjacency: Tensor) -> Tensor:
         """The scorer's pre-activation z [B, N]."""
-        return self.gnn(x, adjacency).squeeze(-1)
+        return self.gnn(x, adjacency).reshape(x.shape[0], x.shape[1])
 
     def forward(self, x: Tensor, adjacency: Tensor, mask: Tensor) -> Tensor:
+        """Each row's factor [B, N]: tanh(z) where kept, zero elsewhere (padded rows
+        included); the pooled rows are ``x * factor``, their sum ``factor @ x``."""
         z = self.scores(x, adjacency)
-        keep = top_k_mask(z, mask, self.ratio)
-        return x * (torch.tanh(z) * keep).unsqueeze(-1)
+        return torch.tanh(z) * top_k_mask(z, mask, self.ratio)
 
     def extra_repr(self) -> str:
         return f"ratio={self.ratio}"

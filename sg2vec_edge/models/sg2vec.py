@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import Tensor, nn
 
-from .rgcn import DenseRGCNConv
+from .rgcn import DenseRGCNConv, relational_adjacency
 from .sagpool import DenseSAGPool
 
 
@@ -31,15 +31,12 @@ class Sg2vecConfig:
 def lstm_step(lstm: nn.LSTM, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
     """One time step of a one-layer ``nn.LSTM`` (gate order i, f, g, o).
 
-    Written out with matmuls so that every exporter, the opset-7 one included,
-    emits the same plain ops instead of an LSTM node.
+    Written out with one matmul of ``[x, h]`` so that every exporter, the opset-7
+    one included, emits the same plain ops instead of an LSTM node (the stacked
+    weight and summed biases fold into constants on export).
     """
-    gates = (
-        torch.matmul(x, lstm.weight_ih_l0.t())
-        + lstm.bias_ih_l0
-        + torch.matmul(h, lstm.weight_hh_l0.t())
-        + lstm.bias_hh_l0
-    )
+    weight = torch.cat([lstm.weight_ih_l0, lstm.weight_hh_l0], dim=1).t()
+    gates = torch.matmul(torch.cat([x, h], dim=-1), weight) + (lstm.bias_ih_l0 + lstm.bias_hh_l0)
     i, f, g, o = gates.chunk(4, dim=-1)
     c_next = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
     h_next = torch.sigmoid(o) * torch.tanh(c_next)
@@ -57,8 +54,10 @@ class Sg2vec(nn.Module):
     Inputs: ``node_features`` [B, N, F], ``node_mask`` [B, N] (1 = real node),
     ``adjacency`` [B, R, N, N] (``[b, r, dst, src]`` = edge count), ``h0``, ``c0``
     [1, B, 20]. Outputs: ``log_probs`` [B, 2] (class 1 = collision), ``h1``,
-    ``c1`` [1, B, 20]. Padded rows, columns and slots never change an output: the
-    node mask zeroes features and both sides of the adjacency before any use.
+    ``c1`` [1, B, 20]. Padded rows, columns and slots never change an output
+    (whatever finite values they hold): the node mask zeroes every padded source's
+    column of the adjacency before any use, and the pool ranks and keeps real nodes
+    only.
 
     Module and parameter names follow the public PyG code (``conv.0``, ``conv.1``,
     ``pool1.gnn``, ``fc1``, ``lstm``, ``fc2``), so its checkpoints map one to one.
@@ -78,16 +77,15 @@ class Sg2vec(nn.Module):
         self.fc2 = nn.Linear(config.lstm_dim, config.num_classes)
 
     def encode(self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor) -> tuple[Tensor, Tensor]:
-        """The concatenated conv outputs [B, N, 128] (zero on padded rows) and the
-        adjacency with every padded row and column zeroed, as the pool sees them."""
-        row_mask = node_mask.unsqueeze(-1)  # [B, N, 1]
-        edge_mask = row_mask.unsqueeze(1) * node_mask.unsqueeze(1).unsqueeze(2)  # [B, 1, N, N]
-        adjacency = adjacency * edge_mask
-        x = node_features * row_mask
-        layer_outputs = []
+        """The concatenated conv outputs [B, N, 128] and the adjacency as
+        ``relational_adjacency`` gives it, as the pool sees them. Padded rows of the
+        outputs are not zero, but every padded source's column of the adjacency is,
+        so no product lets a padded node reach a real one; the pool drops them."""
+        batch, nodes, _ = node_features.shape
+        adjacency = relational_adjacency(adjacency, node_mask)
+        x, layer_outputs = node_features, []
         for conv in self.conv:
-            # Padded rows would carry relu(bias); zero them so the pool never sees them.
-            x = torch.relu(conv(x, adjacency)) * row_mask
+            x = torch.relu(conv(x, adjacency)).reshape(batch, nodes, conv.out_channels)
             layer_outputs.append(x)
         return torch.cat(layer_outputs, dim=-1), adjacency
 
@@ -95,7 +93,8 @@ class Sg2vec(nn.Module):
         self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor, h0: Tensor, c0: Tensor
     ) -> tuple[Tensor, Tensor, Tensor]:
         x, adjacency = self.encode(node_features, node_mask, adjacency)
-        embedding = self.pool1(x, adjacency, node_mask).sum(1)
+        factor = self.pool1(x, adjacency, node_mask)
+        embedding = torch.matmul(factor.unsqueeze(1), x).squeeze(1)  # the sum readout of the pooled rows
         x = torch.relu(self.fc1(embedding))
         h1, c1 = lstm_step(self.lstm, x, h0[0], c0[0])
         log_probs = torch.log_softmax(self.fc2(h1), dim=-1)
