@@ -20,7 +20,7 @@ import statistics
 import tempfile
 from pathlib import Path
 
-from ait_ratios import ait
+from performance import ait
 
 from sg2vec_edge.checkpoints import default_weights
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export

@@ -1,0 +1,495 @@
+"""How far the exported models are from their arithmetic floors, and what else costs time.
+
+    python benchmarks/performance.py [--json FILE] [--quick]
+
+Everything is measured in this one run on this machine, one intra-op thread, batch
+size 1, and every comparison is a ratio of times taken side by side: the candidates
+of a group run in turn, round after round, and each gets the median of its rounds,
+so that a slow spell of a shared machine falls on all of them alike.
+
+1. sg2vec as exported, in ONNX Runtime, against its dense floor: one MatMul with the
+   multiply-accumulates of the least-work dense formulation (``sg2vec_macs``), against
+   the public code's torch_geometric model (``tests/reference_pyg.py``; same weights,
+   same frames, each at its real size, unpadded), and against eager PyTorch of this
+   project's dense model.
+2. DPM likewise, its convolutions counted as the MatMuls of equal work (``dpm_macs``).
+3. DPM / sg2vec AIT in each Python runtime (the paper: 5.5x on its PC, 9.4x on the PX 2).
+4. The profiler's AIT with and without a meter sampling (RAPL's poller, on a powercap
+   tree in a temporary folder: the real sampling thread and file reads).
+5. sg2vec at N_max 16, 24, 32, 48 and 64, each against its own floor.
+6. Export time of both models for each ONNX flavour the targets use, and the peak
+   resident memory of ``export`` and ``profile``.
+
+Prints a table and writes the figures as JSON. A benchmark, not a test: nothing is
+asserted. Needs the ``[test]`` extra (torch_geometric).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from sg2vec_edge.artifacts import DPM_FRAMES, DPM_SIZE, read_facts
+from sg2vec_edge.checkpoints import default_weights
+from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
+from sg2vec_edge.meters.base import NullMeter
+from sg2vec_edge.meters.rapl import RaplMeter
+from sg2vec_edge.models import Sg2vecConfig
+from sg2vec_edge.padding import DEFAULT_MAX_NODES
+from sg2vec_edge.profiling.host import host_metadata
+from sg2vec_edge.profiling.inputs import dpm_inputs, sg2vec_inputs
+from sg2vec_edge.profiling.session import TimingSettings, prepare_runtime, profile_model
+from sg2vec_edge.runtimes import OnnxRuntime, load_torchscript
+from sg2vec_edge.targets import load_target
+
+REPO = Path(__file__).resolve().parents[1]
+N_MAX_SWEEP = (16, 24, 32, 48, 64)
+# One target per ONNX flavour the shipped targets use: (exporter, opset).
+FLAVOURS = {
+    "host": "dynamo, opset 18",
+    "xavier-nx": "legacy, opset 17",
+    "jetson-trt8": "legacy, opset 13",
+    "px2": "legacy, opset 9 -> 7, IR 3",
+}
+FLOOR_COLUMNS = 64  # the floor MatMul's output width: sg2vec's hidden size
+
+
+def rgcn_macs(nodes: int, relations: int, f_in: int, f_out: int) -> int:
+    """One dense R-GCN layer in its cheaper order: aggregate first (R N^2 F_in, then
+    the stacked transform N (R + 1) F_in F_out) or transform first (the stacked
+    transform, then R N^2 F_out)."""
+    transform = nodes * (relations + 1) * f_in * f_out
+    return transform + relations * nodes * nodes * min(f_in, f_out)
+
+
+def sg2vec_macs(config: Sg2vecConfig, nodes: int) -> dict[str, int]:
+    """Multiply-accumulates of one frame in the least-work dense formulation."""
+    r, hidden = config.num_relations, config.hidden_dim
+    parts = {"degrees": r * nodes * nodes}
+    dims = [config.num_features] + [hidden] * config.num_layers
+    for i in range(config.num_layers):
+        parts[f"conv{i}"] = rgcn_macs(nodes, r, dims[i], dims[i + 1])
+    pooled = hidden * config.num_layers
+    parts["scorer"] = rgcn_macs(nodes, r, pooled, 1)
+    parts["readout"] = nodes * pooled
+    parts["fc1"] = pooled * config.fc_dim
+    parts["lstm"] = (config.fc_dim + config.lstm_dim) * 4 * config.lstm_dim
+    parts["fc2"] = config.lstm_dim * config.num_classes
+    return parts
+
+
+def dpm_macs(zero_state_skipped: bool = False) -> dict[str, int]:
+    """Multiply-accumulates of one DPM window: each ConvLSTM's strided 1x1 and 5x5
+    gate convolution per step, then the two linear layers. ``zero_state_skipped``:
+    without the state's share of the first step's gates (h is zero there)."""
+    parts, size, channels, hidden = {}, DPM_SIZE, 1, 8
+    for layer, stride in enumerate((1, 2, 2), 1):
+        size //= stride
+        pixels = size * size
+        gate_inputs = DPM_FRAMES * (channels + hidden) - (hidden if zero_state_skipped else 0)
+        parts[f"convlstm{layer}"] = DPM_FRAMES * channels * channels * pixels + 25 * gate_inputs * 4 * hidden * pixels
+        channels = hidden
+    parts["linear1"] = DPM_FRAMES * hidden * size * size * 64
+    parts["linear2"] = 64 * 2
+    return parts
+
+
+def floor_model(rows: int, macs: int, columns: int):
+    """A session of one MatMul [rows, K] @ [K, columns] (constant, as weights are) with
+    at least ``macs`` multiply-accumulates, and its feed."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    depth = math.ceil(macs / (rows * columns))
+    rng = np.random.default_rng(0)
+    weight = numpy_helper.from_array(rng.standard_normal((depth, columns)).astype(np.float32), "w")
+    graph = helper.make_graph(
+        [helper.make_node("MatMul", ["x", "w"], ["y"])],
+        "floor",
+        [helper.make_tensor_value_info("x", TensorProto.FLOAT, [rows, depth])],
+        [helper.make_tensor_value_info("y", TensorProto.FLOAT, [rows, columns])],
+        [weight],
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
+    runtime = OnnxRuntime(model.SerializeToString(), intra_op_threads=1)
+    feed = {"x": rng.standard_normal((rows, depth)).astype(np.float32)}
+    names = [o.name for o in runtime.session.get_outputs()]
+    return (lambda i: runtime.session.run(names, feed)), f"MatMul [{rows}, {depth}] @ [{depth}, {columns}]"
+
+
+def interleaved(candidates: dict[str, Callable[[int], object]], queries: int, rounds: int) -> dict[str, dict]:
+    """Per-query time of each candidate (``query(i)``), in rounds of ``queries``
+    queries each, the candidates in turn (reversed every other round): median and
+    least over the rounds, in ms."""
+    for query in candidates.values():
+        for i in range(max(20, queries // 5)):
+            query(i)
+    times = {name: [] for name in candidates}
+    names = list(candidates)
+    for round_index in range(rounds):
+        for name in names if round_index % 2 == 0 else names[::-1]:  # no candidate always first
+            query = candidates[name]
+            start = time.perf_counter_ns()
+            for i in range(queries):
+                query(i)
+            times[name].append((time.perf_counter_ns() - start) / queries / 1e6)
+    return {name: {"median_ms": statistics.median(t), "min_ms": min(t), "rounds_ms": t} for name, t in times.items()}
+
+
+def streamed(run: Callable[[dict], tuple], feeds: list[dict], zeros) -> Callable[[int], None]:
+    """sg2vec as the profiler runs it: one frame per query, (h, c) carried, reset
+    at the clip's first frame."""
+    state = {}
+
+    def query(i: int) -> None:
+        index = i % len(feeds)
+        if index == 0:
+            state["h0"], state["c0"] = zeros, zeros
+        _, state["h0"], state["c0"] = run({**feeds[index], **state})
+
+    return query
+
+
+def onnx_runner(path: Path):
+    runtime = OnnxRuntime(path, intra_op_threads=1)
+    names = [o.name for o in runtime.session.get_outputs()]
+    return lambda feed: runtime.session.run(names, feed)
+
+
+def torch_runner(module, names: list[str]):
+    import torch
+
+    def run(feed: dict):
+        with torch.inference_mode():
+            return module(*(feed[n] for n in names))
+
+    return run
+
+
+def as_torch(feeds: list[dict]) -> list[dict]:
+    import torch
+
+    return [{k: torch.from_numpy(v) for k, v in feed.items()} for feed in feeds]
+
+
+def pyg_query(reference, graphs) -> Callable[[int], None]:
+    """The public code's model, one frame at a time at its real size, (h, c) carried."""
+    import torch
+    import torch.nn.functional as F
+    from torch_geometric.nn import global_add_pool
+
+    frames = [
+        (
+            torch.from_numpy(g.node_features),
+            torch.from_numpy(g.edge_index),
+            torch.from_numpy(g.edge_type),
+            torch.zeros(g.num_nodes, dtype=torch.long),
+        )
+        for g in graphs
+    ]
+    state = {}
+
+    def step(i: int):
+        index = i % len(frames)
+        x, edges, types, batch = frames[index]
+        with torch.inference_mode():
+            outputs = []
+            for conv in reference.conv:
+                x = F.relu(conv(x, edges, types))
+                outputs.append(x)
+            x, pooled = reference.pool1(torch.cat(outputs, dim=-1), edges, types, batch)
+            x = F.relu(reference.fc1(global_add_pool(x, pooled)))
+            x, state["hc"] = reference.lstm(x.unsqueeze(0), None if index == 0 else state["hc"])
+            return F.log_softmax(reference.fc2(x.squeeze(0)), dim=-1)
+
+    return step
+
+
+def public_reference(state_dict: dict):
+    sys.path.insert(0, str(REPO / "tests"))
+    from reference_pyg import PublicMRGCN
+
+    reference = PublicMRGCN().eval()
+    missing, unexpected = reference.load_state_dict(state_dict, strict=False)
+    assert not unexpected and all(k.startswith(("attn.", "lstm_decoder.")) for k in missing)
+    return reference
+
+
+def export(folder: Path, models: tuple[str, ...], max_nodes: int = DEFAULT_MAX_NODES, target: str = "host") -> Path:
+    weights = tuple(default_weights(m, Sg2vecConfig()) for m in models)
+    run_export(ExportRequest(weights, load_target(target), folder, max_nodes))
+    return folder
+
+
+def sg2vec_group(folder: Path, queries: int, rounds: int) -> dict:
+    import torch
+
+    path = folder / "sg2vec.onnx"
+    facts = read_facts(path, "sg2vec")
+    inputs = sg2vec_inputs(facts)
+    module = default_weights("sg2vec", Sg2vecConfig()).build()
+    names = [i["name"] for i in facts["artifact"]["inputs"]]
+    zeros = np.zeros((1, 1, facts["config"]["lstm_dim"]), np.float32)
+    onnx_run = onnx_runner(path)
+    reference = public_reference(module.state_dict())
+    ours, theirs = streamed(onnx_run, inputs.feeds, zeros), pyg_query(reference, inputs.source)
+    # The same frames through both, one clip from a zero state: the same log-probabilities.
+    agreement, state = 0.0, {"h0": zeros, "c0": zeros}
+    for i, feed in enumerate(inputs.feeds):
+        log_probs, state["h0"], state["c0"] = onnx_run({**feed, **state})
+        agreement = max(agreement, float(np.abs(log_probs - theirs(i).numpy()).max()))
+    macs = sg2vec_macs(module.config, facts["n_max"])
+    floor, floor_shape = floor_model(facts["n_max"], sum(macs.values()), FLOOR_COLUMNS)
+    torch_feeds, torch_zeros = as_torch(inputs.feeds), torch.from_numpy(zeros)
+    times = interleaved(
+        {
+            "floor": floor,
+            "onnxruntime": ours,
+            "torch_geometric": theirs,
+            "eager": streamed(torch_runner(module, names), torch_feeds, torch_zeros),
+            "torchscript": streamed(
+                torch_runner(load_torchscript(folder / "sg2vec.torchscript.pt"), names), torch_feeds, torch_zeros
+            ),
+        },
+        queries,
+        rounds,
+    )
+    return {
+        "macs": macs,
+        "floor": floor_shape,
+        "frames": len(inputs.feeds),
+        "pyg_max_abs_log_prob_diff": agreement,
+        "times": times,
+    }
+
+
+def dpm_group(folder: Path, queries: int, rounds: int) -> dict:
+
+    inputs = dpm_inputs()
+    module = default_weights("dpm").build()
+    full, least = sum(dpm_macs().values()), sum(dpm_macs(zero_state_skipped=True).values())
+    rows = (DPM_SIZE // 2) ** 2  # the middle layer's im2col: output pixels x (kernel x channels)
+    floor, floor_shape = floor_model(rows, full, 32)
+    least_floor, least_shape = floor_model(rows, least, 32)
+    onnx_run = onnx_runner(folder / "dpm.onnx")
+    torch_feeds = as_torch(inputs.feeds)
+    scripted = load_torchscript(folder / "dpm.torchscript.pt")
+
+    def cycle(run, feeds):
+        return lambda i: run(feeds[i % len(feeds)])
+
+    times = interleaved(
+        {
+            "floor": floor,
+            "floor (zero state skipped)": least_floor,
+            "onnxruntime": cycle(onnx_run, inputs.feeds),
+            "eager": cycle(torch_runner(module, ["frames"]), torch_feeds),
+            "torchscript": cycle(torch_runner(scripted, ["frames"]), torch_feeds),
+        },
+        queries,
+        rounds,
+    )
+    return {
+        "macs": dpm_macs(),
+        "macs_zero_state_skipped": least,
+        "floor": floor_shape,
+        "floor_zero_state_skipped": least_shape,
+        "times": times,
+    }
+
+
+def padding_group(scratch: Path, queries: int, rounds: int) -> dict:
+    config, candidates, shapes = Sg2vecConfig(), {}, {}
+    for n_max in N_MAX_SWEEP:
+        folder = export(scratch / f"n{n_max}", ("sg2vec",), n_max)
+        facts = read_facts(folder / "sg2vec.onnx", "sg2vec")
+        zeros = np.zeros((1, 1, config.lstm_dim), np.float32)
+        candidates[f"sg2vec N_max={n_max}"] = streamed(
+            onnx_runner(folder / "sg2vec.onnx"), sg2vec_inputs(facts).feeds, zeros
+        )
+        candidates[f"floor N_max={n_max}"], shapes[n_max] = floor_model(
+            n_max, sum(sg2vec_macs(config, n_max).values()), FLOOR_COLUMNS
+        )
+    return {"floors": shapes, "times": interleaved(candidates, queries, rounds)}
+
+
+def fake_powercap(root: Path) -> Path:
+    zone = root / "intel-rapl:0"
+    zone.mkdir(parents=True)
+    (zone / "name").write_text("package-0\n")
+    (zone / "energy_uj").write_text("1000\n")
+    (zone / "max_energy_range_uj").write_text("262143328850\n")
+    return root
+
+
+def ait(folder: Path, model: str, runtime: str, timing: TimingSettings, meter=None) -> float:
+    """Mean AIT of ``model`` in ``runtime``, measured by the profiler itself."""
+    setup = prepare_runtime(runtime, (), None, False, lambda message: None)
+    profile = profile_model(
+        model, setup, folder, load_target("host"), meter or NullMeter(), "benchmark", timing, lambda message: None
+    )
+    return profile["ait_ms"]["mean"]
+
+
+def meter_group(folder: Path, scratch: Path, duration: float, rounds: int) -> dict:
+    """The profiler's own mean AIT of sg2vec, with no meter and with RAPL's poller."""
+    timing = TimingSettings(duration_s=duration, idle_s=0.6, warmup_queries=100, min_queries=200)
+    meters = {"no meter": NullMeter(), "rapl poller (0.1 s)": RaplMeter(fake_powercap(scratch / "powercap"))}
+    means = {name: [] for name in meters}
+    for round_index in range(rounds):
+        for name, meter in meters.items() if round_index % 2 == 0 else reversed(meters.items()):
+            means[name].append(ait(folder, "sg2vec", "onnxruntime", timing, meter))
+    return {name: {"median_ms": statistics.median(v), "rounds_ms": v} for name, v in means.items()}
+
+
+# Runs the CLI as its child and reports the child's wall time and peak RSS. A process
+# forked from this benchmark would start with this benchmark's peak as its own (Linux
+# keeps the peak across exec), so a small launcher forks it instead.
+LAUNCHER = """
+import json, os, sys, time
+start = time.monotonic()
+pid = os.fork()
+if pid == 0:
+    os.execv(sys.executable, [sys.executable, "-m", "sg2vec_edge", *sys.argv[1:]])
+_, status, usage = os.wait4(pid, 0)
+print(json.dumps({"status": os.waitstatus_to_exitcode(status), "wall_s": time.monotonic() - start,
+                  "peak_rss_mib": usage.ru_maxrss / 1024}))
+"""
+
+
+def measured_command(args: list[str]) -> dict:
+    """Wall time and peak resident memory of one CLI run (its TorchScript child included)."""
+    done = subprocess.run([sys.executable, "-c", LAUNCHER, *args], capture_output=True, text=True)
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    if result.pop("status") != 0:
+        raise SystemExit(f"sg2vec-edge {' '.join(args)} failed: {done.stderr.strip().splitlines()[-1]}")
+    return result
+
+
+def commands_group(scratch: Path, flavours: dict) -> dict:
+    exports = {
+        target: measured_command(["export", "--target", target, "--out", str(scratch / f"cli-{target}")])
+        for target in flavours
+    }
+    profile = measured_command(
+        [
+            "profile",
+            "--target",
+            "host",
+            "--artifacts",
+            str(scratch / "cli-host"),
+            "--duration",
+            "2",
+            "--idle",
+            "0.5",
+            "--meter",
+            "none",
+            "--out",
+            str(scratch / "p"),
+        ]
+    )
+    return {"export": exports, "profile": profile}
+
+
+def ratio(times: dict, a: str, b: str) -> float:
+    """The median over rounds of a's time over b's in the same round: on a shared
+    machine whose speed drifts over seconds, the two of one round saw the same state."""
+    return statistics.median(x / y for x, y in zip(times[a]["rounds_ms"], times[b]["rounds_ms"]))
+
+
+def report(results: dict) -> None:
+    s, d = results["sg2vec"], results["dpm"]
+    st, dt = s["times"], d["times"]
+    print(
+        f"{results['host']['cpu']}, {results['host']['cpu_count']} cores; 1 intra-op thread, batch 1; "
+        f"median of {results['rounds']} interleaved rounds"
+    )
+    print(
+        f"\nsg2vec, N_max={DEFAULT_MAX_NODES}: {sum(s['macs'].values()):,} multiply-accumulates "
+        f"({', '.join(f'{k} {v:,}' for k, v in s['macs'].items())}); floor {s['floor']}"
+    )
+    print("| sg2vec | AIT (ms) | / floor | torch_geometric / this |")
+    print("|---|---|---|---|")
+    for name in ("floor", "onnxruntime", "eager", "torchscript", "torch_geometric"):
+        print(
+            f"| {name} | {st[name]['median_ms']:.4f} | {ratio(st, name, 'floor'):.2f} | "
+            f"{ratio(st, 'torch_geometric', name):.2f} |"
+        )
+    print(
+        f"(the export and torch_geometric agree on every frame's log-probabilities to "
+        f"{s['pyg_max_abs_log_prob_diff']:.2g})"
+    )
+    print(
+        f"\nDPM: {sum(d['macs'].values()):,} multiply-accumulates as the convolutions are written "
+        f"({d['macs_zero_state_skipped']:,} without the zero state's share); floor {d['floor']}"
+    )
+    print("| DPM | AIT (ms) | / floor | / floor, zero state skipped |")
+    print("|---|---|---|---|")
+    for name in ("floor", "floor (zero state skipped)", "onnxruntime", "eager", "torchscript"):
+        print(
+            f"| {name} | {dt[name]['median_ms']:.3f} | {ratio(dt, name, 'floor'):.2f} | "
+            f"{ratio(dt, name, 'floor (zero state skipped)'):.2f} |"
+        )
+    print("\n| runtime | DPM / sg2vec AIT |")
+    print("|---|---|")
+    for name in ("onnxruntime", "eager", "torchscript"):
+        print(f"| {name} | {dt[name]['median_ms'] / st[name]['median_ms']:.1f}x |")
+    print("(the paper: 5.5x on its PC, 9.4x on the PX 2)")
+    m = results["meter"]
+    for name, value in m.items():
+        print(
+            f"profiler AIT of sg2vec, {name}: {value['median_ms']:.4f} ms "
+            f"({100 * (ratio(m, name, 'no meter') - 1):+.1f}% against no meter, median of paired rounds)"
+        )
+    p = results["padding"]["times"]
+    print("\n| N_max | sg2vec AIT (ms) | / floor | / N_max=32 |")
+    print("|---|---|---|---|")
+    for n in N_MAX_SWEEP:
+        print(
+            f"| {n} | {p[f'sg2vec N_max={n}']['median_ms']:.4f} | {ratio(p, f'sg2vec N_max={n}', f'floor N_max={n}'):.2f} "
+            f"| {ratio(p, f'sg2vec N_max={n}', 'sg2vec N_max=32'):.2f} |"
+        )
+    c = results["commands"]
+    print("\n| command | wall time (s) | peak memory (MiB) |")
+    print("|---|---|---|")
+    for target, value in c["export"].items():
+        print(
+            f"| export --target {target} ({FLAVOURS[target]}) | {value['wall_s']:.1f} | {value['peak_rss_mib']:.0f} |"
+        )
+    print(f"| profile (both models, 2 s each) | {c['profile']['wall_s']:.1f} | {c['profile']['peak_rss_mib']:.0f} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", type=Path, default=Path("performance.json"), help="write the figures here")
+    parser.add_argument("--quick", action="store_true", help="few rounds and short runs: checks that it works")
+    args = parser.parse_args()
+    rounds = 3 if args.quick else 15
+    with tempfile.TemporaryDirectory() as scratch:
+        scratch = Path(scratch)
+        folder = export(scratch / "default", ("sg2vec", "dpm"))
+        results = {
+            "host": host_metadata(),
+            "rounds": rounds,
+            "sg2vec": sg2vec_group(folder, 50 if args.quick else 400, rounds),
+            "dpm": dpm_group(folder, 3 if args.quick else 20, rounds),
+            "meter": meter_group(folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else rounds),
+            "padding": padding_group(scratch, 50 if args.quick else 400, rounds),
+            "commands": commands_group(scratch, {"host": FLAVOURS["host"]} if args.quick else FLAVOURS),
+        }
+    report(results)
+    args.json.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+    print(f"\nwrote {args.json}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,46 @@
+"""The performance benchmark's multiply-accumulate counts (what its floors are made
+of), against counts by hand."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from performance import dpm_macs, sg2vec_macs  # noqa: E402
+
+from sg2vec_edge.models import Sg2vecConfig  # noqa: E402
+
+
+def test_sg2vec_counts_each_layer_in_its_cheaper_order():
+    parts = sg2vec_macs(Sg2vecConfig(), 32)
+    # conv0, 8 -> 64, aggregates first: 12 relations x 32 x 32 x 8, then 32 x 13 x 8 x 64.
+    assert parts["conv0"] == 12 * 32 * 32 * 8 + 32 * 13 * 8 * 64 == 311_296
+    # conv1, 64 -> 64: either order, 12 x 32 x 32 x 64 + 32 x 13 x 64 x 64.
+    assert parts["conv1"] == 786_432 + 1_703_936
+    # The scorer, 128 -> 1, transforms first: 32 x 13 x 128, then 12 x 32 x 32.
+    assert parts["scorer"] == 53_248 + 12_288
+    assert (parts["degrees"], parts["readout"], parts["fc1"], parts["lstm"], parts["fc2"]) == (
+        12 * 32 * 32,
+        32 * 128,
+        128 * 50,
+        70 * 80,
+        20 * 2,
+    )
+    assert sum(parts.values()) == 2_895_624  # the issue's "about 2.9 M"
+    assert sum(sg2vec_macs(Sg2vecConfig(), 16).values()) < sum(parts.values()) / 2
+
+
+def test_dpm_counts_its_convolutions_as_written_and_without_the_zero_state():
+    parts = dpm_macs()
+    # 5 steps of a 1x1 convolution and a 5x5 one over [x', h] to 4 x 8 gate channels.
+    assert parts["convlstm1"] == 5 * (1 * 1 * 64 * 64 + 25 * (1 + 8) * 32 * 64 * 64)
+    assert parts["convlstm2"] == 5 * (8 * 8 * 32 * 32 + 25 * 16 * 32 * 32 * 32)
+    assert parts["convlstm3"] == 5 * (8 * 8 * 16 * 16 + 25 * 16 * 32 * 16 * 16)
+    assert parts["linear1"] == 10_240 * 64
+    assert sum(parts.values()) == 230_461_568
+    skipped = dpm_macs(zero_state_skipped=True)
+    # h is zero at the first step: its 8 channels' share of that step's 5x5 convolution.
+    assert parts["convlstm1"] - skipped["convlstm1"] == 25 * 8 * 32 * 64 * 64
+    assert sum(skipped.values()) == 196_055_168
