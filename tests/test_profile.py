@@ -296,7 +296,7 @@ def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp
             "--out",
             str(out),
             "--duration",
-            "1",
+            "3",  # DPM's 3.5 s of idle and run must outlast a loaded machine's wait below
             "--idle",
             "0.5",
             "--warmup",
