@@ -108,3 +108,28 @@ def test_dpm_equals_the_public_dpm_structure(tmp_path):
     frames = torch.randint(0, 256, (3, 5, 1, 64, 64)).float() / 64.0
     with torch.no_grad():
         np.testing.assert_allclose(model(frames).numpy(), reference(frames).numpy(), atol=1e-6, rtol=0)
+
+
+@pytest.mark.parametrize(
+    "f_in, f_out", [(4, 16), (16, 4), (16, 1)], ids=["aggregate first", "transform first", "scorer"]
+)
+def test_both_product_orders_are_the_mean_aggregation_of_rgcn(f_in, f_out):
+    """Against the formula written relation by relation, on a graph with padded slots."""
+    from sg2vec_edge.models.rgcn import DenseRGCNConv, relational_adjacency
+
+    torch.manual_seed(f_in * f_out)
+    conv = DenseRGCNConv(f_in, f_out, num_relations=3).double()
+    with torch.no_grad():
+        conv.bias.uniform_(-1, 1)
+    nodes, real = 7, 5
+    x = torch.randn(1, nodes, f_in, dtype=torch.float64)
+    adjacency = torch.randint(0, 3, (1, 3, nodes, nodes)).double()
+    mask = torch.zeros(1, nodes, dtype=torch.float64)
+    mask[0, :real] = 1.0
+    out = conv(x, relational_adjacency(adjacency, mask)).reshape(nodes, f_out)[:real]
+    a = adjacency[0, :, :real, :real]
+    expected = x[0, :real] @ conv.root + conv.bias
+    for r in range(3):
+        degree = a[r].sum(-1, keepdim=True).clamp(min=1.0)
+        expected = expected + (a[r] / degree) @ x[0, :real] @ conv.weight[r]
+    torch.testing.assert_close(out, expected)
