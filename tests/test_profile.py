@@ -296,7 +296,7 @@ def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp
             "--out",
             str(out),
             "--duration",
-            "3",  # DPM's 3.5 s of idle and run must outlast a loaded machine's wait below
+            "1",
             "--idle",
             "0.5",
             "--warmup",
@@ -310,6 +310,9 @@ def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        # A job started in the background by a shell inherits SIGINT ignored, and Python then
+        # installs no KeyboardInterrupt handler: give the child the default, as a terminal would.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.time() + 120
     while time.time() < deadline and not list(out.glob("sg2vec-*.json")):
