@@ -189,8 +189,10 @@ def test_a_sg2vec_exported_with_a_graph_bug_is_refused(sg2vec_flavours, flavour,
 DPM_MUTATIONS = {
     **{
         f"{name} x1.01": (lambda m, n=name: mutations.scaled_weight(m, n, 1.01))
-        for name in ("convlstm1.conv.weight", "convlstm2.conv_stride.weight", "convlstm3.conv.weight", "linear1.weight")
+        for name in ("convlstm2.conv_stride.weight", "convlstm3.conv.bias", "linear1.weight")
     },
+    # The first layer's 5x5 convolution over the frame: its input share, a constant of its own after export.
+    "convlstm1 input convolution x1.01": lambda m: mutations.scaled_shape(m, (32, 1, 5, 5), 1.01),
     "frames newest first": mutations.reversed_frames,
 }
 
@@ -209,7 +211,7 @@ def test_a_corrupted_dpm_file_is_refused(default_export, mutation, tmp_path):
 
 def test_a_px2_dpm_with_a_perturbed_convolution_is_refused(px2_export, tmp_path):
     weights = default_weights("dpm")
-    model = mutations.scaled_weight(onnx.load(str(px2_export / "dpm.onnx")), "convlstm1.conv.weight", 1.01)
+    model = mutations.scaled_shape(onnx.load(str(px2_export / "dpm.onnx")), (32, 1, 5, 5), 1.01)
     assert _refused(weights.build(), spec_for(weights, 32), model, tmp_path / "mutant.onnx")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..artifacts import DPM_FRAMES, DPM_SIZE
@@ -25,19 +26,23 @@ class ConvLSTM(nn.Module):
         self.conv_stride = nn.Conv2d(in_channels, in_channels, 1, stride=stride)
         self.conv = nn.Conv2d(in_channels + hidden_channels, 4 * hidden_channels, kernel_size, padding=kernel_size // 2)
 
+    def _from_input(self, frame: Tensor) -> Tensor:
+        """The gates' share of one step's input frame, bias included. The 5x5
+        convolution over ``[x_t', h]`` is the sum of one over x_t' and one over h: no
+        concatenation per step, and none over h at t = 0, where h is zero."""
+        channels = self.conv_stride.in_channels
+        return F.conv2d(
+            self.conv_stride(frame), self.conv.weight[:, :channels], self.conv.bias, padding=self.conv.padding
+        )
+
     def forward(self, x: Tensor) -> Tensor:
-        x_t = self.conv_stride(x[:, 0])
-        # The zero initial state is derived from the input rather than stored: a
-        # constant would add 172 KB of zeros to the file, and ConstantOfShape or
-        # Expand would be ops that TensorRT 4 cannot import.
-        zero_plane = x_t[:, :1] * 0.0
-        h = torch.cat([zero_plane] * self.hidden_channels, dim=1)
-        c = h
-        steps = []
-        for t in range(x.size(1)):
-            if t > 0:
-                x_t = self.conv_stride(x[:, t])
-            gates = self.conv(torch.cat([x_t, h], dim=1))
+        state_weight = self.conv.weight[:, self.conv_stride.in_channels :]
+        i, f, o, g = torch.split(self._from_input(x[:, 0]), self.hidden_channels, dim=1)
+        c = torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        steps = [h]
+        for t in range(1, x.size(1)):
+            gates = self._from_input(x[:, t]) + F.conv2d(h, state_weight, padding=self.conv.padding)
             i, f, o, g = torch.split(gates, self.hidden_channels, dim=1)
             c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
             h = torch.sigmoid(o) * torch.tanh(c)
