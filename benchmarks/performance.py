@@ -12,7 +12,9 @@ so that a slow spell of a shared machine falls on all of them alike.
    the public code's torch_geometric model (``tests/reference_pyg.py``; same weights,
    same frames, each at its real size, unpadded), and against eager PyTorch of this
    project's dense model.
-2. DPM likewise, its convolutions counted as the MatMuls of equal work (``dpm_macs``).
+2. DPM likewise, its convolutions counted as the MatMuls of equal work (``dpm_macs``):
+   as the model writes them, and as the export computes them (none over the zero
+   initial state).
 3. DPM / sg2vec AIT in each Python runtime (the paper: 5.5x on its PC, 9.4x on the PX 2).
 4. The profiler's AIT with and without a meter sampling (RAPL's poller, on a powercap
    tree in a temporary folder: the real sampling thread and file reads).
@@ -341,14 +343,26 @@ def ait(folder: Path, model: str, runtime: str, timing: TimingSettings, meter=No
 
 
 def meter_group(folder: Path, scratch: Path, duration: float, rounds: int) -> dict:
-    """The profiler's own mean AIT of sg2vec, with no meter and with RAPL's poller."""
+    """The profiler's own mean AIT of sg2vec, with no meter and with RAPL's poller;
+    and what one of the poller's readings costs, which bounds its share of the time."""
     timing = TimingSettings(duration_s=duration, idle_s=0.6, warmup_queries=100, min_queries=200)
-    meters = {"no meter": NullMeter(), "rapl poller (0.1 s)": RaplMeter(fake_powercap(scratch / "powercap"))}
+    root = fake_powercap(scratch / "powercap")
+    rapl = RaplMeter(root)
+    meters = {"no meter": NullMeter(), "rapl poller (0.1 s)": rapl}
     means = {name: [] for name in meters}
     for round_index in range(rounds):
         for name, meter in meters.items() if round_index % 2 == 0 else reversed(meters.items()):
             means[name].append(ait(folder, "sg2vec", "onnxruntime", timing, meter))
-    return {name: {"median_ms": statistics.median(v), "rounds_ms": v} for name, v in means.items()}
+    counter = rapl.zones()["package-0"] / "energy_uj"  # what each of the poller's readings reads
+    reads = []
+    for _ in range(1000):
+        start = time.perf_counter_ns()
+        int(counter.read_text())
+        reads.append((time.perf_counter_ns() - start) / 1e3)
+    result = {name: {"median_ms": statistics.median(v), "rounds_ms": v} for name, v in means.items()}
+    result["reading_us"] = statistics.median(reads)
+    result["reading_share"] = statistics.median(reads) * 1e-6 / rapl.interval_s
+    return result
 
 
 # Runs the CLI as its child and reports the child's wall time and peak RSS. A process
@@ -430,7 +444,7 @@ def report(results: dict) -> None:
     )
     print(
         f"\nDPM: {sum(d['macs'].values()):,} multiply-accumulates as the convolutions are written "
-        f"({d['macs_zero_state_skipped']:,} without the zero state's share); floor {d['floor']}"
+        f"({d['macs_zero_state_skipped']:,} as the export computes them, none over the zero state); floor {d['floor']}"
     )
     print("| DPM | AIT (ms) | / floor | / floor, zero state skipped |")
     print("|---|---|---|---|")
@@ -445,11 +459,15 @@ def report(results: dict) -> None:
         print(f"| {name} | {dt[name]['median_ms'] / st[name]['median_ms']:.1f}x |")
     print("(the paper: 5.5x on its PC, 9.4x on the PX 2)")
     m = results["meter"]
-    for name, value in m.items():
-        print(
-            f"profiler AIT of sg2vec, {name}: {value['median_ms']:.4f} ms "
-            f"({100 * (ratio(m, name, 'no meter') - 1):+.1f}% against no meter, median of paired rounds)"
-        )
+    paired = [a / b for a, b in zip(m["rapl poller (0.1 s)"]["rounds_ms"], m["no meter"]["rounds_ms"])]
+    quartiles = statistics.quantiles(paired, n=4)
+    print(
+        f"profiler AIT of sg2vec: {m['no meter']['median_ms']:.4f} ms with no meter, "
+        f"{m['rapl poller (0.1 s)']['median_ms']:.4f} ms with RAPL's poller sampling: "
+        f"{100 * (statistics.median(paired) - 1):+.1f}% (median of {len(paired)} paired rounds; quartiles "
+        f"{100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading takes "
+        f"{m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s"
+    )
     p = results["padding"]["times"]
     print("\n| N_max | sg2vec AIT (ms) | / floor | / N_max=32 |")
     print("|---|---|---|---|")
@@ -482,7 +500,7 @@ def main() -> None:
             "rounds": rounds,
             "sg2vec": sg2vec_group(folder, 50 if args.quick else 400, rounds),
             "dpm": dpm_group(folder, 3 if args.quick else 20, rounds),
-            "meter": meter_group(folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else rounds),
+            "meter": meter_group(folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else 21),
             "padding": padding_group(scratch, 50 if args.quick else 400, rounds),
             "commands": commands_group(scratch, {"host": FLAVOURS["host"]} if args.quick else FLAVOURS),
         }
