@@ -275,7 +275,6 @@ def sg2vec_group(folder: Path, queries: int, rounds: int) -> dict:
 
 
 def dpm_group(folder: Path, queries: int, rounds: int) -> dict:
-
     inputs = dpm_inputs()
     module = default_weights("dpm").build()
     full, least = sum(dpm_macs().values()), sum(dpm_macs(zero_state_skipped=True).values())
@@ -492,6 +491,9 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="few rounds and short runs: checks that it works")
     args = parser.parse_args()
     rounds = 3 if args.quick else 15
+    import torch
+
+    torch.set_num_threads(1)  # as ONNX Runtime's one intra-op thread: eager, TorchScript and torch_geometric alike
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         folder = export(scratch / "default", ("sg2vec", "dpm"))
