@@ -3,7 +3,7 @@
     python benchmarks/performance.py [--json FILE] [--quick]
 
 Everything is measured in this one run on this machine, one intra-op thread, batch
-size 1, and every comparison is a ratio of times taken side by side: the candidates
+size 1, each runtime through the profiler's own query, and every comparison is a ratio of times taken side by side: the candidates
 of a group run in turn, round after round, and each gets the median of its rounds,
 so that a slow spell of a shared machine falls on all of them alike.
 
@@ -50,8 +50,15 @@ from sg2vec_edge.models import Sg2vecConfig
 from sg2vec_edge.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import dpm_inputs, sg2vec_inputs
-from sg2vec_edge.profiling.session import TimingSettings, prepare_runtime, profile_model
-from sg2vec_edge.runtimes import OnnxRuntime, load_torchscript
+from sg2vec_edge.profiling.session import (
+    TimingSettings,
+    artifact_path,
+    make_query,
+    open_runtime,
+    prepare_runtime,
+    profile_model,
+)
+from sg2vec_edge.runtimes import OnnxRuntime
 from sg2vec_edge.targets import load_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -64,6 +71,7 @@ FLAVOURS = {
     "px2": "legacy, opset 9 -> 7, IR 3",
 }
 FLOOR_COLUMNS = 64  # the floor MatMul's output width: sg2vec's hidden size
+PYTHON_RUNTIMES = ("onnxruntime", "eager", "torchscript")
 
 
 def rgcn_macs(nodes: int, relations: int, f_in: int, f_out: int) -> int:
@@ -147,47 +155,19 @@ def interleaved(candidates: dict[str, Callable[[int], object]], queries: int, ro
     return {name: {"median_ms": statistics.median(t), "min_ms": min(t), "rounds_ms": t} for name, t in times.items()}
 
 
-def streamed(run: Callable[[dict], tuple], feeds: list[dict], zeros) -> Callable[[int], None]:
-    """sg2vec as the profiler runs it: one frame per query, (h, c) carried, reset
-    at the clip's first frame."""
-    state = {}
-
-    def query(i: int) -> None:
-        index = i % len(feeds)
-        if index == 0:
-            state["h0"], state["c0"] = zeros, zeros
-        _, state["h0"], state["c0"] = run({**feeds[index], **state})
-
-    return query
+def profiler_query(folder: Path, model: str, runtime: str, inputs) -> Callable[[int], None]:
+    """Query i of ``model`` in a Python runtime, exactly as the profiler's timed loop
+    runs it (one intra-op thread; for sg2vec, (h, c) carried)."""
+    path = artifact_path(folder, model, runtime)
+    facts = read_facts(path, model)
+    setup = prepare_runtime(runtime, (), None, False, lambda message: None)
+    return make_query(open_runtime(path, setup, facts, 1), facts, inputs.feeds)
 
 
-def onnx_runner(path: Path):
-    runtime = OnnxRuntime(path, intra_op_threads=1)
-    names = [o.name for o in runtime.session.get_outputs()]
-    return lambda feed: runtime.session.run(names, feed)
-
-
-def torch_runner(module, names: list[str]):
-    import torch
-
-    def run(feed: dict):
-        with torch.inference_mode():
-            return module(*(feed[n] for n in names))
-
-    return run
-
-
-def as_torch(feeds: list[dict]) -> list[dict]:
-    import torch
-
-    return [{k: torch.from_numpy(v) for k, v in feed.items()} for feed in feeds]
-
-
-def pyg_query(reference, graphs) -> Callable[[int], None]:
+def pyg_query(reference, graphs) -> Callable[[int], object]:
     """The public code's model, one frame at a time at its real size, (h, c) carried."""
     import torch
     import torch.nn.functional as F
-    from torch_geometric.nn import global_add_pool
 
     frames = [
         (
@@ -202,15 +182,10 @@ def pyg_query(reference, graphs) -> Callable[[int], None]:
 
     def step(i: int):
         index = i % len(frames)
-        x, edges, types, batch = frames[index]
         with torch.inference_mode():
-            outputs = []
-            for conv in reference.conv:
-                x = F.relu(conv(x, edges, types))
-                outputs.append(x)
-            x, pooled = reference.pool1(torch.cat(outputs, dim=-1), edges, types, batch)
-            x = F.relu(reference.fc1(global_add_pool(x, pooled)))
-            x, state["hc"] = reference.lstm(x.unsqueeze(0), None if index == 0 else state["hc"])
+            x, state["hc"] = reference.lstm(
+                reference.embed(*frames[index]).unsqueeze(0), None if index == 0 else state["hc"]
+            )
             return F.log_softmax(reference.fc2(x.squeeze(0)), dim=-1)
 
     return step
@@ -233,78 +208,46 @@ def export(folder: Path, models: tuple[str, ...], max_nodes: int = DEFAULT_MAX_N
 
 
 def sg2vec_group(folder: Path, queries: int, rounds: int) -> dict:
-    import torch
-
-    path = folder / "sg2vec.onnx"
-    facts = read_facts(path, "sg2vec")
+    facts = read_facts(folder / "sg2vec.onnx", "sg2vec")
     inputs = sg2vec_inputs(facts)
     module = default_weights("sg2vec", Sg2vecConfig()).build()
-    names = [i["name"] for i in facts["artifact"]["inputs"]]
-    zeros = np.zeros((1, 1, facts["config"]["lstm_dim"]), np.float32)
-    onnx_run = onnx_runner(path)
-    reference = public_reference(module.state_dict())
-    ours, theirs = streamed(onnx_run, inputs.feeds, zeros), pyg_query(reference, inputs.source)
+    theirs = pyg_query(public_reference(module.state_dict()), inputs.source)
     # The same frames through both, one clip from a zero state: the same log-probabilities.
-    agreement, state = 0.0, {"h0": zeros, "c0": zeros}
+    runtime = OnnxRuntime(folder / "sg2vec.onnx", intra_op_threads=1)
+    agreement, state = 0.0, {name: np.zeros((1, 1, module.config.lstm_dim), np.float32) for name in ("h0", "c0")}
     for i, feed in enumerate(inputs.feeds):
-        log_probs, state["h0"], state["c0"] = onnx_run({**feed, **state})
-        agreement = max(agreement, float(np.abs(log_probs - theirs(i).numpy()).max()))
+        out = runtime.run({**feed, **state})
+        state = {"h0": out["h1"], "c0": out["c1"]}
+        agreement = max(agreement, float(np.abs(out["log_probs"] - theirs(i).numpy()).max()))
     macs = sg2vec_macs(module.config, facts["n_max"])
     floor, floor_shape = floor_model(facts["n_max"], sum(macs.values()), FLOOR_COLUMNS)
-    torch_feeds, torch_zeros = as_torch(inputs.feeds), torch.from_numpy(zeros)
-    times = interleaved(
-        {
-            "floor": floor,
-            "onnxruntime": ours,
-            "torch_geometric": theirs,
-            "eager": streamed(torch_runner(module, names), torch_feeds, torch_zeros),
-            "torchscript": streamed(
-                torch_runner(load_torchscript(folder / "sg2vec.torchscript.pt"), names), torch_feeds, torch_zeros
-            ),
-        },
-        queries,
-        rounds,
-    )
+    candidates = {"floor": floor, "torch_geometric": theirs}
+    for runtime_name in PYTHON_RUNTIMES:
+        candidates[runtime_name] = profiler_query(folder, "sg2vec", runtime_name, inputs)
     return {
         "macs": macs,
         "floor": floor_shape,
         "frames": len(inputs.feeds),
         "pyg_max_abs_log_prob_diff": agreement,
-        "times": times,
+        "times": interleaved(candidates, queries, rounds),
     }
 
 
 def dpm_group(folder: Path, queries: int, rounds: int) -> dict:
     inputs = dpm_inputs()
-    module = default_weights("dpm").build()
     full, least = sum(dpm_macs().values()), sum(dpm_macs(zero_state_skipped=True).values())
     rows = (DPM_SIZE // 2) ** 2  # the middle layer's im2col: output pixels x (kernel x channels)
     floor, floor_shape = floor_model(rows, full, 32)
     least_floor, least_shape = floor_model(rows, least, 32)
-    onnx_run = onnx_runner(folder / "dpm.onnx")
-    torch_feeds = as_torch(inputs.feeds)
-    scripted = load_torchscript(folder / "dpm.torchscript.pt")
-
-    def cycle(run, feeds):
-        return lambda i: run(feeds[i % len(feeds)])
-
-    times = interleaved(
-        {
-            "floor": floor,
-            "floor (zero state skipped)": least_floor,
-            "onnxruntime": cycle(onnx_run, inputs.feeds),
-            "eager": cycle(torch_runner(module, ["frames"]), torch_feeds),
-            "torchscript": cycle(torch_runner(scripted, ["frames"]), torch_feeds),
-        },
-        queries,
-        rounds,
-    )
+    candidates = {"floor": floor, "floor (zero state skipped)": least_floor}
+    for runtime_name in PYTHON_RUNTIMES:
+        candidates[runtime_name] = profiler_query(folder, "dpm", runtime_name, inputs)
     return {
         "macs": dpm_macs(),
         "macs_zero_state_skipped": least,
         "floor": floor_shape,
         "floor_zero_state_skipped": least_shape,
-        "times": times,
+        "times": interleaved(candidates, queries, rounds),
     }
 
 
@@ -312,11 +255,8 @@ def padding_group(scratch: Path, queries: int, rounds: int) -> dict:
     config, candidates, shapes = Sg2vecConfig(), {}, {}
     for n_max in N_MAX_SWEEP:
         folder = export(scratch / f"n{n_max}", ("sg2vec",), n_max)
-        facts = read_facts(folder / "sg2vec.onnx", "sg2vec")
-        zeros = np.zeros((1, 1, config.lstm_dim), np.float32)
-        candidates[f"sg2vec N_max={n_max}"] = streamed(
-            onnx_runner(folder / "sg2vec.onnx"), sg2vec_inputs(facts).feeds, zeros
-        )
+        inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"))
+        candidates[f"sg2vec N_max={n_max}"] = profiler_query(folder, "sg2vec", "onnxruntime", inputs)
         candidates[f"floor N_max={n_max}"], shapes[n_max] = floor_model(
             n_max, sum(sg2vec_macs(config, n_max).values()), FLOOR_COLUMNS
         )
@@ -463,7 +403,7 @@ def report(results: dict) -> None:
     print(
         f"profiler AIT of sg2vec: {m['no meter']['median_ms']:.4f} ms with no meter, "
         f"{m['rapl poller (0.1 s)']['median_ms']:.4f} ms with RAPL's poller sampling: "
-        f"{100 * (statistics.median(paired) - 1):+.1f}% (median of {len(paired)} paired rounds; quartiles "
+        f"{100 * (ratio(m, 'rapl poller (0.1 s)', 'no meter') - 1):+.1f}% (median of {len(paired)} paired rounds; quartiles "
         f"{100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading takes "
         f"{m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s"
     )

@@ -65,13 +65,15 @@ class PublicMRGCN(nn.Module):
                 for g in clip
             ]
         )
-        x, outputs = batch.x, []
-        for conv in self.conv:
-            x = F.relu(conv(x, batch.edge_index, batch.edge_attr))
-            outputs.append(x)
-        x = torch.cat(outputs, dim=-1)
-        x, pooled_batch = self.pool1(x, batch.edge_index, batch.edge_attr, batch.batch)
-        x = global_add_pool(x, pooled_batch)
-        x = F.relu(self.fc1(x))
-        x, _ = self.lstm(x.unsqueeze(0))
+        x, _ = self.lstm(self.embed(batch.x, batch.edge_index, batch.edge_attr, batch.batch).unsqueeze(0))
         return F.log_softmax(self.fc2(x.squeeze(0)), dim=-1)
+
+    def embed(self, x, edge_index, edge_attr, batch) -> torch.Tensor:
+        """The LSTM's input [graphs, 50] for a batch of frames: convolutions, pooling,
+        sum readout, fc1."""
+        outputs = []
+        for conv in self.conv:
+            x = F.relu(conv(x, edge_index, edge_attr))
+            outputs.append(x)
+        x, pooled_batch = self.pool1(torch.cat(outputs, dim=-1), edge_index, edge_attr, batch)
+        return F.relu(self.fc1(global_add_pool(x, pooled_batch)))

@@ -75,7 +75,8 @@ def prepare_runtime(name: str, providers: tuple[str, ...], trtexec_path, fp16: b
     return RuntimeSetup(name, providers=providers)
 
 
-def _open(path: Path, setup: RuntimeSetup, facts: dict, threads: int):
+def open_runtime(path: Path, setup: RuntimeSetup, facts: dict, threads: int):
+    """The artifact at ``path`` in a Python runtime, as the timed run uses it."""
     names = ([i["name"] for i in facts["artifact"]["inputs"]], [o["name"] for o in facts["artifact"]["outputs"]])
     if setup.name == "onnxruntime":
         providers = setup.providers or ("CPUExecutionProvider",)
@@ -92,7 +93,9 @@ def _open(path: Path, setup: RuntimeSetup, facts: dict, threads: int):
     return TorchModuleRuntime(module, *names)
 
 
-def _query(runtime, facts: dict, feeds: list) -> Callable[[int], None]:
+def make_query(runtime, facts: dict, feeds: list) -> Callable[[int], None]:
+    """Query i of the timed loop: feed i (cycled); for sg2vec one frame with (h, c)
+    carried, reset at the clip's first frame."""
     if facts["model"] != "sg2vec":
         return lambda i: runtime.run(feeds[i % len(feeds)])
     import numpy as np
@@ -127,8 +130,8 @@ class Timed:
 
 def _python_run(path: Path, setup: RuntimeSetup, facts: dict, inputs, timing: TimingSettings, progress):
     """A timed run of a Python runtime: warm-up and SingleStream in this process."""
-    session = _open(path, setup, facts, timing.threads)
-    query = _query(session, facts, inputs.feeds)
+    session = open_runtime(path, setup, facts, timing.threads)
+    query = make_query(session, facts, inputs.feeds)
     ran = {"providers": list(session.providers)} if setup.name == "onnxruntime" else {}
 
     def timed() -> Timed:
