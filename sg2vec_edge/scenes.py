@@ -16,6 +16,8 @@ CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
 IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)
 IN_D_FRONT_OF, IN_S_FRONT_OF, AT_D_REAR_OF, AT_S_REAR_OF, TO_LEFT_OF, TO_RIGHT_OF = range(6, 12)
 PROXIMITY = ((4, NEAR_COLL), (7, SUPER_NEAR), (10, VERY_NEAR), (16, NEAR), (25, VISIBLE))
+# Every frame's first nodes: the road, the three relative lanes (left, middle, right), the ego.
+SKELETON = (ROAD, LANE, LANE, LANE, CAR)
 
 
 def _lanes(y: float) -> list[int]:
@@ -32,8 +34,8 @@ def _lanes(y: float) -> list[int]:
 def random_frame(rng: np.random.Generator, num_users: int, extra_columns: int = 0) -> SceneGraph:
     """One frame: node 0 road, 1-3 lanes (left, middle, right), 4 ego, then road users
     at random positions in the ego frame (x ahead, y lateral, feet)."""
-    types = [ROAD, LANE, LANE, LANE, CAR]
-    positions = [(0.0, 0.0)] * 4 + [(0.0, 0.0)]
+    types = list(SKELETON)
+    positions = [(0.0, 0.0)] * len(SKELETON)
     for _ in range(num_users):
         types.append(int(rng.choice([CAR, CAR, CAR, MOTO, BICYCLE, PED, SIGN, LIGHT])))
         positions.append((float(rng.uniform(-30, 30)), float(rng.uniform(-14, 14))))

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from conftest import REPO, assert_user_error, profile_cli, run_cli
+from conftest import REPO, assert_user_error, export, profile_cli, run_cli
 
 DATA = Path(__file__).parent / "data" / "tegrastats"
 
@@ -389,3 +389,10 @@ def test_energy_refuses_a_log_of_impossible_watts_and_writes_nothing(artifacts, 
     result = run_cli("energy", str(path), "--meter", f"csv:{log}", "--out", str(tmp_path / "filled.json"))
     assert_user_error(result, "not a physical reading")
     assert path.read_bytes() == before and not (tmp_path / "filled.json").exists()
+
+
+def test_an_n_max_below_the_synthetic_skeleton_is_one_line_and_no_profile(tmp_path):
+    artifacts, out = export(tmp_path / "export", "--model", "sg2vec", "--max-nodes", "4"), tmp_path / "profiles"
+    result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", "none")
+    assert_user_error(result, "N_max=4 node slots, fewer than the 5 nodes", "--clip", "--max-nodes 5 or more")
+    assert profiles_in(out) == []

@@ -9,8 +9,9 @@ import numpy as np
 
 from ..artifacts import DPM_FRAMES
 from ..datasets import Clip
+from ..errors import UserError
 from ..padding import pad_graph
-from ..scenes import random_clip, synthetic_frames
+from ..scenes import SKELETON, random_clip, synthetic_frames
 
 CLIP_FRAMES = 40  # the 1043-syn clips average 37.3 frames
 CLIP_SEED = 0
@@ -31,8 +32,15 @@ def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -
     """One padded frame per query; the runner carries (h, c) and resets at each
     clip start. A recorded clip if given, else a synthetic one."""
     if recorded is None:
+        if facts["n_max"] < len(SKELETON):
+            raise UserError(
+                f"the sg2vec artifact has N_max={facts['n_max']} node slots, fewer than the {len(SKELETON)} nodes "
+                "(road, three lanes, ego) of every synthetic frame: profile it on a recorded clip with --clip, "
+                f"or re-export with --max-nodes {len(SKELETON)} or more"
+            )
         rng = np.random.default_rng(CLIP_SEED)
-        clip = random_clip(rng, CLIP_FRAMES, max_users=facts["n_max"] - 5, extra_columns=max(0, facts["F"] - 8))
+        max_users = facts["n_max"] - len(SKELETON)
+        clip = random_clip(rng, CLIP_FRAMES, max_users=max_users, extra_columns=max(0, facts["F"] - 8))
         description = {
             "source": "synthetic clip: scene graphs built by the paper's extraction rules "
             "(sg2vec_edge.scenes); pass --clip for a recorded one",
