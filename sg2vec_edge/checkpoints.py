@@ -7,6 +7,7 @@ Checkpoints are ``torch.save(state_dict)`` pickles, loaded with
 
 from __future__ import annotations
 
+import hashlib
 import pickle
 import warnings
 from dataclasses import dataclass, field
@@ -58,6 +59,65 @@ def build_model(model: str, sg2vec_config: dict | None, state_dict: dict):
     return module.eval()
 
 
+def _bundled_files(model: str):
+    from importlib.resources import files
+
+    folder = files("sg2vec_edge.data") / "weights"
+    return folder / f"{model}.pt", folder / f"{model}-metrics.json"
+
+
+def training_summary(metrics: dict) -> dict:
+    """What a manifest says of how weights were trained: the data and its simulator,
+    the seeds, the commit, and the cross-validated metrics (from a metrics file of
+    ``sg2vec-edge train``)."""
+    provenance = metrics["dataset"]["provenance"]
+    return {
+        "command": metrics.get("command"),
+        "mode": metrics["mode"],
+        "settings": metrics["settings"],
+        "data": {
+            "clips": metrics["dataset"]["clips"],
+            "collision_clips": metrics["dataset"]["collision_clips"],
+            "index_sha256": metrics["dataset"]["index_sha256"],
+            "source": provenance.get("source"),
+            "simulator": provenance.get("simulator"),
+            "simulation_seed": provenance.get("seed"),
+        },
+        "training_seed": metrics["settings"]["seed"],
+        "sg2vec_edge": metrics["sg2vec_edge"],
+        "versions": metrics["versions"],
+        "cross_validation": {
+            "folds": metrics["settings"]["folds"],
+            "pooled": metrics["pooled"],
+            "fold_mean": metrics["fold_mean"],
+        },
+        "final_best_epoch": metrics["final"]["best_epoch"],
+    }
+
+
+def bundled_weights(model: str) -> Weights:
+    """The weights shipped in the package, trained by ``sg2vec-edge train`` on
+    simulated highway-env clips; the manifest says how."""
+    import io
+    import json
+
+    import torch
+
+    checkpoint, metrics_file = _bundled_files(model)
+    state = torch.load(io.BytesIO(checkpoint.read_bytes()), map_location="cpu", weights_only=True)
+    metrics = json.loads(metrics_file.read_text())
+    config = Sg2vecConfig(**metrics["sg2vec_config"]) if model == "sg2vec" else None
+    source = {
+        "kind": "bundled",
+        "file": f"sg2vec_edge/data/weights/{model}.pt",
+        "sha256": hashlib.sha256(checkpoint.read_bytes()).hexdigest(),
+        "description": "trained by sg2vec-edge train on simulated highway-env lane-change clips "
+        "(not the paper's CARLA clips)",
+        "training": training_summary(metrics),
+    }
+    return Weights(model, state, source, config)
+
+
 def default_weights(model: str, sg2vec_config: Sg2vecConfig | None = None, seed: int = DEFAULT_SEED) -> Weights:
     import torch
 
@@ -68,7 +128,7 @@ def default_weights(model: str, sg2vec_config: Sg2vecConfig | None = None, seed:
         "kind": "untrained",
         "seed": seed,
         "description": f"UNTRAINED: PyTorch's default initialisation after torch.manual_seed({seed}); "
-        "its predictions mean nothing. Pass --checkpoint for trained weights.",
+        "its predictions mean nothing. Leave out --untrained for the bundled trained weights.",
     }
     return Weights(model, module.state_dict(), source, config)
 

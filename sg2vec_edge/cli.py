@@ -18,6 +18,8 @@ PROG = "sg2vec-edge"
 MAX_NODES_LIMIT = 512
 # What export and the torch runtimes need beyond a board install (ONNX Runtime, NumPy, psutil).
 WORKSTATION_MODULES = ("torch", "onnx", "onnxscript")
+# What simulate, extract, train and evaluate need beyond it: the [train] extra.
+TRAIN_MODULES = ("highway_env", "gymnasium", "sklearn", "cv2", "tqdm")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,6 +72,11 @@ def _add_export(commands) -> None:
         "--checkpoint",
         type=Path,
         help="a state_dict (this project's or the public PyG layout); needs --model sg2vec or dpm",
+    )
+    export.add_argument(
+        "--untrained",
+        action="store_true",
+        help="export seeded untrained weights instead of the bundled trained ones (for tests of the toolchain)",
     )
     export.add_argument(
         "--max-nodes",
@@ -184,10 +191,70 @@ def _add_check(commands) -> None:
     check.set_defaults(handler=_check)
 
 
+def _add_simulate(commands) -> None:
+    simulate = commands.add_parser("simulate", help="generate lane-change clips with highway-env (a dataset folder)")
+    simulate.add_argument("--clips", type=_positive_int, required=True, help="how many clips")
+    simulate.add_argument("--seed", type=_whole(0), default=0, help="the seed of the whole dataset (default 0)")
+    simulate.add_argument(
+        "--risky-share",
+        type=_share,
+        default=None,
+        help="share of episodes whose ego waits for a too-small gap (default 0.55: about 1 collision clip in 8)",
+    )
+    simulate.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    simulate.set_defaults(handler=_simulate)
+
+
+def _add_train(commands) -> None:
+    train = commands.add_parser("train", help="cross-validate and train sg2vec or DPM on a dataset folder")
+    train.add_argument("--model", choices=MODELS, required=True)
+    train.add_argument("--data", type=Path, required=True, help="a dataset folder (simulate, extract or convert)")
+    train.add_argument(
+        "--mode", choices=("full", "5-frames"), default="full", help="sg2vec's LSTM history (default full)"
+    )
+    train.add_argument("--folds", type=_whole(2), default=5, help="stratified folds over clips (default 5)")
+    train.add_argument("--seed", type=_whole(0), default=0)
+    train.add_argument("--epochs", type=_positive_int, help="most epochs per training (default sg2vec 150, dpm 6)")
+    train.add_argument("--patience", type=_positive_int, help="epochs without a better validation AUC before stopping")
+    train.add_argument("--windows-per-clip", type=_positive_int, default=3, help="DPM windows drawn per clip per epoch")
+    train.add_argument("--threads", type=_positive_int, default=2, help="torch threads (default 2)")
+    train.add_argument("--out", type=Path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
+    train.set_defaults(handler=_train)
+
+
+def _add_evaluate(commands) -> None:
+    evaluate = commands.add_parser(
+        "evaluate", help="the paper's metrics of an exported file on a dataset, and its agreement with PyTorch"
+    )
+    evaluate.add_argument("artifact", type=Path, metavar="ARTIFACT", help="an exported .onnx or .torchscript.pt file")
+    evaluate.add_argument("--data", type=Path, required=True, help="a dataset folder (simulate, extract or convert)")
+    evaluate.add_argument("--mode", choices=("full", "5-frames"), default="full", help="sg2vec's LSTM history")
+    evaluate.add_argument("--checkpoint", type=Path, help="the weights to compare with, if not the ones recorded")
+    evaluate.add_argument("--no-reference", action="store_true", help="skip the comparison with PyTorch")
+    evaluate.add_argument("--out", type=Path, help="also write the result as JSON to this file")
+    evaluate.set_defaults(handler=_evaluate)
+
+
+def _share(text: str) -> float:
+    value = _finite(text)
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"must be in [0, 1], got {value}")
+    return value
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog=PROG, description="Export sg2vec and DPM for edge boards, and profile them.")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_add_export, _add_profile, _add_table, _add_energy, _add_check):
+    for add in (
+        _add_export,
+        _add_profile,
+        _add_table,
+        _add_energy,
+        _add_check,
+        _add_simulate,
+        _add_train,
+        _add_evaluate,
+    ):
         add(commands)
     return parser
 
@@ -415,30 +482,51 @@ def _export(args) -> int:
     names = MODELS if args.model == "all" else (args.model,)
     if args.checkpoint and len(names) > 1:
         raise UserError("--checkpoint holds one model's weights: add --model sg2vec or --model dpm")
-    _export_models(names, target, args.out, args.max_nodes, args.pooling_ratio, args.checkpoint)
+    if args.checkpoint and args.untrained:
+        raise UserError("--untrained and --checkpoint exclude each other: give one of them")
+    _export_models(names, target, args.out, args.max_nodes, args.pooling_ratio, args.checkpoint, args.untrained)
     return 0
 
 
-def _export_models(names, target, out: Path, max_nodes: int, pooling_ratio=None, checkpoint: Path | None = None):
+def _export_models(
+    names, target, out: Path, max_nodes: int, pooling_ratio=None, checkpoint: Path | None = None, untrained=False
+):
     """Export ``names`` for ``target`` into ``out``, saying what was written
-    (``pooling_ratio`` None: the model's default, the paper's)."""
-    from .checkpoints import default_weights, load_checkpoint
+    (``pooling_ratio`` None: the model's default, the paper's). Without a
+    checkpoint, the bundled trained weights, or with ``untrained`` seeded ones."""
+    from .checkpoints import bundled_weights, default_weights, load_checkpoint
     from .exporters.pipeline import ExportRequest, run_export
     from .models import Sg2vecConfig
 
+    given_ratio = pooling_ratio
     if pooling_ratio is None:
         pooling_ratio = Sg2vecConfig.pooling_ratio
     if checkpoint:
         weights = (load_checkpoint(checkpoint, names[0], pooling_ratio),)
-    else:
+    elif untrained:
         weights = tuple(default_weights(n, Sg2vecConfig(pooling_ratio=pooling_ratio)) for n in names)
+    else:
+        weights = tuple(bundled_weights(n) for n in names)
+        trained = [w.sg2vec_config.pooling_ratio for w in weights if w.sg2vec_config]
+        if given_ratio is not None and trained and trained[0] != given_ratio:
+            raise UserError(
+                f"the bundled sg2vec was trained with pooling ratio {trained[0]}, not {given_ratio}: leave out "
+                "--pooling-ratio, or give a --checkpoint trained with it (or --untrained)"
+            )
     for w in weights:
         for notice in w.notices:
             print(f"{w.model}: {notice}")
         if w.source["kind"] == "untrained":
             print(
-                f"{w.model}: no --checkpoint given, exporting UNTRAINED seeded weights "
+                f"{w.model}: --untrained: exporting UNTRAINED seeded weights "
                 f"(seed {w.source['seed']}); its predictions mean nothing"
+            )
+        elif w.source["kind"] == "bundled":
+            cv = w.source["training"]["cross_validation"]
+            print(
+                f"{w.model}: bundled weights, trained on {w.source['training']['data']['clips']} simulated "
+                f"highway-env clips; {cv['folds']}-fold pooled ROC AUC {cv['pooled']['roc_auc']:.3f}, "
+                f"MCC {cv['pooled']['mcc']:.3f}"
             )
     manifest = run_export(ExportRequest(weights, target, out, max_nodes), progress=print)
     for artifact in manifest["artifacts"]:
@@ -447,6 +535,104 @@ def _export_models(names, target, out: Path, max_nodes: int, pooling_ratio=None,
     for name in names:
         print(f"{name}: {_parity_summary(manifest['models'][name]['parity'])}")
     print(f"wrote {out / 'manifest.json'} (target {target.name})")
+
+
+def _simulate(args) -> int:
+    import time
+
+    from . import __version__, simulation
+    from .clips import write_dataset
+    from .vocab import SG_COLLISION
+    from .versions import source_commit
+
+    if args.out.exists():
+        raise UserError(f"--out {args.out} already exists: choose a new folder, or remove it first")
+    risky = simulation.DEFAULT_RISKY if args.risky_share is None else args.risky_share
+    started = time.monotonic()
+    simulated = simulation.simulate(args.clips, args.seed, risky)
+    clips = [simulation.to_clip(sim, f"sim-{args.seed}-{number:05d}") for number, sim in enumerate(simulated)]
+    provenance = {
+        "source": "highway-env lane-change episodes (sg2vec_edge.simulation)",
+        "simulator": simulation.versions(),
+        "config": simulation.config(),
+        "seed": args.seed,
+        "risky_share": risky,
+        "episode_seeds": [sim.episode_seed for sim in simulated],
+        "sg2vec_edge": {"version": __version__, "commit": source_commit()},
+        "scene_graphs": "sg2vec_edge.extraction rules, sg-collision-prediction vocabulary, 25 ft radius",
+        "frames": "sg2vec_edge.frames.render: top-down ego-centred view drawn with OpenCV",
+        "seconds": round(time.monotonic() - started, 1),
+    }
+    write_dataset(args.out, clips, SG_COLLISION, simulation.FPS, provenance)
+    collisions = sum(c.label for c in clips)
+    frames = sum(c.length for c in clips)
+    print(
+        f"wrote {args.out}: {len(clips)} clips, {collisions} collision ({collisions / len(clips):.1%}), "
+        f"{frames / len(clips):.1f} frames each on average, in {time.monotonic() - started:.0f} s"
+    )
+    return 0
+
+
+def _train(args) -> int:
+    from .clips import read_dataset
+    from .training import Settings, format_metrics, write_run
+
+    checkpoint, metrics_file = args.out / f"{args.model}.pt", args.out / f"{args.model}-metrics.json"
+    for path in (checkpoint, metrics_file):
+        if path.exists():
+            raise UserError(f"{path} already exists: choose another --out, or remove it first")
+    dataset = read_dataset(args.data)
+    settings = Settings(
+        model=args.model,
+        mode=args.mode,
+        folds=args.folds,
+        seed=args.seed,
+        epochs=args.epochs,
+        patience=args.patience,
+        windows_per_clip=args.windows_per_clip,
+        threads=args.threads,
+    )
+    options = {"model": args.model, "data": args.data, "mode": args.mode, "folds": args.folds, "seed": args.seed}
+    options.update(
+        {k: v for k, v in (("epochs", args.epochs), ("patience", args.patience)) if v is not None},
+        windows_per_clip=args.windows_per_clip,
+        threads=args.threads,
+        out=args.out,
+    )
+    command = "sg2vec-edge train " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items())
+    metrics = write_run(dataset, settings, args.out, command, progress=print)
+    print(f"{args.model} ({args.mode}), {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
+    print(f"wrote {checkpoint} and {metrics_file} in {metrics['seconds']['total']:.0f} s")
+    return 0
+
+
+def _evaluate(args) -> int:
+    import json
+
+    from .clips import read_dataset
+    from .evaluation import evaluate
+    from .training import format_metrics
+
+    if not args.artifact.is_file():
+        raise UserError(f"{args.artifact} does not exist: export it first with sg2vec-edge export")
+    if args.out is not None and args.out.exists():
+        raise UserError(f"--out {args.out} already exists: choose another file")
+    result = evaluate(args.artifact, read_dataset(args.data), args.mode, args.checkpoint, not args.no_reference)
+    print(
+        f"{result['model']} ({args.artifact.name}, {result['mode']}) on {result['clips']} clips: {format_metrics(result['metrics'])}"
+    )
+    agreement = result["agreement"]
+    if agreement:
+        print(
+            f"decisions agree with PyTorch on {agreement['decisions_agree']:.2%} of {agreement['frames']} frames "
+            f"(largest |diff| in p(collision) {agreement['max_abs_diff_p_collision']:.2e})"
+        )
+    if args.out is not None:
+        from .files import write_atomic
+
+        write_atomic(args.out, json.dumps(result, indent=1) + "\n")
+        print(f"wrote {args.out}")
+    return 0
 
 
 def _parity_summary(parity: dict) -> str:
@@ -478,6 +664,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
+        if exc.name in TRAIN_MODULES:
+            print(
+                f"{PROG}: error: {args.command} needs {exc.name}, which this install lacks: "
+                "pip install 'sg2vec-edge[train]'",
+                file=sys.stderr,
+            )
+            return 2
         if exc.name not in WORKSTATION_MODULES:
             raise
         print(

@@ -71,3 +71,19 @@ def check_writable(folder: Path, option: str) -> None:
         raise cannot("write into", existing, exc, fix) from exc
     finally:
         os.unlink(probe)
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary sibling and a rename, so the file
+    is whole or absent."""
+    handle, temporary = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.replace(temporary, path)
+    except OSError as exc:
+        os.unlink(temporary)
+        raise cannot("write", path, exc) from exc
+    except BaseException:
+        os.unlink(temporary)
+        raise

@@ -6,7 +6,7 @@ import platform
 from importlib import metadata
 
 
-def _installed(distribution: str) -> str | None:
+def installed(distribution: str) -> str | None:
     """A distribution's version from its metadata, without importing it (importing
     torch takes seconds, and a board that times ONNX files need not have it)."""
     try:
@@ -26,12 +26,33 @@ def library_versions(onnxscript: bool = False) -> dict:
     versions = {
         "sg2vec_edge": __version__,
         "python": platform.python_version(),
-        "torch": _installed("torch"),
-        "onnx": _installed("onnx"),
+        "torch": installed("torch"),
+        "onnx": installed("onnx"),
         # The module's own: onnxruntime-gpu and onnxruntime install the same module.
         "onnxruntime": onnxruntime.__version__,
         "numpy": numpy.__version__,
     }
     if onnxscript:
-        versions["onnxscript"] = _installed("onnxscript")
+        versions["onnxscript"] = installed("onnxscript")
     return versions
+
+
+def source_commit() -> str | None:
+    """The git commit of the checkout this package runs from (with ``-dirty`` when
+    it has uncommitted changes), or None for an installed wheel."""
+    import subprocess
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    if not (root / ".git").exists():
+        return None
+    try:
+        commit = subprocess.run(
+            ["git", "-C", str(root), "describe", "--always", "--dirty", "--abbrev=40"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return commit.stdout.strip() or None

@@ -89,13 +89,21 @@ class Sg2vec(nn.Module):
             layer_outputs.append(x)
         return torch.cat(layer_outputs, dim=-1), adjacency
 
-    def forward(
-        self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor, h0: Tensor, c0: Tensor
-    ) -> tuple[Tensor, Tensor, Tensor]:
+    def embed(self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor) -> Tensor:
+        """Each frame's input to the LSTM, fc1's output [B, 50]: frames are
+        independent until the LSTM, so training embeds a whole clip at once."""
         x, adjacency = self.encode(node_features, node_mask, adjacency)
         factor = self.pool1(x, adjacency, node_mask)
         embedding = torch.matmul(factor.unsqueeze(1), x).squeeze(1)  # the sum readout of the pooled rows
-        x = torch.relu(self.fc1(embedding))
-        h1, c1 = lstm_step(self.lstm, x, h0[0], c0[0])
-        log_probs = torch.log_softmax(self.fc2(h1), dim=-1)
+        return torch.relu(self.fc1(embedding))
+
+    def step(self, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """One LSTM step from an embedding [B, 50] and the state [B, 20]: log_probs, h, c."""
+        h, c = lstm_step(self.lstm, x, h, c)
+        return torch.log_softmax(self.fc2(h), dim=-1), h, c
+
+    def forward(
+        self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor, h0: Tensor, c0: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor]:
+        log_probs, h1, c1 = self.step(self.embed(node_features, node_mask, adjacency), h0[0], c0[0])
         return log_probs, h1.unsqueeze(0), c1.unsqueeze(0)

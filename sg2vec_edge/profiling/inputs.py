@@ -11,7 +11,8 @@ from ..artifacts import DPM_FRAMES
 from ..datasets import Clip
 from ..errors import UserError
 from ..padding import pad_graph
-from ..scenes import SKELETON, random_clip, synthetic_frames
+from ..extraction import SKELETON
+from ..scenes import random_clip, synthetic_frames
 
 CLIP_FRAMES = 40  # the 1043-syn clips average 37.3 frames
 CLIP_SEED = 0

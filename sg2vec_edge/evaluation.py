@@ -1,0 +1,151 @@
+"""The paper's metrics for an exported file on a dataset, and how often its decisions
+agree with PyTorch's on the same weights, so that a user can confirm that export
+changed no prediction.
+
+sg2vec runs as it is deployed: one padded frame per query, the LSTM state carried
+over a clip (full history) or restarted over each frame's last five frames
+(5-frames). DPM runs one 5-frame window per query, for every frame from the fifth on.
+The PyTorch side is the eager model built from the weights the file records (the
+bundled ones, its checkpoint if the file is still there with the same sha256, or the
+seeded untrained ones), fed the same inputs through the same loop.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .artifacts import DPM_FRAMES, read_facts
+from .errors import GraphError, UserError
+from .metrics import ClipPredictions, clip_metrics
+from .padding import pad_graph
+
+
+def _sg2vec_probabilities(runtime, facts: dict, clip, mode: str) -> np.ndarray:
+    """p(collision) of each frame of ``clip``."""
+    zeros = np.zeros((1, 1, facts["config"]["lstm_dim"]), np.float32)
+    feeds = []
+    for t, graph in enumerate(clip.graphs):
+        try:
+            feeds.append(pad_graph(graph, facts["n_max"], facts["R"], facts["F"]).inputs())
+        except GraphError as exc:
+            raise UserError(f"clip {clip.name} frame {t}: {exc}") from None
+    p = np.empty(len(feeds))
+    h, c = zeros, zeros
+    for t in range(len(feeds)):
+        if mode == "5-frames":
+            h, c = zeros, zeros
+            history = range(max(0, t - DPM_FRAMES + 1), t + 1)
+        else:
+            history = (t,)
+        for k in history:
+            out = runtime.run({**feeds[k], "h0": h, "c0": c})
+            h, c = out["h1"], out["c1"]
+        p[t] = float(np.exp(out["log_probs"][0, 1]))
+    return p
+
+
+def _dpm_probabilities(runtime, clip) -> np.ndarray:
+    from .training import windows
+
+    p = np.full(clip.length, np.nan)
+    for end in range(DPM_FRAMES - 1, clip.length):
+        p[end] = float(runtime.run({"frames": windows(clip.images, [end])})["probs"][0, 1])
+    return p
+
+
+def predict(runtime, facts: dict, clips, mode: str) -> list[ClipPredictions]:
+    predictions = []
+    for clip in clips:
+        if facts["model"] == "sg2vec":
+            p = _sg2vec_probabilities(runtime, facts, clip, mode)
+        else:
+            p = _dpm_probabilities(runtime, clip)
+        predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
+    return predictions
+
+
+def _usable(dataset, model: str):
+    part = "graphs" if model == "sg2vec" else "images"
+    clips = [c for c in dataset.clips if getattr(c, part) is not None]
+    if not clips:
+        raise UserError(
+            f"{dataset.folder} has no {'scene graphs' if model == 'sg2vec' else 'frames'} for {model}: "
+            "give a dataset that has them"
+        )
+    if model == "dpm" and all(c.length < DPM_FRAMES for c in clips):
+        raise UserError(f"{dataset.folder}: every clip is shorter than the {DPM_FRAMES} frames of one DPM window")
+    return clips
+
+
+def reference_weights(facts: dict, checkpoint: Path | None):
+    """The weights a file was exported from, as the manifest records them."""
+    from .checkpoints import bundled_weights, default_weights, load_checkpoint
+    from .models import Sg2vecConfig
+
+    model, source = facts["model"], facts["weights"]
+    ratio = facts.get("pooling_ratio", Sg2vecConfig.pooling_ratio)
+    if checkpoint is not None:
+        return load_checkpoint(checkpoint, model, ratio)
+    if source.get("kind") == "bundled":
+        return bundled_weights(model)
+    if source.get("kind") == "untrained":
+        config = Sg2vecConfig(**facts["config"]) if model == "sg2vec" else None
+        return default_weights(model, config, source["seed"])
+    path = Path(source.get("path", ""))
+    from .artifacts import file_sha256
+
+    if not path.is_file() or file_sha256(path) != source.get("sha256"):
+        raise UserError(
+            f"the file was exported from checkpoint {path}, which is gone or has changed since: "
+            "pass that checkpoint with --checkpoint, or --no-reference to skip the comparison with PyTorch"
+        )
+    return load_checkpoint(path, model, ratio)
+
+
+def evaluate(
+    artifact: Path, dataset, mode: str = "full", checkpoint: Path | None = None, reference: bool = True
+) -> dict:
+    from .exporters.specs import dpm_spec, sg2vec_spec
+    from .runtimes import TorchModuleRuntime, open_artifact
+
+    facts = read_facts(artifact)
+    model = facts["model"]
+    if model == "dpm" and mode != "full":
+        raise UserError("--mode 5-frames is an sg2vec mode: DPM always sees one 5-frame window")
+    clips = _usable(dataset, model)
+    if model == "sg2vec":
+        names = dataset.vocabulary["relations"], dataset.vocabulary["node_types"]
+        vocab = facts.get("vocabulary") or {}
+        if vocab and (vocab.get("relations"), vocab.get("node_types")) != (list(names[0]), list(names[1])):
+            raise UserError(
+                f"{dataset.folder} uses the {dataset.vocabulary.get('name')} vocabulary but {artifact} was made for "
+                f"{vocab.get('name')}: the ids mean different things; use a dataset in the model's vocabulary"
+            )
+        spec = sg2vec_spec(facts["n_max"], facts["F"], facts["R"], 8, facts["config"]["lstm_dim"])
+    else:
+        spec = dpm_spec()
+    runtime = open_artifact(artifact, spec.input_names, spec.output_names)
+    predictions = predict(runtime, facts, clips, mode)
+    result = {
+        "artifact": str(artifact),
+        "model": model,
+        "mode": mode,
+        "dataset": str(dataset.folder),
+        "clips": len(clips),
+        "metrics": clip_metrics(predictions),
+        "agreement": None,
+    }
+    if reference:
+        eager = reference_weights(facts, checkpoint).build()
+        expected = predict(TorchModuleRuntime(eager, spec.input_names, spec.output_names), facts, clips, mode)
+        got = np.concatenate([p.p_collision for p in predictions])
+        want = np.concatenate([p.p_collision for p in expected])
+        keep = ~np.isnan(want)
+        result["agreement"] = {
+            "frames": int(keep.sum()),
+            "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
+            "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
+        }
+    return result

@@ -1,0 +1,88 @@
+"""The paper's metrics, from per-frame predictions of clips: pure functions.
+
+Every frame of a clip carries the clip's label (the paper's protocol), so accuracy,
+ROC AUC and the Matthews correlation coefficient are computed over frames: accuracy
+and MCC on argmax decisions, AUC the usual binary one on p(collision) (not the public
+code's micro-averaged two-column AUC). The average time of prediction (ATP) is, for
+each collision clip, the index of its first frame predicted as collision (its length
+if none), averaged over collision clips; also as a ratio of their mean length, and as
+frames of warning before the frame of impact where that is known.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class ClipPredictions:
+    """A clip's label, impact frame and p(collision) per frame (NaN for a frame with
+    no prediction, as the first four frames of a DPM clip, which no window ends on)."""
+
+    label: int
+    impact_frame: int | None
+    p_collision: np.ndarray
+
+
+def frame_metrics(clips: list[ClipPredictions]) -> dict:
+    from sklearn.metrics import accuracy_score, matthews_corrcoef, roc_auc_score
+
+    labels = np.concatenate([np.full(len(c.p_collision), c.label) for c in clips])
+    scores = np.concatenate([c.p_collision for c in clips])
+    keep = ~np.isnan(scores)
+    labels, scores = labels[keep], scores[keep]
+    decisions = (scores > 0.5).astype(int)
+    both = len(set(labels.tolist())) == 2
+    return {
+        "frames": int(labels.size),
+        "accuracy": float(accuracy_score(labels, decisions)),
+        "roc_auc": float(roc_auc_score(labels, scores)) if both else None,
+        "mcc": float(matthews_corrcoef(labels, decisions)),
+    }
+
+
+def first_alarm(p_collision: np.ndarray) -> int:
+    """The index of the first frame predicted as collision, or the clip's length."""
+    alarms = np.flatnonzero(np.nan_to_num(p_collision, nan=0.0) > 0.5)
+    return int(alarms[0]) if alarms.size else len(p_collision)
+
+
+def time_of_prediction(clips: list[ClipPredictions]) -> dict | None:
+    collisions = [c for c in clips if c.label == 1]
+    if not collisions:
+        return None
+    alarms = [first_alarm(c.p_collision) for c in collisions]
+    mean_length = float(np.mean([len(c.p_collision) for c in collisions]))
+    warned = [max(c.impact_frame - a, 0) for c, a in zip(collisions, alarms) if c.impact_frame is not None]
+    return {
+        "collision_clips": len(collisions),
+        "atp_frames": float(np.mean(alarms)),
+        "mean_clip_frames": mean_length,
+        "atp_ratio": float(np.mean(alarms)) / mean_length,
+        "frames_before_impact": float(np.mean(warned)) if warned else None,
+        "detected_share": float(np.mean([a < len(c.p_collision) for c, a in zip(collisions, alarms)])),
+    }
+
+
+def clip_scores(clips: list[ClipPredictions]) -> dict:
+    """ROC AUC over clips, each scored by its last frame's p(collision) or its
+    highest one: how well whole clips are told apart."""
+    from sklearn.metrics import roc_auc_score
+
+    labels = [c.label for c in clips]
+    if len(set(labels)) < 2:
+        return {"clips": len(clips), "roc_auc_last_frame": None, "roc_auc_max": None}
+    last = [c.p_collision[~np.isnan(c.p_collision)][-1] for c in clips]
+    highest = [np.nanmax(c.p_collision) for c in clips]
+    return {
+        "clips": len(clips),
+        "roc_auc_last_frame": float(roc_auc_score(labels, last)),
+        "roc_auc_max": float(roc_auc_score(labels, highest)),
+    }
+
+
+def clip_metrics(clips: list[ClipPredictions]) -> dict:
+    """Frame metrics, the time of prediction and the clip-level AUCs together."""
+    return {**frame_metrics(clips), "time_of_prediction": time_of_prediction(clips), "clip_level": clip_scores(clips)}
