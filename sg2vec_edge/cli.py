@@ -7,6 +7,7 @@ import math
 import sys
 from pathlib import Path
 
+from . import __version__
 from .artifacts import MODELS
 from .errors import UserError, first_line
 from .files import cannot
@@ -235,6 +236,21 @@ def _add_evaluate(commands) -> None:
     evaluate.set_defaults(handler=_evaluate)
 
 
+def _add_extract(commands) -> None:
+    extract = commands.add_parser("extract", help="a dataset from your own detections (camera boxes or positions)")
+    extract.add_argument("detections", type=Path, metavar="DETECTIONS.json", help="see sg2vec_edge/detections.py")
+    extract.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    extract.set_defaults(handler=_extract)
+
+
+def _add_convert(commands) -> None:
+    convert = commands.add_parser("convert", help="a dataset from the public sg2vec / DPM pickles")
+    convert.add_argument("--scene-graphs", type=Path, help="an sg-collision-prediction scene-graph pickle")
+    convert.add_argument("--frames", type=Path, help="a DPM pickle of the same clips")
+    convert.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    convert.set_defaults(handler=_convert)
+
+
 def _share(text: str) -> float:
     value = _finite(text)
     if not 0.0 <= value <= 1.0:
@@ -252,6 +268,8 @@ def build_parser() -> argparse.ArgumentParser:
         _add_energy,
         _add_check,
         _add_simulate,
+        _add_extract,
+        _add_convert,
         _add_train,
         _add_evaluate,
     ):
@@ -540,7 +558,7 @@ def _export_models(
 def _simulate(args) -> int:
     import time
 
-    from . import __version__, simulation
+    from . import simulation
     from .clips import write_dataset
     from .vocab import SG_COLLISION
     from .versions import source_commit
@@ -570,6 +588,51 @@ def _simulate(args) -> int:
         f"wrote {args.out}: {len(clips)} clips, {collisions} collision ({collisions / len(clips):.1%}), "
         f"{frames / len(clips):.1f} frames each on average, in {time.monotonic() - started:.0f} s"
     )
+    return 0
+
+
+def _written(out: Path, clips) -> None:
+    collisions = sum(c.label for c in clips)
+    parts = [
+        p for p, has in (("scene graphs", clips[0].graphs is not None), ("frames", clips[0].images is not None)) if has
+    ]
+    print(f"wrote {out}: {len(clips)} clips ({collisions} collision) with {' and '.join(parts)}")
+
+
+def _extract(args) -> int:
+    from .clips import write_dataset
+    from .detections import read_detections
+    from .versions import source_commit
+    from .vocab import SG_COLLISION
+
+    if args.out.exists():
+        raise UserError(f"--out {args.out} already exists: choose a new folder, or remove it first")
+    clips, fps = read_detections(args.detections)
+    provenance = {
+        "source": f"sg2vec-edge extract {args.detections}",
+        "scene_graphs": "sg2vec_edge.extraction rules, sg-collision-prediction vocabulary, 25 ft radius",
+        "sg2vec_edge": {"version": __version__, "commit": source_commit()},
+    }
+    write_dataset(args.out, clips, SG_COLLISION, fps, provenance)
+    _written(args.out, clips)
+    return 0
+
+
+def _convert(args) -> int:
+    from .artifacts import file_sha256
+    from .clips import from_public, write_dataset
+
+    if not args.scene_graphs and not args.frames:
+        raise UserError("convert needs --scene-graphs PKL, --frames PKL, or both")
+    if args.out.exists():
+        raise UserError(f"--out {args.out} already exists: choose a new folder, or remove it first")
+    clips, vocabulary = from_public(args.scene_graphs, args.frames)
+    provenance = {
+        "source": "converted from the public pickles",
+        "pickles": {str(p): file_sha256(p) for p in (args.scene_graphs, args.frames) if p is not None},
+    }
+    write_dataset(args.out, clips, vocabulary, None, provenance)
+    _written(args.out, clips)
     return 0
 
 

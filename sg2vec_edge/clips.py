@@ -250,3 +250,40 @@ def read_dataset(folder: str | Path) -> Dataset:
     features = len(vocabulary["node_types"]) + len(vocabulary["extra_features"])
     clips = [_read_clip(folder, entry, number, relations, features) for number, entry in enumerate(entries)]
     return Dataset(folder, clips, vocabulary, fps, index.get("provenance") or {})
+
+
+def from_public(scene_graphs: Path | None, frames: Path | None) -> tuple[list[Clip], object]:
+    """Clips from the public datasets' pickles (read by the allowlist unpickler of
+    ``datasets``): the scene graphs of an sg-collision-prediction pickle, the frames
+    of a DPM pickle (rebuilt from its stride-1 windows), or both matched by clip folder
+    name; with the vocabulary the graphs' F and R identify."""
+    from .datasets import load_dpm_clips, load_scene_graph_clips
+    from .vocab import SG_COLLISION, vocabulary_for
+
+    graphs = {c.folder: c for c in load_scene_graph_clips(scene_graphs)} if scene_graphs else {}
+    images = {c.folder: c for c in load_dpm_clips(frames)} if frames else {}
+    if graphs and images and not set(graphs) & set(images):
+        raise ClipsError(f"{scene_graphs} and {frames} share no clip folder name: are they of one dataset?")
+    vocabulary = SG_COLLISION
+    if graphs:
+        features = next(iter(graphs.values())).frames[0].node_features.shape[1]
+        vocabulary = vocabulary_for(features, len(SG_COLLISION.relations))
+        if vocabulary is None:
+            raise ClipsError(f"{scene_graphs}: no known vocabulary has F={features} node features")
+    clips = []
+    for name in sorted(set(graphs) | set(images)):
+        g, w = graphs.get(name), images.get(name)
+        label = (g or w).label
+        if label not in (0, 1):
+            raise ClipsError(f"clip {name} has no label: a dataset for training needs one")
+        if g and w and g.label != w.label:
+            raise ClipsError(f"clip {name} is labelled {g.label} in {scene_graphs} but {w.label} in {frames}")
+        stack = None
+        if w is not None:
+            stack = np.concatenate([w.frames[0], w.frames[1:, -1]]).round().clip(0, 255).astype(np.uint8)
+            if g is not None and len(stack) != len(g.frames):
+                raise ClipsError(
+                    f"clip {name}: {len(g.frames)} scene graphs but {len(stack)} frames behind its DPM windows"
+                )
+        clips.append(Clip(name, label, None, g.frames if g else None, stack))
+    return clips, vocabulary

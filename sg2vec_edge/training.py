@@ -22,6 +22,7 @@ from each training clip per epoch (a pass over every window of 300 clips would t
 from __future__ import annotations
 
 import copy
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -29,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .artifacts import DPM_FRAMES
+from .errors import UserError
 from .metrics import ClipPredictions, clip_metrics, frame_metrics
 
 MODES = ("full", "5-frames")
@@ -265,9 +267,8 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
     from tqdm import tqdm
 
     labels = np.array([clips[i].label for i in indices])
-    fit_idx, val_idx = train_test_split(
-        np.asarray(indices), test_size=settings.validation_share, stratify=labels, random_state=seed
-    )
+    validation = max(2, math.ceil(settings.validation_share * len(indices)))  # one clip of each class at least
+    fit_idx, val_idx = train_test_split(np.asarray(indices), test_size=validation, stratify=labels, random_state=seed)
     frame_labels = task.frame_labels(clips, fit_idx)
     class_weights = compute_class_weight("balanced", classes=np.array([0, 1]), y=frame_labels)
     weights = torch.tensor(class_weights, dtype=torch.float32)
@@ -314,6 +315,13 @@ def train(dataset, settings: Settings, progress=print) -> tuple[dict, dict]:
     from sklearn.model_selection import StratifiedKFold
 
     settings = settings.resolved()
+    least = min(int((dataset.labels == label).sum()) for label in (0, 1))
+    if least < 2 * settings.folds:
+        raise UserError(
+            f"{dataset.folder} has {int(dataset.labels.sum())} collision and {int((dataset.labels == 0).sum())} safe "
+            f"clips: {settings.folds}-fold cross-validation needs {2 * settings.folds} of each (in every fold one to "
+            "test and one to validate); use more clips or fewer --folds"
+        )
     torch.set_num_threads(settings.threads)
     task = (_Sg2vecTask if settings.model == "sg2vec" else _DpmTask)(dataset, settings)
     clips, labels = dataset.clips, dataset.labels

@@ -1,0 +1,148 @@
+"""The extraction rules of scene-graphs.md, case by case, on hand-drawn scenes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from sg2vec_edge.detections import homography, to_ground
+from sg2vec_edge.errors import UserError
+from sg2vec_edge.extraction import RoadObject, distance, frame_graph
+
+CAR, PED, LANE, ROAD = 0, 3, 4, 7
+IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)
+IN_D_FRONT_OF, IN_S_FRONT_OF, AT_D_REAR_OF, AT_S_REAR_OF, TO_LEFT_OF, TO_RIGHT_OF = range(6, 12)
+EGO, FIRST = 4, 5  # the ego's node, and the first road user's
+
+
+def edges(graph) -> set[tuple[int, int, int]]:
+    return {(int(s), int(d), int(r)) for (s, d), r in zip(graph.edge_index.T, graph.edge_type)}
+
+
+def between(graph, a: int, b: int) -> set[int]:
+    return {r for s, d, r in edges(graph) if (s, d) == (a, b)}
+
+
+def test_the_skeleton_is_road_three_lanes_and_the_ego_in_the_middle_one():
+    graph = frame_graph([])
+    assert graph.node_features.argmax(1).tolist() == [ROAD, LANE, LANE, LANE, CAR]
+    assert edges(graph) == {(1, 0, IS_IN), (2, 0, IS_IN), (3, 0, IS_IN), (EGO, 2, IS_IN)}
+
+
+@pytest.mark.parametrize(
+    "d, relation",
+    [
+        (4.0, NEAR_COLL),
+        (4.01, SUPER_NEAR),
+        (7.0, SUPER_NEAR),
+        (7.01, VERY_NEAR),
+        (10.0, VERY_NEAR),
+        (10.01, NEAR),
+        (16.0, NEAR),
+        (16.01, VISIBLE),
+        (25.0, VISIBLE),
+    ],
+)
+def test_proximity_takes_the_first_threshold_the_distance_meets_both_ways(d, relation):
+    graph = frame_graph([RoadObject(PED, -d, 0.0)])  # behind the ego, so no directional relation (a pedestrian)
+    assert between(graph, FIRST, EGO) == {relation}
+    assert between(graph, EGO, FIRST) == {relation}
+
+
+def test_a_road_user_beyond_25_ft_is_left_out():
+    assert frame_graph([RoadObject(CAR, 25.01, 0.0)]).num_nodes == 5
+    assert frame_graph([RoadObject(CAR, 25.0, 0.0)]).num_nodes == 6
+
+
+@pytest.mark.parametrize(
+    "angle, relation",
+    [
+        (0, AT_D_REAR_OF),
+        (45, AT_D_REAR_OF),
+        (46, AT_S_REAR_OF),
+        (90, AT_S_REAR_OF),
+        (-90, AT_S_REAR_OF),
+        (91, IN_S_FRONT_OF),
+        (135, IN_S_FRONT_OF),
+        (136, IN_D_FRONT_OF),
+        (180, IN_D_FRONT_OF),
+        (-170, IN_D_FRONT_OF),
+    ],
+)
+def test_directional_sectors_by_the_bearing_from_the_egos_heading(angle, relation):
+    d = 12.0  # very_near, within the near threshold
+    x, y = d * math.cos(math.radians(angle)), d * math.sin(math.radians(angle))
+    graph = frame_graph([RoadObject(CAR, x, y, lane=0)])
+    directional = {r for r in between(graph, EGO, FIRST) if r >= IN_D_FRONT_OF and r not in (TO_LEFT_OF, TO_RIGHT_OF)}
+    assert directional == {relation}
+    assert relation in between(graph, FIRST, EGO)
+
+
+def test_directional_relations_only_for_cars_within_the_near_threshold():
+    far_car = frame_graph([RoadObject(CAR, 16.5, 0.0)])
+    assert between(far_car, EGO, FIRST) == {VISIBLE}
+    pedestrian = frame_graph([RoadObject(PED, 5.0, 0.0)])
+    assert between(pedestrian, EGO, FIRST) == {SUPER_NEAR}
+
+
+@pytest.mark.parametrize(
+    "y, lanes",
+    [(-13.0, {1}), (-9.0, {1, 2}), (-6.0, {2}), (0.0, {2}), (6.0, {2}), (6.5, {2, 3}), (9.0, {2, 3}), (9.5, {3})],
+)
+def test_lanes_by_lateral_offset_with_two_during_a_lane_change(y, lanes):
+    graph = frame_graph([RoadObject(CAR, -20.0, y)])
+    assert {d for s, d, r in edges(graph) if s == FIRST and r == IS_IN} == lanes
+
+
+def test_lateral_relations_come_from_lane_indices_where_known_else_from_y():
+    by_y = frame_graph([RoadObject(CAR, -20.0, -12.0), RoadObject(CAR, -20.0, 12.0), RoadObject(CAR, -20.0, 3.0)])
+    assert TO_LEFT_OF in between(by_y, FIRST, EGO)
+    assert TO_RIGHT_OF in between(by_y, FIRST + 1, EGO)
+    assert not {TO_LEFT_OF, TO_RIGHT_OF} & between(by_y, FIRST + 2, EGO)
+    # Mid lane change the car is 3 ft off but already in the lane to the right.
+    by_lane = frame_graph([RoadObject(CAR, -20.0, 3.0, lane=1)])
+    assert TO_RIGHT_OF in between(by_lane, FIRST, EGO)
+
+
+def test_proximity_between_two_road_users_not_only_with_the_ego():
+    graph = frame_graph([RoadObject(PED, -20.0, 0.0), RoadObject(PED, -20.0, 3.0)])
+    assert between(graph, FIRST, FIRST + 1) == {NEAR_COLL}
+    assert between(graph, FIRST + 1, FIRST) == {NEAR_COLL}
+
+
+def test_footprints_give_the_gap_between_vehicles():
+    ego = RoadObject(CAR, 0.0, 0.0, 0, 16.0, 6.0)
+    ahead = RoadObject(CAR, 21.0, 0.0, 0, 16.0, 6.0)  # bumpers 5 ft apart
+    assert distance(ego, ahead) == pytest.approx(5.0)
+    beside = RoadObject(CAR, 0.0, 13.0, 1, 16.0, 6.0)  # 7 ft between the sides
+    assert distance(ego, beside) == pytest.approx(7.0)
+    touching = RoadObject(CAR, 10.0, 5.0, 1, 16.0, 6.0, heading=0.3)
+    assert distance(ego, touching) == 0.0
+    corner = RoadObject(CAR, 16.0 + 3.0, 6.0 + 4.0, 1, 16.0, 6.0)  # corners 3 ft ahead, 4 ft aside: 5 ft
+    assert distance(ego, corner) == pytest.approx(5.0)
+    graph = frame_graph([touching], ego=ego)
+    assert between(graph, FIRST, EGO) >= {NEAR_COLL}
+
+
+def test_the_birds_eye_projection_inverts_a_known_homography():
+    # Ground points (x ahead, y right, ft) seen by a camera with this homography.
+    ground_to_image = np.array([[-8.0, 30.0, 640.0], [-2.0, 0.0, 700.0], [-0.004, 0.0, 1.0]])
+    ground = np.array([[20.0, -6.0], [20.0, 6.0], [60.0, 6.0], [60.0, -6.0]])
+
+    def image_of(points):
+        homogeneous = np.c_[points, np.ones(len(points))] @ ground_to_image.T
+        return homogeneous[:, :2] / homogeneous[:, 2:]
+
+    calibration = {"image_points": image_of(ground).tolist(), "ground_points": ground.tolist()}
+    transform = homography(calibration, "test")
+    ((u, v),) = image_of(np.array([[35.0, 2.5]]))
+    x, y = to_ground(transform, [u - 40, v - 30, u + 40, v])  # a box whose bottom centre stands on that point
+    assert (x, y) == (pytest.approx(35.0, abs=1e-3), pytest.approx(2.5, abs=1e-3))
+
+
+def test_a_calibration_with_three_points_on_a_line_is_refused():
+    calibration = {"image_points": [[0, 0], [1, 1], [2, 2], [0, 5]], "ground_points": [[0, 0], [1, 0], [1, 1], [0, 1]]}
+    with pytest.raises(UserError, match="on one line"):
+        homography(calibration, "cam")

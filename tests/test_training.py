@@ -1,0 +1,127 @@
+"""Training by the paper's protocol: it learns a separable set, its folds are over clips,
+and what it writes exports and evaluates."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import assert_user_error, run_cli
+from sg2vec_edge.checkpoints import load_checkpoint
+from sg2vec_edge.clips import Clip, Dataset, write_dataset
+from sg2vec_edge.extraction import CAR, RoadObject, frame_graph
+from sg2vec_edge.models import Sg2vec
+from sg2vec_edge.training import Settings, sg2vec_log_probs, train, _batch, _clip_tensors
+from sg2vec_edge.vocab import SG_COLLISION
+
+
+def approaching_clip(rng, collision: bool, frames: int = 12) -> list:
+    """A car in the next lane; in a collision clip it closes in to touch the ego."""
+    start = rng.uniform(18, 24)
+    end = 0.5 if collision else start + rng.uniform(-3, 3)
+    return [
+        frame_graph([RoadObject(CAR, float(x), 11.0 if not collision else float(x) / 2, 1)])
+        for x in np.linspace(start, end, frames)
+    ]
+
+
+def separable(count: int = 24, seed: int = 0) -> Dataset:
+    rng = np.random.default_rng(seed)
+    clips = []
+    for number in range(count):
+        collision = number % 3 == 0
+        clips.append(
+            Clip(f"c{number}", int(collision), 11 if collision else None, approaching_clip(rng, collision), None)
+        )
+    return Dataset(None, clips, SG_COLLISION.as_dict(), 15, {})
+
+
+def test_sg2vec_learns_a_separable_set_beyond_chance():
+    _, metrics = train(
+        separable(), Settings("sg2vec", folds=2, epochs=40, patience=40, batch=2, threads=1), progress=lambda _: None
+    )
+    pooled = metrics["pooled"]
+    assert pooled["roc_auc"] > 0.65  # early frames of both kinds look alike
+    assert pooled["clip_level"]["roc_auc_last_frame"] > 0.9
+    for fold in metrics["folds"]:
+        test = set(fold["test_clips"])
+        assert len(test) == 12 and sum(int(i) % 3 == 0 for i in test) == 4  # stratified over clips
+
+
+def test_five_frames_mode_restarts_the_lstm_over_each_frames_last_five():
+    torch.manual_seed(0)
+    model = Sg2vec().eval()
+    clip = approaching_clip(np.random.default_rng(1), True)
+    x, mask, adjacency, _ = _batch([_clip_tensors(Clip("x", 1, None, clip, None), 12)])
+    with torch.no_grad():
+        got = sg2vec_log_probs(model, x, mask, adjacency, "5-frames")[0]
+        embedded = model.embed(x[0], mask[0], adjacency[0])
+        for t in (0, 3, 7, 11):
+            h = c = torch.zeros(1, 20)
+            for k in range(max(0, t - 4), t + 1):
+                want, h, c = model.step(embedded[k : k + 1], h, c)
+            torch.testing.assert_close(got[t], want[0])
+
+
+def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
+    dataset = separable(12)
+    write_dataset(tmp_path / "ds", dataset.clips, SG_COLLISION, 15, {"source": "test"})
+    result = run_cli(
+        "train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--folds", "2", "--epochs", "2",
+        "--threads", "1", "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "2-fold pooled: accuracy" in result.stdout
+    metrics = json.loads((tmp_path / "run" / "sg2vec-metrics.json").read_text())
+    assert metrics["command"].startswith("sg2vec-edge train --model sg2vec")
+    assert metrics["settings"]["learning_rate"] == 5e-5 and metrics["dataset"]["clips"] == 12
+    assert len(metrics["folds"]) == 2 and metrics["final"]["best_epoch"] in (1, 2)
+    weights = load_checkpoint(tmp_path / "run" / "sg2vec.pt", "sg2vec")
+    assert weights.source["layout"].startswith("sg2vec-edge")
+    again = run_cli("train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--out", str(tmp_path / "run"))
+    assert_user_error(again, "already exists")
+
+    export = run_cli(
+        "export", "--model", "sg2vec", "--checkpoint", str(tmp_path / "run" / "sg2vec.pt"), "--out", str(tmp_path / "x")
+    )
+    assert export.returncode == 0, export.stderr
+    evaluated = run_cli(
+        "evaluate",
+        str(tmp_path / "x" / "sg2vec.onnx"),
+        "--data",
+        str(tmp_path / "ds"),
+        "--out",
+        str(tmp_path / "e.json"),
+    )
+    assert evaluated.returncode == 0, evaluated.stderr
+    report = json.loads((tmp_path / "e.json").read_text())
+    assert report["agreement"]["decisions_agree"] == 1.0 and report["agreement"]["frames"] == 12 * 12
+    assert report["agreement"]["max_abs_diff_p_collision"] < 1e-5
+    assert report["metrics"]["frames"] == 12 * 12
+
+
+def test_dpm_training_runs_on_windows_and_tests_every_one(tmp_path):
+    rng = np.random.default_rng(0)
+    clips = [Clip(f"c{i}", i % 2, None, None, rng.integers(0, 256, (7, 64, 64), dtype=np.uint8)) for i in range(8)]
+    _, metrics = train(
+        Dataset(None, clips, SG_COLLISION.as_dict(), 15, {}),
+        Settings("dpm", folds=2, epochs=1, windows_per_clip=2, batch=4, threads=1, validation_share=0.5),
+        progress=lambda _: None,
+    )
+    assert metrics["pooled"]["frames"] == 8 * 3  # windows end on frames 4, 5, 6 of each clip
+    assert metrics["settings"]["learning_rate"] == 1e-4
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--model", "sg2vec", "--data", "/nonexistent"], "has no dataset.json"),
+        (["--model", "sg2vec", "--data", ".", "--folds", "1"], "must be at least 2"),
+    ],
+)
+def test_train_refuses_bad_input_in_one_line(tmp_path, args, message):
+    assert_user_error(run_cli("train", *args, "--out", str(tmp_path / "run")), message)
+    assert not (tmp_path / "run").exists()
