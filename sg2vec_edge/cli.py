@@ -13,6 +13,7 @@ from .errors import UserError, first_line
 from .files import cannot
 from .meters import MeterOptions
 from .padding import DEFAULT_MAX_NODES
+from .runner import MODES as SG2VEC_MODES
 from .runtimes import RUNTIMES, provider_names, runtime_device
 
 PROG = "sg2vec-edge"
@@ -210,15 +211,13 @@ def _add_train(commands) -> None:
     train = commands.add_parser("train", help="cross-validate and train sg2vec or DPM on a dataset folder")
     train.add_argument("--model", choices=MODELS, required=True)
     train.add_argument("--data", type=Path, required=True, help="a dataset folder (simulate, extract or convert)")
-    train.add_argument(
-        "--mode", choices=("full", "5-frames"), default="full", help="sg2vec's LSTM history (default full)"
-    )
+    train.add_argument("--mode", choices=SG2VEC_MODES, default="full", help="sg2vec's LSTM history (default full)")
     train.add_argument("--folds", type=_whole(2), default=5, help="stratified folds over clips (default 5)")
     train.add_argument("--seed", type=_whole(0), default=0)
     train.add_argument("--epochs", type=_positive_int, help="most epochs per training (default sg2vec 150, dpm 6)")
     train.add_argument("--patience", type=_positive_int, help="epochs without a better validation AUC before stopping")
     train.add_argument("--windows-per-clip", type=_positive_int, default=3, help="DPM windows drawn per clip per epoch")
-    train.add_argument("--threads", type=_positive_int, default=2, help="torch threads (default 2)")
+    train.add_argument("--threads", type=_positive_int, help="torch threads (default sg2vec 1, dpm 2)")
     train.add_argument("--out", type=Path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
     train.set_defaults(handler=_train)
 
@@ -229,7 +228,7 @@ def _add_evaluate(commands) -> None:
     )
     evaluate.add_argument("artifact", type=Path, metavar="ARTIFACT", help="an exported .onnx or .torchscript.pt file")
     evaluate.add_argument("--data", type=Path, required=True, help="a dataset folder (simulate, extract or convert)")
-    evaluate.add_argument("--mode", choices=("full", "5-frames"), default="full", help="sg2vec's LSTM history")
+    evaluate.add_argument("--mode", choices=SG2VEC_MODES, default="full", help="sg2vec's LSTM history")
     evaluate.add_argument("--checkpoint", type=Path, help="the weights to compare with, if not the ones recorded")
     evaluate.add_argument("--no-reference", action="store_true", help="skip the comparison with PyTorch")
     evaluate.add_argument("--out", type=Path, help="also write the result as JSON to this file")
@@ -655,13 +654,8 @@ def _train(args) -> int:
         windows_per_clip=args.windows_per_clip,
         threads=args.threads,
     )
-    options = {"model": args.model, "data": args.data, "mode": args.mode, "folds": args.folds, "seed": args.seed}
-    options.update(
-        {k: v for k, v in (("epochs", args.epochs), ("patience", args.patience)) if v is not None},
-        windows_per_clip=args.windows_per_clip,
-        threads=args.threads,
-        out=args.out,
-    )
+    given = ("model", "data", "mode", "folds", "seed", "epochs", "patience", "windows_per_clip", "threads", "out")
+    options = {k: getattr(args, k) for k in given if getattr(args, k) is not None}
     command = "sg2vec-edge train " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items())
     metrics = write_run(dataset, settings, args.out, command, progress=print)
     print(f"{args.model} ({args.mode}), {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")

@@ -19,31 +19,6 @@ import numpy as np
 from .artifacts import DPM_FRAMES, read_facts
 from .errors import GraphError, UserError
 from .metrics import ClipPredictions, clip_metrics
-from .padding import pad_graph
-
-
-def _sg2vec_probabilities(runtime, facts: dict, clip, mode: str) -> np.ndarray:
-    """p(collision) of each frame of ``clip``."""
-    zeros = np.zeros((1, 1, facts["config"]["lstm_dim"]), np.float32)
-    feeds = []
-    for t, graph in enumerate(clip.graphs):
-        try:
-            feeds.append(pad_graph(graph, facts["n_max"], facts["R"], facts["F"]).inputs())
-        except GraphError as exc:
-            raise UserError(f"clip {clip.name} frame {t}: {exc}") from None
-    p = np.empty(len(feeds))
-    h, c = zeros, zeros
-    for t in range(len(feeds)):
-        if mode == "5-frames":
-            h, c = zeros, zeros
-            history = range(max(0, t - DPM_FRAMES + 1), t + 1)
-        else:
-            history = (t,)
-        for k in history:
-            out = runtime.run({**feeds[k], "h0": h, "c0": c})
-            h, c = out["h1"], out["c1"]
-        p[t] = float(np.exp(out["log_probs"][0, 1]))
-    return p
 
 
 def _dpm_probabilities(runtime, clip) -> np.ndarray:
@@ -55,11 +30,26 @@ def _dpm_probabilities(runtime, clip) -> np.ndarray:
     return p
 
 
-def predict(runtime, facts: dict, clips, mode: str) -> list[ClipPredictions]:
+def predict(artifact: Path, facts: dict, clips, mode: str, module=None) -> list[ClipPredictions]:
+    """p(collision) per frame of each clip, from the artifact (or ``module`` fed the
+    artifact's inputs)."""
+    from .exporters.specs import dpm_spec
+    from .runner import ClipRunner
+    from .runtimes import TorchModuleRuntime, open_artifact
+
+    if facts["model"] == "sg2vec":
+        runner = ClipRunner(artifact, module)
+    else:
+        spec = dpm_spec()
+        names = spec.input_names, spec.output_names
+        runtime = open_artifact(artifact, *names) if module is None else TorchModuleRuntime(module, *names)
     predictions = []
     for clip in clips:
         if facts["model"] == "sg2vec":
-            p = _sg2vec_probabilities(runtime, facts, clip, mode)
+            try:
+                p = np.exp(runner.run_clip(clip.graphs, mode)[:, 1].astype(np.float64))
+            except GraphError as exc:
+                raise UserError(f"clip {clip.name}: {exc}") from None
         else:
             p = _dpm_probabilities(runtime, clip)
         predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
@@ -107,27 +97,20 @@ def reference_weights(facts: dict, checkpoint: Path | None):
 def evaluate(
     artifact: Path, dataset, mode: str = "full", checkpoint: Path | None = None, reference: bool = True
 ) -> dict:
-    from .exporters.specs import dpm_spec, sg2vec_spec
-    from .runtimes import TorchModuleRuntime, open_artifact
-
     facts = read_facts(artifact)
     model = facts["model"]
     if model == "dpm" and mode != "full":
         raise UserError("--mode 5-frames is an sg2vec mode: DPM always sees one 5-frame window")
     clips = _usable(dataset, model)
-    if model == "sg2vec":
-        names = dataset.vocabulary["relations"], dataset.vocabulary["node_types"]
-        vocab = facts.get("vocabulary") or {}
-        if vocab and (vocab.get("relations"), vocab.get("node_types")) != (list(names[0]), list(names[1])):
+    vocab = facts.get("vocabulary") or {}
+    if model == "sg2vec" and vocab:
+        names = [dataset.vocabulary.get(k) for k in ("relations", "node_types")]
+        if names != [vocab.get("relations"), vocab.get("node_types")]:
             raise UserError(
                 f"{dataset.folder} uses the {dataset.vocabulary.get('name')} vocabulary but {artifact} was made for "
                 f"{vocab.get('name')}: the ids mean different things; use a dataset in the model's vocabulary"
             )
-        spec = sg2vec_spec(facts["n_max"], facts["F"], facts["R"], 8, facts["config"]["lstm_dim"])
-    else:
-        spec = dpm_spec()
-    runtime = open_artifact(artifact, spec.input_names, spec.output_names)
-    predictions = predict(runtime, facts, clips, mode)
+    predictions = predict(artifact, facts, clips, mode)
     result = {
         "artifact": str(artifact),
         "model": model,
@@ -139,7 +122,7 @@ def evaluate(
     }
     if reference:
         eager = reference_weights(facts, checkpoint).build()
-        expected = predict(TorchModuleRuntime(eager, spec.input_names, spec.output_names), facts, clips, mode)
+        expected = predict(artifact, facts, clips, mode, eager)
         got = np.concatenate([p.p_collision for p in predictions])
         want = np.concatenate([p.p_collision for p in expected])
         keep = ~np.isnan(want)

@@ -32,8 +32,8 @@ import numpy as np
 from .artifacts import DPM_FRAMES
 from .errors import UserError
 from .metrics import ClipPredictions, clip_metrics, frame_metrics
+from .runner import WINDOW_FRAMES
 
-MODES = ("full", "5-frames")
 LEARNING_RATES = {"sg2vec": 5e-5, "dpm": 1e-4}
 
 
@@ -48,15 +48,15 @@ class Settings:
     batch: int | None = None  # clips (sg2vec) or windows (dpm) per step
     validation_share: float = 0.15
     windows_per_clip: int = 3
-    threads: int = 2
+    threads: int | None = None  # sg2vec 1 (a second thread does not speed up its small graphs), DPM 2
 
     def resolved(self) -> Settings:
-        defaults = {"sg2vec": (100, 20, 8), "dpm": (6, 3, 16)}[self.model]
-        epochs, patience, batch = (
+        defaults = {"sg2vec": (100, 20, 8, 1), "dpm": (6, 3, 16, 2)}[self.model]
+        epochs, patience, batch, threads = (
             given if given is not None else default
-            for given, default in zip((self.epochs, self.patience, self.batch), defaults)
+            for given, default in zip((self.epochs, self.patience, self.batch, self.threads), defaults)
         )
-        return Settings(**{**asdict(self), "epochs": epochs, "patience": patience, "batch": batch})
+        return Settings(**{**asdict(self), "epochs": epochs, "patience": patience, "batch": batch, "threads": threads})
 
     @property
     def learning_rate(self) -> float:
@@ -120,7 +120,7 @@ def sg2vec_log_probs(model, x, mask, adjacency, mode: str):
     # 5-frames: for every frame t at once, a fresh pass over frames t-4 .. t (fewer at a clip's start).
     h = c = embedded.new_zeros(batch * steps, state)
     times = torch.arange(steps)
-    for offset in range(1 - DPM_FRAMES, 1):
+    for offset in range(1 - WINDOW_FRAMES, 1):
         source = (times + offset).clamp(min=0)
         log_probs, h_next, c_next = model.step(embedded[:, source].reshape(batch * steps, -1), h, c)
         take = (times + offset >= 0).repeat(batch).unsqueeze(1)
@@ -379,6 +379,7 @@ def write_run(dataset, settings: Settings, out, command: str | None = None, prog
     from .versions import installed, library_versions, source_commit
 
     check_writable(out, "--out")
+    made_by = {"version": __version__, "commit": source_commit()}  # before training: the code that trains
     state_dict, metrics = train(dataset, settings, progress)
     metrics = {
         "schema": "sg2vec-edge.training/1",
@@ -394,7 +395,7 @@ def write_run(dataset, settings: Settings, out, command: str | None = None, prog
             "provenance": dataset.provenance,
         },
         "versions": {**library_versions(), "scikit-learn": installed("scikit-learn")},
-        "sg2vec_edge": {"version": __version__, "commit": source_commit()},
+        "sg2vec_edge": made_by,
         **metrics,
     }
     create_folder(out)
