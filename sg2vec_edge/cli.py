@@ -658,7 +658,8 @@ def _train(args) -> int:
     options = {k: getattr(args, k) for k in given if getattr(args, k) is not None}
     command = "sg2vec-edge train " + " ".join(f"--{k.replace('_', '-')} {v}" for k, v in options.items())
     metrics = write_run(dataset, settings, args.out, command, progress=print)
-    print(f"{args.model} ({args.mode}), {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
+    name = f"sg2vec ({args.mode})" if args.model == "sg2vec" else "dpm"
+    print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
     print(f"wrote {checkpoint} and {metrics_file} in {metrics['seconds']['total']:.0f} s")
     return 0
 
@@ -675,8 +676,9 @@ def _evaluate(args) -> int:
     if args.out is not None and args.out.exists():
         raise UserError(f"--out {args.out} already exists: choose another file")
     result = evaluate(args.artifact, read_dataset(args.data), args.mode, args.checkpoint, not args.no_reference)
+    mode = f", {result['mode']}" if result["model"] == "sg2vec" else ""
     print(
-        f"{result['model']} ({args.artifact.name}, {result['mode']}) on {result['clips']} clips: {format_metrics(result['metrics'])}"
+        f"{result['model']} ({args.artifact.name}{mode}) on {result['clips']} clips: {format_metrics(result['metrics'])}"
     )
     agreement = result["agreement"]
     if agreement:

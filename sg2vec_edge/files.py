@@ -73,13 +73,17 @@ def check_writable(folder: Path, option: str) -> None:
         os.unlink(probe)
 
 
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary sibling and a rename, so the file
-    is whole or absent."""
-    handle, temporary = tempfile.mkstemp(dir=path.parent if str(path.parent) else ".", prefix=f".{path.name}.")
+def write_atomic(path: Path, content: str | bytes) -> None:
+    """Write ``content`` to ``path`` through a temporary sibling and a rename, so the
+    file is whole or absent."""
     try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
+        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    except OSError as exc:
+        raise cannot("write into", path.parent, exc) from exc
+    try:
+        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp's 0600 is for the temporary, not the file
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(content.encode() if isinstance(content, str) else content)
         os.replace(temporary, path)
     except OSError as exc:
         os.unlink(temporary)
@@ -87,3 +91,9 @@ def write_atomic(path: Path, text: str) -> None:
     except BaseException:
         os.unlink(temporary)
         raise
+
+
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask

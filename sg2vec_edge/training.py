@@ -25,7 +25,6 @@ import copy
 import math
 import time
 from dataclasses import asdict, dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -366,16 +365,15 @@ def format_metrics(metrics: dict) -> str:
 def write_run(dataset, settings: Settings, out, command: str | None = None, progress=print) -> dict:
     """Train, then write ``MODEL.pt`` (a state_dict in this project's layout) and
     ``MODEL-metrics.json`` into ``out``, each atomically; the metrics returned."""
+    import io
     import json
-    import os
-    import tempfile
 
     import torch
 
     from . import __version__
     from .artifacts import file_sha256
     from .clips import INDEX
-    from .files import check_writable, create_folder
+    from .files import check_writable, create_folder, write_atomic
     from .versions import installed, library_versions, source_commit
 
     check_writable(out, "--out")
@@ -399,16 +397,8 @@ def write_run(dataset, settings: Settings, out, command: str | None = None, prog
         **metrics,
     }
     create_folder(out)
-    for name, write in (
-        (f"{settings.model}.pt", lambda path: torch.save(state_dict, path)),
-        (f"{settings.model}-metrics.json", lambda path: path.write_text(json.dumps(metrics, indent=1) + "\n")),
-    ):
-        handle, temporary = tempfile.mkstemp(dir=out, prefix=f".{name}.")
-        os.close(handle)
-        try:
-            write(Path(temporary))
-            os.replace(temporary, out / name)
-        except BaseException:
-            os.unlink(temporary)
-            raise
+    checkpoint = io.BytesIO()
+    torch.save(state_dict, checkpoint)
+    write_atomic(out / f"{settings.model}.pt", checkpoint.getvalue())
+    write_atomic(out / f"{settings.model}-metrics.json", json.dumps(metrics, indent=1) + "\n")
     return metrics

@@ -124,7 +124,7 @@ def pyg_exports(tmp_path_factory, pyg_checkpoints) -> dict[int, Path]:
 
 @pytest.fixture(scope="session")
 def px2_export(tmp_path_factory, pyg_checkpoints) -> Path:
-    """A px2-flavour export folder: the untrained DPM, then sg2vec from the saturated F = 8 checkpoint."""
+    """A px2-flavour export folder: the bundled DPM, then sg2vec from the saturated F = 8 checkpoint."""
     root = tmp_path_factory.mktemp("px2")
     export(root, "--target", "px2", "--model", "dpm")
     return export(root, "--target", "px2", "--model", "sg2vec", "--checkpoint", str(pyg_checkpoints[8]))
@@ -161,5 +161,14 @@ def default_export(tmp_path_factory):
     """``sg2vec-edge export`` with every default: the folder and the command's result."""
     out = tmp_path_factory.mktemp("default") / "export"
     result = run_cli("export", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    return out, result
+
+
+@pytest.fixture(scope="session")
+def untrained_export(tmp_path_factory):
+    """``sg2vec-edge export --model dpm --untrained``: the folder and the command's result."""
+    out = tmp_path_factory.mktemp("untrained") / "export"
+    result = run_cli("export", "--model", "dpm", "--untrained", "--out", str(out))
     assert result.returncode == 0, result.stderr
     return out, result

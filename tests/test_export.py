@@ -13,6 +13,7 @@ import onnx
 import pytest
 import torch
 
+import sg2vec_edge
 from conftest import FEATURES, SATURATED, assert_matches_pyg, export, public_reference, run_cli
 from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.artifacts import read_facts
@@ -29,15 +30,22 @@ def sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def test_default_export_writes_every_artifact_and_says_untrained(default_export):
+def test_default_export_writes_every_artifact_of_the_bundled_weights(default_export):
     out, result = default_export
     assert sorted(p.name for p in out.iterdir()) == sorted(FILES + ("manifest.json",))
-    assert "UNTRAINED" in result.stdout
+    assert "UNTRAINED" not in result.stdout
     assert result.stderr == ""
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["schema"] == "sg2vec-edge.manifest/1"
     for name in ("sg2vec", "dpm"):
-        assert manifest["models"][name]["weights"]["kind"] == "untrained"
+        weights = manifest["models"][name]["weights"]
+        assert weights["kind"] == "bundled"
+        assert weights["sha256"] == sha256(Path(sg2vec_edge.__file__).parent / "data" / "weights" / f"{name}.pt")
+        training = weights["training"]
+        assert training["data"]["simulator"]["highway-env"] and training["data"]["simulation_seed"] == 0
+        assert training["sg2vec_edge"]["commit"] and not training["sg2vec_edge"]["commit"].endswith("-dirty")
+        assert training["cross_validation"]["folds"] == 5 and training["cross_validation"]["pooled"]["mcc"] > 0
+        assert f"{name}: bundled weights, trained on 300 simulated highway-env clips" in result.stdout
     assert manifest["models"]["sg2vec"]["params"] == 73_949
     assert manifest["models"]["dpm"]["params"] == 688_616
     sg2vec = manifest["models"]["sg2vec"]
@@ -285,3 +293,16 @@ def test_an_exporter_failure_is_one_line_naming_the_opset_and_leaves_nothing(tmp
         "nothing was written; choose another opset in the target file"
     )
     assert not out.exists() and list(tmp_path.iterdir()) == []
+
+
+def test_the_bundled_dpm_responds_to_its_input(default_export):
+    """Different windows give different probabilities (the untrained DPM's span 3e-5)."""
+    from sg2vec_edge.scenes import synthetic_frames
+
+    runtime = OnnxRuntime(default_export[0] / "dpm.onnx")
+    rng = np.random.default_rng(0)
+    windows = [synthetic_frames(rng, 5)[None, :, None] for _ in range(4)] + [
+        np.full((1, 5, 1, 64, 64), 100.0, np.float32)
+    ]
+    p = [float(runtime.run({"frames": w.astype(np.float32)})["probs"][0, 1]) for w in windows]
+    assert max(p) - min(p) > 1e-2, p

@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import mutations
 from conftest import FEATURES, assert_user_error, export, public_reference, run_cli
-from sg2vec_edge.checkpoints import default_weights, load_checkpoint
+from sg2vec_edge.checkpoints import bundled_weights, default_weights, load_checkpoint
 from sg2vec_edge.exporters.onnx_export import export_onnx
 from sg2vec_edge.exporters.parity import EPS32, PYTORCH32, ambiguous_top_k, check_parity, verify
 from sg2vec_edge.exporters.pipeline import PARITY_SEED, spec_for
@@ -50,8 +50,8 @@ def test_a_dpm_whose_float32_rounding_exceeds_1e_5_exports(tmp_path):
     assert max(q["max_abs_diff"][PYTORCH32] for q in parity["quantities"].values()) > 1e-6
 
 
-def test_the_untrained_dpm_check_is_reported_weak_and_probed(default_export):
-    out, result = default_export
+def test_the_untrained_dpm_check_is_reported_weak_and_probed(untrained_export, default_export):
+    out, result = untrained_export
     parity = json.loads((out / "manifest.json").read_text())["models"]
     dpm = parity["dpm"]["parity"]
     assert [q for q, v in dpm["quantities"].items() if v["weak"]] == ["probs"]
@@ -64,8 +64,9 @@ def test_the_untrained_dpm_check_is_reported_weak_and_probed(default_export):
     }
     assert len(dpm["weak"]) == 1 and dpm["weak"][0].startswith("probs spans only")
     assert "dpm: weak check: probs spans only" in result.stdout
-    assert parity["sg2vec"]["parity"]["weak"] == []
-    assert set(parity["sg2vec"]["parity"]["quantities"]) == {"log_probs", "h1", "c1"}
+    sg2vec = json.loads((default_export[0] / "manifest.json").read_text())["models"]["sg2vec"]["parity"]
+    assert sg2vec["weak"] == []
+    assert set(sg2vec["quantities"]) == {"log_probs", "h1", "c1"}
 
 
 class _Constant:
@@ -105,11 +106,11 @@ def _refused(module, spec, model: onnx.ModelProto, path) -> list[str]:
 
 @pytest.fixture(scope="module")
 def sg2vec_flavours(default_export, px2_export, pyg_checkpoints):
-    """flavour -> (module, spec, exported ONNX): the untrained default for host, a
+    """flavour -> (module, spec, exported ONNX): the bundled default for host, a
     saturated checkpoint for px2."""
     flavours = {}
     for name, weights, folder in (
-        ("host", default_weights("sg2vec"), default_export[0]),
+        ("host", bundled_weights("sg2vec"), default_export[0]),
         ("px2", load_checkpoint(pyg_checkpoints[8], "sg2vec"), px2_export),
     ):
         flavours[name] = (weights.build(), spec_for(weights, 32), onnx.load(str(folder / "sg2vec.onnx")))

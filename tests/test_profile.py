@@ -58,7 +58,7 @@ def test_host_profile_without_a_meter(artifacts, tmp_path):
         assert "synthetic" in profile["inputs"]["source"]
     assert {p["params"] for p in written} == {73_949, 688_616}
     assert "| sg2vec | measured" in result.stdout and "| sg2vec | paper" in result.stdout
-    assert "UNTRAINED weights" in result.stdout
+    assert "UNTRAINED" not in result.stdout  # the bundled weights
 
 
 @pytest.mark.parametrize("runtime", ["torchscript", "eager"])

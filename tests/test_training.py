@@ -125,3 +125,20 @@ def test_dpm_training_runs_on_windows_and_tests_every_one(tmp_path):
 def test_train_refuses_bad_input_in_one_line(tmp_path, args, message):
     assert_user_error(run_cli("train", *args, "--out", str(tmp_path / "run")), message)
     assert not (tmp_path / "run").exists()
+
+
+def test_evaluate_the_default_dpm_against_pytorch(default_export, tmp_path):
+    rng = np.random.default_rng(5)
+    clips = [Clip(f"c{i}", i % 2, None, None, rng.integers(0, 256, (7, 64, 64), dtype=np.uint8)) for i in range(2)]
+    write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
+    result = run_cli("evaluate", str(default_export[0] / "dpm.onnx"), "--data", str(tmp_path / "ds"))
+    assert result.returncode == 0, result.stderr
+    assert "dpm (dpm.onnx" in result.stdout and "decisions agree with PyTorch on 100.00% of 6 frames" in result.stdout
+    assert_user_error(
+        run_cli("evaluate", str(default_export[0] / "dpm.onnx"), "--data", str(tmp_path / "ds"), "--mode", "5-frames"),
+        "--mode 5-frames is an sg2vec mode",
+    )
+    assert_user_error(
+        run_cli("evaluate", str(default_export[0] / "sg2vec.onnx"), "--data", str(tmp_path / "ds")),
+        "has no scene graphs for sg2vec",
+    )

@@ -11,7 +11,7 @@ from pathlib import Path
 
 from ..artifacts import MODELS
 from ..errors import UserError
-from ..files import cannot, create_folder, remove_empty
+from ..files import cannot, create_folder, remove_empty, write_atomic
 from ..typed import is_number
 from . import PROFILE_SCHEMA
 
@@ -108,6 +108,11 @@ def run_windows(path: Path, profile: dict) -> dict:
     return windows
 
 
+def _text(profile: dict) -> str:
+    # allow_nan=False: NaN is not JSON, and no profile number may be NaN or inf.
+    return json.dumps(profile, indent=1, sort_keys=True, allow_nan=False) + "\n"
+
+
 def _staged(profile: dict, folder: Path) -> str:
     """``profile`` written whole to a temporary file in ``folder``; its path."""
     try:
@@ -116,9 +121,7 @@ def _staged(profile: dict, folder: Path) -> str:
         raise cannot("write a profile into", folder, exc) from exc
     try:
         with os.fdopen(handle, "w") as stream:
-            # allow_nan=False: NaN is not JSON, and no profile number may be NaN or inf.
-            json.dump(profile, stream, indent=1, sort_keys=True, allow_nan=False)
-            stream.write("\n")
+            stream.write(_text(profile))
     except OSError as exc:
         os.unlink(temporary)
         raise cannot("write a profile into", folder, exc, "free some space and run again") from exc
@@ -165,12 +168,4 @@ def write_updated(profile: dict, path: Path) -> None:
     """Replace ``path`` with ``profile`` atomically (filling in power afterwards)."""
     if not path.parent.is_dir():
         raise UserError(f"no folder {path.parent} for {path}: create it or choose another --out")
-    temporary = _staged(profile, path.parent)
-    try:
-        os.replace(temporary, path)
-    except OSError as exc:
-        os.unlink(temporary)
-        raise cannot("write", path, exc) from exc
-    except BaseException:
-        os.unlink(temporary)
-        raise
+    write_atomic(path, _text(profile))
