@@ -220,7 +220,7 @@ def test_jetson_trt8_flavour_is_opset_13(tmp_path):
 def test_five_frame_window_mode_restarts_the_state(pyg_exports):
     runner = ClipRunner(pyg_exports[8] / "sg2vec.onnx")
     clip = random_clip(np.random.default_rng(5), frames=8, max_users=10)
-    windowed = runner.run_clip(clip, mode="window")
+    windowed = runner.run_clip(clip, mode="5-frames")
     np.testing.assert_allclose(windowed[:5], runner.run_clip(clip[:5]), atol=1e-6)
     np.testing.assert_allclose(windowed[7], runner.run_clip(clip[3:8])[-1], atol=1e-6)
 

@@ -199,10 +199,10 @@ DPM_MUTATIONS = {
 
 
 @pytest.mark.parametrize("mutation", sorted(DPM_MUTATIONS))
-def test_a_corrupted_dpm_file_is_refused(default_export, mutation, tmp_path):
+def test_a_corrupted_dpm_file_is_refused(untrained_export, mutation, tmp_path):
     weights = default_weights("dpm")
     module, spec = weights.build(), spec_for(weights, 32)
-    model = onnx.load(str(default_export[0] / "dpm.onnx"))
+    model = onnx.load(str(untrained_export[0] / "dpm.onnx"))
     assert _refused(module, spec, model, tmp_path / "same.onnx") == []
     failures = _refused(module, spec, DPM_MUTATIONS[mutation](model), tmp_path / "mutant.onnx")
     # The untrained DPM's probabilities hardly move: the probes (each ConvLSTM's
@@ -211,9 +211,11 @@ def test_a_corrupted_dpm_file_is_refused(default_export, mutation, tmp_path):
 
 
 def test_a_px2_dpm_with_a_perturbed_convolution_is_refused(px2_export, tmp_path):
-    weights = default_weights("dpm")
-    model = mutations.scaled_shape(onnx.load(str(px2_export / "dpm.onnx")), (32, 1, 5, 5), 1.01)
-    assert _refused(weights.build(), spec_for(weights, 32), model, tmp_path / "mutant.onnx")
+    weights = bundled_weights("dpm")  # px2_export's DPM
+    module, spec = weights.build(), spec_for(weights, 32)
+    model = onnx.load(str(px2_export / "dpm.onnx"))
+    assert _refused(module, spec, model, tmp_path / "same.onnx") == []
+    assert _refused(module, spec, mutations.scaled_shape(model, (32, 1, 5, 5), 1.01), tmp_path / "mutant.onnx")
 
 
 # --- Knife edges -------------------------------------------------------------------

@@ -43,7 +43,7 @@ def _validate(path: Path, profile) -> dict:
         raise ProfileError(f"{path} is not a {PROFILE_SCHEMA} profile: give a file written by 'sg2vec-edge profile'")
     _check(path, profile, "model", lambda v: v in MODELS, f"one of {', '.join(MODELS)}")
     for key in ("runtime", "target"):
-        _check(path, profile, key, lambda v: isinstance(v, str) and v != "", "a name")
+        _check(path, profile, key, lambda v: _line(v) and v != "", "a name")
     _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")
     _check(path, profile, "size_kb", lambda v: is_number(v) and v > 0, "a positive number", nullable=True)
     if _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
@@ -54,16 +54,16 @@ def _validate(path: Path, profile) -> dict:
         for key in ("gross", "net"):
             _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
     if "reference" in profile:
-        _check(path, profile, "reference.label", lambda v: isinstance(v, str), "a string")
+        _check(path, profile, "reference.label", _line, "one line of text")
     else:
-        _check(path, profile, "host.cpu", lambda v: isinstance(v, str), "a string")
+        _check(path, profile, "host.cpu", _line, "one line of text")
         _check(path, profile, "timing.intra_op_threads", lambda v: isinstance(v, int) and v > 0, "a whole number")
     if profile.get("providers") is not None:
         _check(
             path,
             profile,
             "providers",
-            lambda v: isinstance(v, list) and all(isinstance(p, str) for p in v),
+            lambda v: isinstance(v, list) and all(_line(p) for p in v),
             "a list of names",
         )
     if profile.get("trtexec") is not None:
@@ -76,8 +76,14 @@ def _validate(path: Path, profile) -> dict:
         )
     for key in ("target_label", "meter.kind"):  # optional: checked where present
         if profile.get(key.split(".")[0]) is not None:
-            _check(path, profile, key, lambda v: isinstance(v, str), "a string")
+            _check(path, profile, key, _line, "one line of text")
     return profile
+
+
+def _line(value) -> bool:
+    """Text that a table can hold: a string without control characters (a CR or LF
+    would break a CSV or Markdown row)."""
+    return isinstance(value, str) and value.isprintable()
 
 
 def load_profile(path: str | Path) -> dict:
