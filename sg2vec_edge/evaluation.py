@@ -79,7 +79,13 @@ def reference_weights(facts: dict, checkpoint: Path | None):
     if checkpoint is not None:
         return load_checkpoint(checkpoint, model, ratio)
     if source.get("kind") == "bundled":
-        return bundled_weights(model)
+        weights = bundled_weights(model)
+        if weights.source["sha256"] != source.get("sha256"):
+            raise UserError(
+                f"the file was exported from other bundled {model} weights than this sg2vec-edge ships "
+                "(another version): evaluate it with that version, or --no-reference"
+            )
+        return weights
     if source.get("kind") == "untrained":
         config = Sg2vecConfig(**facts["config"]) if model == "sg2vec" else None
         return default_weights(model, config, source["seed"])
