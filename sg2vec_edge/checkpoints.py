@@ -104,13 +104,14 @@ def bundled_weights(model: str) -> Weights:
     import torch
 
     checkpoint, metrics_file = _bundled_files(model)
-    state = torch.load(io.BytesIO(checkpoint.read_bytes()), map_location="cpu", weights_only=True)
+    data = checkpoint.read_bytes()
+    state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     metrics = json.loads(metrics_file.read_text())
     config = Sg2vecConfig(**metrics["sg2vec_config"]) if model == "sg2vec" else None
     source = {
         "kind": "bundled",
         "file": f"sg2vec_edge/data/weights/{model}.pt",
-        "sha256": hashlib.sha256(checkpoint.read_bytes()).hexdigest(),
+        "sha256": hashlib.sha256(data).hexdigest(),
         "description": "trained by sg2vec-edge train on simulated highway-env lane-change clips "
         "(not the paper's CARLA clips)",
         "training": training_summary(metrics),

@@ -558,12 +558,11 @@ def _simulate(args) -> int:
     import time
 
     from . import simulation
-    from .clips import write_dataset
+    from .clips import check_new_folder, write_dataset
     from .vocab import SG_COLLISION
     from .versions import source_commit
 
-    if args.out.exists():
-        raise UserError(f"--out {args.out} already exists: choose a new folder, or remove it first")
+    check_new_folder(args.out)
     risky = simulation.DEFAULT_RISKY if args.risky_share is None else args.risky_share
     started = time.monotonic()
     simulated = simulation.simulate(args.clips, args.seed, risky)
@@ -599,13 +598,12 @@ def _written(out: Path, clips) -> None:
 
 
 def _extract(args) -> int:
-    from .clips import write_dataset
+    from .clips import check_new_folder, write_dataset
     from .detections import read_detections
     from .versions import source_commit
     from .vocab import SG_COLLISION
 
-    if args.out.exists():
-        raise UserError(f"--out {args.out} already exists: choose a new folder, or remove it first")
+    check_new_folder(args.out)
     clips, fps = read_detections(args.detections)
     provenance = {
         "source": f"sg2vec-edge extract {args.detections}",
@@ -619,12 +617,11 @@ def _extract(args) -> int:
 
 def _convert(args) -> int:
     from .artifacts import file_sha256
-    from .clips import from_public, write_dataset
+    from .clips import check_new_folder, from_public, write_dataset
 
     if not args.scene_graphs and not args.frames:
         raise UserError("convert needs --scene-graphs PKL, --frames PKL, or both")
-    if args.out.exists():
-        raise UserError(f"--out {args.out} already exists: choose a new folder, or remove it first")
+    check_new_folder(args.out)
     clips, vocabulary = from_public(args.scene_graphs, args.frames)
     provenance = {
         "source": "converted from the public pickles",

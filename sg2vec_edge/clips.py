@@ -89,11 +89,16 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def write_dataset(folder: Path, clips: list[Clip], vocabulary: Vocabulary, fps: float | None, provenance: dict) -> None:
-    """Write ``clips`` as a new dataset folder (refused if ``folder`` exists)."""
+def check_new_folder(folder: Path) -> None:
+    """Refuse a dataset folder that exists or cannot be made, before any work."""
     if folder.exists():
         raise ClipsError(f"{folder} already exists: choose a new --out, or remove it first")
     check_writable(folder.parent, "--out")
+
+
+def write_dataset(folder: Path, clips: list[Clip], vocabulary: Vocabulary, fps: float | None, provenance: dict) -> None:
+    """Write ``clips`` as a new dataset folder (refused if ``folder`` exists)."""
+    check_new_folder(folder)
     created = create_folder(folder.parent)
     work = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.partial-"))
     try:

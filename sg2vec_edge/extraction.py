@@ -165,13 +165,14 @@ def frame_graph(objects: list[RoadObject], radius: float = VISIBLE_FT, ego: Road
     origin, gives its footprint where known); those farther than ``radius`` ft are
     left out."""
     ego = ego or RoadObject(CAR, 0.0, 0.0)
-    users = [o for o in objects if distance(ego, o) <= radius]
+    kept = [(o, d) for o in objects if (d := distance(ego, o)) <= radius]
+    users = [o for o, _ in kept]
     types = list(SKELETON) + [o.kind for o in users]
     edges = [(lane, 0, IS_IN) for lane in (1, 2, 3)] + [(EGO, 2, IS_IN)]
-    for i, obj in enumerate(users):
+    for i, (obj, from_ego) in enumerate(kept):
         node = EGO + 1 + i
         edges.extend((node, 1 + lane, IS_IN) for lane in lanes_of(obj.y))
-        if obj.kind == CAR and distance(ego, obj) <= NEAR_FT:
+        if obj.kind == CAR and from_ego <= NEAR_FT:
             relation = direction(obj.x, obj.y)
             edges.extend([(EGO, node, relation), (node, EGO, relation)])
         side = _side(obj)
@@ -180,7 +181,7 @@ def frame_graph(objects: list[RoadObject], radius: float = VISIBLE_FT, ego: Road
     present = [ego] + users  # node EGO + i
     for a in range(len(present)):
         for b in range(a + 1, len(present)):
-            relation = proximity(distance(present[a], present[b]))
+            relation = proximity(kept[b - 1][1] if a == 0 else distance(present[a], present[b]))
             if relation is not None:
                 edges.extend([(EGO + a, EGO + b, relation), (EGO + b, EGO + a, relation)])
     features = np.zeros((len(types), SG_COLLISION.num_features), np.float32)
