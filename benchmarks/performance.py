@@ -7,23 +7,25 @@ size 1, each runtime through the profiler's own query, and every comparison is a
 of a group run in turn, round after round, and each gets the median of its rounds,
 so that a slow spell of a shared machine falls on all of them alike.
 
-1. sg2vec as exported, in ONNX Runtime, against its dense floor: one MatMul with the
-   multiply-accumulates of the least-work dense formulation (``sg2vec_macs``), against
-   the public code's torch_geometric model (``tests/reference_pyg.py``; same weights,
-   same frames, each at its real size, unpadded), and against eager PyTorch of this
-   project's dense model.
+1. sg2vec as exported at the default N_max, in ONNX Runtime, against its dense floor:
+   one MatMul with the multiply-accumulates of the least-work dense formulation
+   (``sg2vec_macs``), against the public code's torch_geometric model
+   (``tests/reference_pyg.py``; same weights, same frames, each at its real size,
+   unpadded), and against eager PyTorch of this project's dense model. The frames
+   are simulated ones (``sg2vec-edge simulate``'s, from ``--data`` or simulated here).
 2. DPM likewise, its convolutions counted as the MatMuls of equal work (``dpm_macs``):
    as the model writes them, and as the export computes them (none over the zero
    initial state).
 3. DPM / sg2vec AIT in each Python runtime (the paper: 5.5x on its PC, 9.4x on the PX 2).
 4. The profiler's AIT with and without a meter sampling (RAPL's poller, on a powercap
    tree in a temporary folder: the real sampling thread and file reads).
-5. sg2vec at N_max 16, 24, 32, 48 and 64, each against its own floor.
+5. sg2vec at N_max 16, 24, 32, 48 and 64, each against its own floor, and the share
+   of the simulated frames each holds (the default N_max is chosen from these counts).
 6. Export time of both models for each ONNX flavour the targets use, and the peak
    resident memory of ``export`` and ``profile``.
 
 Prints a table and writes the figures as JSON. A benchmark, not a test: nothing is
-asserted. Needs the ``[test]`` extra (torch_geometric).
+asserted. Needs the ``[test]`` extra (torch_geometric) and the ``[train]`` one (highway-env).
 """
 
 from __future__ import annotations
@@ -47,7 +49,8 @@ from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
 from sg2vec_edge.meters.base import NullMeter
 from sg2vec_edge.meters.rapl import RaplMeter
 from sg2vec_edge.models import Sg2vecConfig
-from sg2vec_edge.padding import DEFAULT_MAX_NODES
+from sg2vec_edge.datasets import Clip
+from sg2vec_edge.padding import DEFAULT_MAX_NODES, covering_nodes, suggested_max_nodes
 from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import dpm_inputs, sg2vec_inputs
 from sg2vec_edge.profiling.session import (
@@ -72,6 +75,8 @@ FLAVOURS = {
 }
 FLOOR_COLUMNS = 64  # the floor MatMul's output width: sg2vec's hidden size
 PYTHON_RUNTIMES = ("onnxruntime", "eager", "torchscript")
+SIM_CLIPS = 16  # clips simulated when no --data is given
+TIMED_CLIPS = 3  # the clips whose frames are timed, one after the other
 
 
 def rgcn_macs(nodes: int, relations: int, f_in: int, f_out: int) -> int:
@@ -201,15 +206,45 @@ def public_reference(state_dict: dict):
     return reference
 
 
+def simulated_graphs(data: Path | None, seed: int = 0) -> list[list]:
+    """Each clip's scene graphs: those of the dataset at ``data``, else of clips
+    simulated here as ``sg2vec-edge simulate --seed 0`` makes them."""
+    if data is not None:
+        from sg2vec_edge.clips import read_dataset
+
+        return [clip.graphs for clip in read_dataset(data).clips if clip.graphs]
+    from sg2vec_edge.simulation import simulate, to_clip
+
+    return [to_clip(clip, f"{i:05d}").graphs for i, clip in enumerate(simulate(SIM_CLIPS, seed))]
+
+
+def coverage(clips: list[list]) -> dict:
+    counts = np.array([g.num_nodes for graphs in clips for g in graphs])
+    return {
+        "frames": int(counts.size),
+        "clips": len(clips),
+        "nodes": {str(n): int((counts == n).sum()) for n in np.unique(counts)},
+        "covering_99_9": covering_nodes(counts),
+        "suggested_n_max": suggested_max_nodes(counts),
+        "default_n_max": DEFAULT_MAX_NODES,
+        "share_held": {str(n): float((counts <= n).mean()) for n in N_MAX_SWEEP},
+    }
+
+
+def timed_clip(clips: list[list]) -> Clip:
+    """The first clips' frames as one clip: the frames each query runs in turn."""
+    return Clip(label=0, folder="simulated", frames=[g for graphs in clips[:TIMED_CLIPS] for g in graphs])
+
+
 def export(folder: Path, models: tuple[str, ...], max_nodes: int = DEFAULT_MAX_NODES, target: str = "host") -> Path:
     weights = tuple(default_weights(m, Sg2vecConfig()) for m in models)
     run_export(ExportRequest(weights, load_target(target), folder, max_nodes))
     return folder
 
 
-def sg2vec_group(folder: Path, queries: int, rounds: int) -> dict:
+def sg2vec_group(folder: Path, clip: Clip, queries: int, rounds: int) -> dict:
     facts = read_facts(folder / "sg2vec.onnx", "sg2vec")
-    inputs = sg2vec_inputs(facts)
+    inputs = sg2vec_inputs(facts, clip, "sg2vec-edge simulate")
     module = default_weights("sg2vec", Sg2vecConfig()).build()
     theirs = pyg_query(public_reference(module.state_dict()), inputs.source)
     # The same frames through both, one clip from a zero state: the same log-probabilities.
@@ -251,11 +286,11 @@ def dpm_group(folder: Path, queries: int, rounds: int) -> dict:
     }
 
 
-def padding_group(scratch: Path, queries: int, rounds: int) -> dict:
+def padding_group(scratch: Path, clip: Clip, queries: int, rounds: int) -> dict:
     config, candidates, shapes = Sg2vecConfig(), {}, {}
     for n_max in N_MAX_SWEEP:
         folder = export(scratch / f"n{n_max}", ("sg2vec",), n_max)
-        inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"))
+        inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"), clip, "sg2vec-edge simulate")
         candidates[f"sg2vec N_max={n_max}"] = profiler_query(folder, "sg2vec", "onnxruntime", inputs)
         candidates[f"floor N_max={n_max}"], shapes[n_max] = floor_model(
             n_max, sum(sg2vec_macs(config, n_max).values()), FLOOR_COLUMNS
@@ -366,9 +401,15 @@ def report(results: dict) -> None:
         f"{results['host']['cpu']}, {results['host']['cpu_count']} cores; 1 intra-op thread, batch 1; "
         f"median of {results['rounds']} interleaved rounds"
     )
+    c = results["coverage"]
     print(
-        f"\nsg2vec, N_max={DEFAULT_MAX_NODES}: {sum(s['macs'].values()):,} multiply-accumulates "
-        f"({', '.join(f'{k} {v:,}' for k, v in s['macs'].items())}); floor {s['floor']}"
+        f"\nsimulated frames: {c['frames']:,} of {c['clips']} clips, node counts "
+        f"{', '.join(f'{n}: {k:,}' for n, k in c['nodes'].items())}; 99.9% have at most {c['covering_99_9']} nodes, "
+        f"so N_max {c['suggested_n_max']} is suggested (the default is {c['default_n_max']})"
+    )
+    print(
+        f"\nsg2vec, N_max={DEFAULT_MAX_NODES}, {s['frames']} simulated frames: {sum(s['macs'].values()):,} "
+        f"multiply-accumulates ({', '.join(f'{k} {v:,}' for k, v in s['macs'].items())}); floor {s['floor']}"
     )
     print("| sg2vec | AIT (ms) | / floor | torch_geometric / this |")
     print("|---|---|---|---|")
@@ -407,13 +448,13 @@ def report(results: dict) -> None:
         f"{100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading takes "
         f"{m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s"
     )
-    p = results["padding"]["times"]
-    print("\n| N_max | sg2vec AIT (ms) | / floor | / N_max=32 |")
-    print("|---|---|---|---|")
+    p, default = results["padding"]["times"], f"sg2vec N_max={DEFAULT_MAX_NODES}"
+    print(f"\n| N_max | simulated frames held | sg2vec AIT (ms) | / floor | / N_max={DEFAULT_MAX_NODES} |")
+    print("|---|---|---|---|---|")
     for n in N_MAX_SWEEP:
         print(
-            f"| {n} | {p[f'sg2vec N_max={n}']['median_ms']:.4f} | {ratio(p, f'sg2vec N_max={n}', f'floor N_max={n}'):.2f} "
-            f"| {ratio(p, f'sg2vec N_max={n}', 'sg2vec N_max=32'):.2f} |"
+            f"| {n} | {100 * c['share_held'][str(n)]:.2f}% | {p[f'sg2vec N_max={n}']['median_ms']:.4f} "
+            f"| {ratio(p, f'sg2vec N_max={n}', f'floor N_max={n}'):.2f} | {ratio(p, f'sg2vec N_max={n}', default):.2f} |"
         )
     c = results["commands"]
     print("\n| command | wall time (s) | peak memory (MiB) |")
@@ -429,6 +470,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", type=Path, default=Path("performance.json"), help="write the figures here")
     parser.add_argument("--quick", action="store_true", help="few rounds and short runs: checks that it works")
+    parser.add_argument(
+        "--data", type=Path, help=f"a dataset of sg2vec-edge simulate (default: {SIM_CLIPS} clips simulated here)"
+    )
     args = parser.parse_args()
     rounds = 3 if args.quick else 15
     import torch
@@ -437,13 +481,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         folder = export(scratch / "default", ("sg2vec", "dpm"))
+        clips = simulated_graphs(args.data)
+        clip = timed_clip(clips)
         results = {
             "host": host_metadata(),
             "rounds": rounds,
-            "sg2vec": sg2vec_group(folder, 50 if args.quick else 400, rounds),
+            "coverage": coverage(clips),
+            "sg2vec": sg2vec_group(folder, clip, 50 if args.quick else 400, rounds),
             "dpm": dpm_group(folder, 3 if args.quick else 20, rounds),
             "meter": meter_group(folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else 21),
-            "padding": padding_group(scratch, 50 if args.quick else 400, rounds),
+            "padding": padding_group(scratch, clip, 50 if args.quick else 400, rounds),
             "commands": commands_group(scratch, {"host": FLAVOURS["host"]} if args.quick else FLAVOURS),
         }
     report(results)

@@ -12,23 +12,42 @@ The models mask features and both sides of the adjacency themselves, so what a
 padded slot holds (zeros here, anything finite from a C++ caller) never changes an
 output.
 
-Default ``N_max = 32``: the skeleton of every graph is 5 nodes (road, three relative
-lanes, ego) and the extraction rules keep road users within 25 ft of the ego, which
-leaves room for 27 of them. Dense aggregation costs O(R * N_max^2) per frame, so a
-larger N_max is a speed trade-off: choose it with ``--max-nodes`` at export.
+Default ``N_max = 16``, chosen from the simulated dataset (``suggested_max_nodes``):
+every graph has the 5-node skeleton (road, three relative lanes, ego) and the 25 ft
+radius keeps few road users beside it, so that 99.9% of the frames of ``simulate``
+have at most 7 nodes (README, "The exported interface"); 16 is the multiple of 8
+that holds twice that. Dense aggregation costs O(R * N_max^2) per frame, so a larger N_max is a speed
+trade-off: choose it with ``--max-nodes`` at export.
 
 A graph with more than ``N_max`` nodes is refused (there is no silent dropping).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .errors import GraphError
 
-DEFAULT_MAX_NODES = 32
+DEFAULT_MAX_NODES = 16
+# How N_max is chosen from node counts: room for HEADROOM times the node count that
+# holds COVERAGE of the frames, in multiples of 8.
+COVERAGE = 0.999
+HEADROOM = 2
+SLOT_MULTIPLE = 8
+
+
+def covering_nodes(node_counts, share: float = COVERAGE) -> int:
+    """The fewest node slots that hold ``share`` of the frames with these node counts."""
+    return int(np.quantile(np.asarray(node_counts), share, method="inverted_cdf"))
+
+
+def suggested_max_nodes(node_counts) -> int:
+    """N_max for frames like these: the multiple of 8 that holds twice the node count
+    covering 99.9% of them (the default is this for the simulated dataset)."""
+    return SLOT_MULTIPLE * math.ceil(HEADROOM * covering_nodes(node_counts) / SLOT_MULTIPLE)
 
 
 @dataclass(frozen=True)

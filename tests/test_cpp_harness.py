@@ -22,6 +22,8 @@ from sg2vec_edge.profiling.inputs import dpm_inputs
 from sg2vec_edge.profiling.session import TimingSettings
 from sg2vec_edge.runner import ClipRunner
 from sg2vec_edge.runtimes import OnnxRuntime
+from sg2vec_edge.extraction import SKELETON
+from sg2vec_edge.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.scenes import random_clip
 
 RUNTIMES = ("cpp-onnxruntime", "cpp-libtorch")
@@ -66,7 +68,7 @@ QUICK = ("--warmup", "3", "--min-queries", "50", "--duration", "0.001")
 @pytest.mark.parametrize("runtime", RUNTIMES)
 def test_sg2vec_clip_matches_python_with_state_carried(cache, pyg_exports, tmp_path, runtime):
     _, binaries = cache
-    clip = random_clip(np.random.default_rng(21), frames=12, max_users=27)
+    clip = random_clip(np.random.default_rng(21), frames=12, max_users=DEFAULT_MAX_NODES - len(SKELETON))
     inputs = cpp_harness.write_inputs("sg2vec", clip, tmp_path)
     model = pyg_exports[8] / f"sg2vec.{ARTIFACT[runtime]}"
     result = harness_json(binaries[runtime], model, inputs, *QUICK)
@@ -98,7 +100,7 @@ def test_padding_refuses_what_python_refuses(cache, pyg_exports, tmp_path):
     too_many = cpp_harness.write_inputs("sg2vec", [graph], tmp_path)
     done = run_harness(binaries["cpp-onnxruntime"], model, too_many, *QUICK)
     assert done.returncode == 2 and done.stdout == ""
-    assert "40 nodes but the model was exported for N_max=32: re-export with --max-nodes 40" in done.stderr
+    assert "40 nodes but the model was exported for N_max=16: re-export with --max-nodes 40" in done.stderr
     small = scene_graph(np.eye(8, dtype=np.float32)[:3], [[0, 1], [1, 2]], [3, 12])
     bad_relation = cpp_harness.write_inputs("sg2vec", [small], tmp_path)
     done = run_harness(binaries["cpp-onnxruntime"], model, bad_relation, *QUICK)

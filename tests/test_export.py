@@ -17,13 +17,17 @@ import sg2vec_edge
 from conftest import FEATURES, SATURATED, assert_matches_pyg, export, public_reference, run_cli
 from sg2vec_edge.scenes import random_clip
 from sg2vec_edge.artifacts import read_facts
-from sg2vec_edge.padding import pad_graph
+from sg2vec_edge.extraction import SKELETON
+from sg2vec_edge.padding import DEFAULT_MAX_NODES, pad_graph
 from sg2vec_edge.runner import ClipRunner
 from sg2vec_edge.runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
 from sg2vec_edge.targets import load_target
 
 FILES = ("sg2vec.onnx", "sg2vec.torchscript.pt", "dpm.onnx", "dpm.torchscript.pt")
 SG2VEC_IO = (["node_features", "node_mask", "adjacency", "h0", "c0"], ["log_probs", "h1", "c1"])
+
+# Road users beside the 5-node skeleton that fill a default export's N_max.
+MAX_USERS = DEFAULT_MAX_NODES - len(SKELETON)
 
 
 def sha256(path: Path) -> str:
@@ -49,7 +53,7 @@ def test_default_export_writes_every_artifact_of_the_bundled_weights(default_exp
     assert manifest["models"]["sg2vec"]["params"] == 73_949
     assert manifest["models"]["dpm"]["params"] == 688_616
     sg2vec = manifest["models"]["sg2vec"]
-    assert (sg2vec["n_max"], sg2vec["R"], sg2vec["F"], sg2vec["pooling_ratio"]) == (32, 12, 8, 0.25)
+    assert (sg2vec["n_max"], sg2vec["R"], sg2vec["F"], sg2vec["pooling_ratio"]) == (16, 12, 8, 0.25)
     assert sg2vec["vocabulary"]["relations"][1] == "near_coll"
     assert sg2vec["target"]["name"] == "host"
     for artifact in manifest["artifacts"]:
@@ -89,9 +93,9 @@ def test_onnx_files_pass_the_checker_and_load_in_onnx_runtime(default_export):
         for i in onnx.load(str(out / "sg2vec.onnx")).graph.input
     ]
     assert inputs == [
-        ("node_features", [1, 32, 8]),
-        ("node_mask", [1, 32]),
-        ("adjacency", [1, 12, 32, 32]),
+        ("node_features", [1, DEFAULT_MAX_NODES, 8]),
+        ("node_mask", [1, DEFAULT_MAX_NODES]),
+        ("adjacency", [1, 12, DEFAULT_MAX_NODES, DEFAULT_MAX_NODES]),
         ("h0", [1, 1, 20]),
         ("c0", [1, 1, 20]),
     ]
@@ -107,10 +111,10 @@ def test_every_artifact_carries_the_manifest_facts(default_export):
             assert facts[key] == model[key], key
         assert facts["artifact"]["file"] == name
     props = {p.key: p.value for p in onnx.load(str(out / "sg2vec.onnx")).metadata_props}
-    assert (props["n_max"], props["num_relations"], props["num_features"]) == ("32", "12", "8")
+    assert (props["n_max"], props["num_relations"], props["num_features"]) == ("16", "12", "8")
     extra = {"manifest.json": ""}
     load_torchscript_with_extra = torch.jit.load(str(out / "sg2vec.torchscript.pt"), _extra_files=extra)
-    assert load_torchscript_with_extra is not None and json.loads(extra["manifest.json"])["n_max"] == 32
+    assert load_torchscript_with_extra is not None and json.loads(extra["manifest.json"])["n_max"] == 16
 
 
 @pytest.mark.parametrize("num_features", FEATURES)
@@ -121,7 +125,7 @@ def test_exported_files_equal_the_public_pyg_model(pyg_exports, num_features, ar
     runner = ClipRunner(pyg_exports[num_features] / artifact)
     rng = np.random.default_rng(100 + num_features)
     for _ in range(3):
-        clip = random_clip(rng, frames=10, max_users=27, extra_columns=num_features - 8)
+        clip = random_clip(rng, frames=10, max_users=MAX_USERS, extra_columns=num_features - 8)
         assert_matches_pyg(runner.run_clip(clip), reference, clip)
 
 
@@ -132,11 +136,11 @@ def test_garbage_in_padded_slots_of_the_files_changes_nothing(pyg_exports, artif
         OnnxRuntime(path) if artifact.endswith(".onnx") else TorchModuleRuntime(load_torchscript(path), *SG2VEC_IO)
     )
     rng = np.random.default_rng(9)
-    clip = random_clip(rng, frames=8, max_users=27)
+    clip = random_clip(rng, frames=8, max_users=MAX_USERS)
     h = c = np.zeros((1, 1, 20), np.float32)
     rows = []
     for graph in clip:
-        inputs = pad_graph(graph, 32, 12).inputs()
+        inputs = pad_graph(graph, DEFAULT_MAX_NODES, 12).inputs()
         n = graph.num_nodes
         inputs["node_features"][0, n:] = rng.uniform(-1e3, 1e3, inputs["node_features"][0, n:].shape)
         pad = np.ones(inputs["adjacency"].shape, dtype=bool)
@@ -198,7 +202,7 @@ def test_px2_sg2vec_equals_the_public_pyg_model(px2_export, pyg_checkpoints, num
             tmp_path, "--target", "px2", "--model", "sg2vec", "--checkpoint", str(pyg_checkpoints[num_features])
         )
     runner = ClipRunner(folder / "sg2vec.onnx")
-    clip = random_clip(np.random.default_rng(77), frames=10, max_users=27, extra_columns=num_features - 8)
+    clip = random_clip(np.random.default_rng(77), frames=10, max_users=MAX_USERS, extra_columns=num_features - 8)
     assert_matches_pyg(runner.run_clip(clip), public_reference(num_features, **SATURATED), clip)
 
 
@@ -260,7 +264,7 @@ def test_the_runner_refuses_a_graph_larger_than_n_max(pyg_exports):
     from sg2vec_edge.errors import GraphError
 
     runner = ClipRunner(pyg_exports[8] / "sg2vec.onnx")
-    with pytest.raises(GraphError, match="N_max=32"):
+    with pytest.raises(GraphError, match="N_max=16"):
         runner.step(random_frame(np.random.default_rng(0), 30))
 
 

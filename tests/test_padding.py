@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from sg2vec_edge.scenes import random_frame
 from sg2vec_edge.errors import GraphError
 from sg2vec_edge.models import Sg2vec
-from sg2vec_edge.padding import pad_graph, scene_graph
+from sg2vec_edge.padding import covering_nodes, pad_graph, scene_graph, suggested_max_nodes
 
 torch.manual_seed(3)
 MODEL = Sg2vec().eval()
@@ -78,3 +78,14 @@ def test_a_graph_larger_than_n_max_names_both_numbers():
     graph = random_frame(np.random.default_rng(0), 40)
     with pytest.raises(GraphError, match=r"45 nodes .* N_max=32.*--max-nodes 45"):
         pad_graph(graph, 32, 12)
+
+
+def test_n_max_is_suggested_from_the_node_count_that_covers_99_9_percent():
+    # 1,000 frames: 999 of at most 7 nodes (99.9%) and one outlier, which is left out.
+    counts = [5] * 600 + [6] * 300 + [7] * 99 + [30]
+    assert covering_nodes(counts) == 7
+    assert suggested_max_nodes(counts) == 16  # 2 x 7 = 14, to a multiple of 8
+    # With one more outlier, 7 nodes hold 99.8%: the count that covers 99.9% is 12.
+    counts = [5] * 600 + [6] * 300 + [7] * 98 + [12, 30]
+    assert covering_nodes(counts) == 12
+    assert suggested_max_nodes(counts) == 24

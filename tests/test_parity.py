@@ -20,6 +20,7 @@ from sg2vec_edge.exporters.onnx_export import export_onnx
 from sg2vec_edge.exporters.parity import EPS32, PYTORCH32, ambiguous_top_k, check_parity, verify
 from sg2vec_edge.exporters.pipeline import PARITY_SEED, spec_for
 from sg2vec_edge.models import rgcn, sagpool
+from sg2vec_edge.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.models import sg2vec as sg2vec_module
 from sg2vec_edge.targets import load_target
 
@@ -113,7 +114,7 @@ def sg2vec_flavours(default_export, px2_export, pyg_checkpoints):
         ("host", bundled_weights("sg2vec"), default_export[0]),
         ("px2", load_checkpoint(pyg_checkpoints[8], "sg2vec"), px2_export),
     ):
-        flavours[name] = (weights.build(), spec_for(weights, 32), onnx.load(str(folder / "sg2vec.onnx")))
+        flavours[name] = (weights.build(), spec_for(weights, DEFAULT_MAX_NODES), onnx.load(str(folder / "sg2vec.onnx")))
     return flavours
 
 

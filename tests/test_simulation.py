@@ -12,6 +12,7 @@ from conftest import assert_user_error, run_cli
 from sg2vec_edge import simulation
 from sg2vec_edge.clips import read_dataset
 from sg2vec_edge.frames import EGO, render
+from sg2vec_edge.padding import DEFAULT_MAX_NODES, suggested_max_nodes
 
 
 @pytest.fixture(scope="module")
@@ -56,6 +57,8 @@ def test_simulate_writes_a_deterministic_dataset_near_the_papers_balance(tmp_pat
     lengths = [c.length for c in dataset.clips]
     assert 30 <= np.mean(lengths) <= 38
     assert all(c.images.shape == (c.length, 64, 64) for c in dataset.clips)
+    # The default N_max was chosen from the simulated frames' node counts: these agree.
+    assert suggested_max_nodes([g.num_nodes for c in dataset.clips for g in c.graphs]) == DEFAULT_MAX_NODES
 
 
 def test_simulate_refuses_an_existing_folder(tmp_path):
