@@ -12,7 +12,7 @@ from .artifacts import MODELS
 from .errors import UserError, first_line
 from .files import cannot
 from .meters import MeterOptions
-from .padding import DEFAULT_MAX_NODES
+from .padding import DEFAULT_MAX_NODES, SLOT_MULTIPLE
 from .runner import MODES as SG2VEC_MODES
 from .runtimes import RUNTIMES, provider_names, runtime_device
 
@@ -586,6 +586,7 @@ def _simulate(args) -> int:
         f"wrote {args.out}: {len(clips)} clips, {collisions} collision ({collisions / len(clips):.1%}), "
         f"{frames / len(clips):.1f} frames each on average, in {time.monotonic() - started:.0f} s"
     )
+    _padding_advice(clips)
     return 0
 
 
@@ -595,6 +596,29 @@ def _written(out: Path, clips) -> None:
         p for p, has in (("scene graphs", clips[0].graphs is not None), ("frames", clips[0].images is not None)) if has
     ]
     print(f"wrote {out}: {len(clips)} clips ({collisions} collision) with {' and '.join(parts)}")
+    _padding_advice(clips)
+
+
+def _padding_advice(clips) -> None:
+    """The N_max the dataset's scene graphs need, for ``export --max-nodes``."""
+    from .padding import covering_nodes, suggested_max_nodes
+
+    counts = [g.num_nodes for c in clips if c.graphs is not None for g in c.graphs]
+    if not counts:
+        return
+    largest = max(counts)
+    # Every frame must fit to be evaluated or profiled, and the rule leaves headroom.
+    needed = max(suggested_max_nodes(counts), SLOT_MULTIPLE * math.ceil(largest / SLOT_MULTIPLE))
+    advice = (
+        f"the default N_max {DEFAULT_MAX_NODES} holds them all"
+        if needed <= DEFAULT_MAX_NODES
+        else f"export sg2vec with --max-nodes {needed} (the default {DEFAULT_MAX_NODES} holds "
+        f"{sum(n <= DEFAULT_MAX_NODES for n in counts) / len(counts):.1%} of the frames)"
+    )
+    print(
+        f"scene graphs of {min(counts)} to {largest} nodes, 99.9% of the frames at most "
+        f"{covering_nodes(counts)}: {advice}"
+    )
 
 
 def _extract(args) -> int:

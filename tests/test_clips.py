@@ -56,6 +56,18 @@ def test_an_existing_folder_is_never_written_into(tmp_path):
         write_dataset(tmp_path / "ds", small_clips(), SG_COLLISION, 15, {})
 
 
+def test_extract_names_the_max_nodes_a_crowded_dataset_needs(tmp_path):
+    crowd = [{"type": "pedestrian", "x": float(i), "y": 0.5 * i - 5} for i in range(20)]  # all within 25 ft
+    (tmp_path / "det.json").write_text(json.dumps({"clips": [{"name": "c", "label": 0, "frames": [crowd] * 3}]}))
+    result = run_cli("extract", str(tmp_path / "det.json"), "--out", str(tmp_path / "ds"))
+    assert result.returncode == 0, result.stderr
+    # 25 nodes in every frame: twice that, to a multiple of 8.
+    assert (
+        "25 to 25 nodes, 99.9% of the frames at most 25: export sg2vec with --max-nodes 56 (the default 16 holds "
+        "0.0% of the frames)" in result.stdout
+    )
+
+
 @pytest.mark.parametrize(
     "change, message",
     [
@@ -130,6 +142,9 @@ def test_extract_makes_a_dataset_from_boxes_and_a_video(tmp_path):
     assert got.images.shape == (6, 64, 64) and got.images.dtype == np.uint8
     assert abs(int(got.images[5].mean()) - (30 + 20 * 5)) <= 3  # decoded, grayscale, resized
     assert [g.num_nodes for g in got.graphs] == [6, 7, 5, 5, 5, 5]
+    assert "scene graphs of 5 to 7 nodes, 99.9% of the frames at most 7: the default N_max 16 holds them all" in (
+        result.stdout
+    )
     car = got.graphs[0]
     assert {int(r) for (s, d), r in zip(car.edge_index.T, car.edge_type) if (s, d) == (5, 4)} == {
         3,

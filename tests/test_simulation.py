@@ -46,6 +46,7 @@ def test_simulate_writes_a_deterministic_dataset_near_the_papers_balance(tmp_pat
     for name in ("a", "b"):
         result = run_cli("simulate", "--clips", "24", "--seed", "3", "--out", str(tmp_path / name))
         assert result.returncode == 0, result.stderr
+        assert "the default N_max 16 holds them all" in result.stdout
         runs.append(json.loads((tmp_path / name / "dataset.json").read_text()))
     assert [c["sha256"] for c in runs[0]["clips"]] == [c["sha256"] for c in runs[1]["clips"]]
     provenance = runs[0]["provenance"]
