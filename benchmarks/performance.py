@@ -50,6 +50,7 @@ from sg2vec_edge.meters.base import NullMeter
 from sg2vec_edge.meters.rapl import RaplMeter
 from sg2vec_edge.models import Sg2vecConfig
 from sg2vec_edge.datasets import Clip
+from sg2vec_edge.errors import UserError
 from sg2vec_edge.padding import DEFAULT_MAX_NODES, covering_nodes, suggested_max_nodes
 from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import dpm_inputs, sg2vec_inputs
@@ -478,11 +479,15 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)  # as ONNX Runtime's one intra-op thread: eager, TorchScript and torch_geometric alike
+    try:
+        clips = simulated_graphs(args.data)
+    except UserError as exc:
+        print(f"performance.py: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    clip = timed_clip(clips)
     with tempfile.TemporaryDirectory() as scratch:
         scratch = Path(scratch)
         folder = export(scratch / "default", ("sg2vec", "dpm"))
-        clips = simulated_graphs(args.data)
-        clip = timed_clip(clips)
         results = {
             "host": host_metadata(),
             "rounds": rounds,
