@@ -73,17 +73,32 @@ def check_writable(folder: Path, option: str) -> None:
         os.unlink(probe)
 
 
+def staged(folder: Path, content: str | bytes, prefix: str, action: str = "write into") -> str:
+    """``content`` written whole to a new temporary file in ``folder``, with the
+    permissions a plain new file gets (not mkstemp's 0600); its path. On an error it
+    is removed and the error is one line: cannot ``action`` ``folder``."""
+    try:
+        handle, temporary = tempfile.mkstemp(dir=folder, prefix=prefix)
+    except OSError as exc:
+        raise cannot(action, folder, exc) from exc
+    try:
+        os.chmod(temporary, 0o666 & ~_umask())
+        with os.fdopen(handle, "wb") as stream:
+            stream.write(content.encode() if isinstance(content, str) else content)
+    except OSError as exc:
+        os.unlink(temporary)
+        raise cannot(action, folder, exc, "free some space and run again") from exc
+    except BaseException:
+        os.unlink(temporary)
+        raise
+    return temporary
+
+
 def write_atomic(path: Path, content: str | bytes) -> None:
     """Write ``content`` to ``path`` through a temporary sibling and a rename, so the
     file is whole or absent."""
+    temporary = staged(path.parent, content, f".{path.name}.")
     try:
-        handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    except OSError as exc:
-        raise cannot("write into", path.parent, exc) from exc
-    try:
-        os.chmod(temporary, 0o666 & ~_umask())  # mkstemp's 0600 is for the temporary, not the file
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(content.encode() if isinstance(content, str) else content)
         os.replace(temporary, path)
     except OSError as exc:
         os.unlink(temporary)

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 import time
 from pathlib import Path
 
 from ..artifacts import MODELS
 from ..errors import UserError
-from ..files import cannot, create_folder, remove_empty, write_atomic
+from ..files import cannot, create_folder, remove_empty, staged, write_atomic
 from ..typed import is_number
 from . import PROFILE_SCHEMA
 
@@ -119,24 +118,6 @@ def _text(profile: dict) -> str:
     return json.dumps(profile, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
-def _staged(profile: dict, folder: Path) -> str:
-    """``profile`` written whole to a temporary file in ``folder``; its path."""
-    try:
-        handle, temporary = tempfile.mkstemp(dir=folder, prefix=".profile-", suffix=".json")
-    except OSError as exc:
-        raise cannot("write a profile into", folder, exc) from exc
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(_text(profile))
-    except OSError as exc:
-        os.unlink(temporary)
-        raise cannot("write a profile into", folder, exc, "free some space and run again") from exc
-    except BaseException:
-        os.unlink(temporary)
-        raise
-    return temporary
-
-
 def write_profile(profile: dict, out_dir: Path) -> Path:
     """Write ``profile`` as a new file in ``out_dir``: whole (a temporary file, then a
     hard link that fails rather than replace), never over an existing profile."""
@@ -147,7 +128,7 @@ def write_profile(profile: dict, out_dir: Path) -> Path:
     stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
     stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
     try:
-        return _link_new(_staged(profile, out_dir), out_dir, stem)
+        return _link_new(staged(out_dir, _text(profile), ".profile-", "write a profile into"), out_dir, stem)
     except BaseException:
         remove_empty(created)
         raise
