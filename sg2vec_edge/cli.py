@@ -12,7 +12,7 @@ from .artifacts import MODELS
 from .errors import UserError, first_line
 from .files import cannot
 from .meters import MeterOptions
-from .padding import DEFAULT_MAX_NODES, SLOT_MULTIPLE
+from .padding import DEFAULT_MAX_NODES
 from .runner import MODES as SG2VEC_MODES
 from .runtimes import RUNTIMES, provider_names, runtime_device
 
@@ -601,14 +601,12 @@ def _written(out: Path, clips) -> None:
 
 def _padding_advice(clips) -> None:
     """The N_max the dataset's scene graphs need, for ``export --max-nodes``."""
-    from .padding import covering_nodes, suggested_max_nodes
+    from .padding import covering_nodes, fitting_max_nodes
 
     counts = [g.num_nodes for c in clips if c.graphs is not None for g in c.graphs]
     if not counts:
         return
-    largest = max(counts)
-    # Every frame must fit to be evaluated or profiled, and the rule leaves headroom.
-    needed = max(suggested_max_nodes(counts), SLOT_MULTIPLE * math.ceil(largest / SLOT_MULTIPLE))
+    needed = fitting_max_nodes(counts)
     advice = (
         f"the default N_max {DEFAULT_MAX_NODES} holds them all"
         if needed <= DEFAULT_MAX_NODES
@@ -616,7 +614,7 @@ def _padding_advice(clips) -> None:
         f"{sum(n <= DEFAULT_MAX_NODES for n in counts) / len(counts):.1%} of the frames)"
     )
     print(
-        f"scene graphs of {min(counts)} to {largest} nodes, 99.9% of the frames at most "
+        f"scene graphs of {min(counts)} to {max(counts)} nodes, 99.9% of the frames at most "
         f"{covering_nodes(counts)}: {advice}"
     )
 

@@ -44,10 +44,20 @@ def covering_nodes(node_counts, share: float = COVERAGE) -> int:
     return int(np.quantile(np.asarray(node_counts), share, method="inverted_cdf"))
 
 
+def _slots(nodes: int) -> int:
+    return SLOT_MULTIPLE * math.ceil(nodes / SLOT_MULTIPLE)
+
+
 def suggested_max_nodes(node_counts) -> int:
     """N_max for frames like these: the multiple of 8 that holds twice the node count
     covering 99.9% of them (the default is this for the simulated dataset)."""
-    return SLOT_MULTIPLE * math.ceil(HEADROOM * covering_nodes(node_counts) / SLOT_MULTIPLE)
+    return _slots(HEADROOM * covering_nodes(node_counts))
+
+
+def fitting_max_nodes(node_counts) -> int:
+    """N_max for these very frames: the suggested one, or more where a frame beyond
+    the 99.9% would not fit (every frame must fit to be evaluated or profiled)."""
+    return max(suggested_max_nodes(node_counts), _slots(max(node_counts)))
 
 
 @dataclass(frozen=True)

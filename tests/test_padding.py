@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from sg2vec_edge.scenes import random_frame
 from sg2vec_edge.errors import GraphError
 from sg2vec_edge.models import Sg2vec
-from sg2vec_edge.padding import covering_nodes, pad_graph, scene_graph, suggested_max_nodes
+from sg2vec_edge.padding import covering_nodes, fitting_max_nodes, pad_graph, scene_graph, suggested_max_nodes
 
 torch.manual_seed(3)
 MODEL = Sg2vec().eval()
@@ -85,6 +85,7 @@ def test_n_max_is_suggested_from_the_node_count_that_covers_99_9_percent():
     counts = [5] * 600 + [6] * 300 + [7] * 99 + [30]
     assert covering_nodes(counts) == 7
     assert suggested_max_nodes(counts) == 16  # 2 x 7 = 14, to a multiple of 8
+    assert fitting_max_nodes(counts) == 32  # the outlier of 30 must fit too
     # With one more outlier, 7 nodes hold 99.8%: the count that covers 99.9% is 12.
     counts = [5] * 600 + [6] * 300 + [7] * 98 + [12, 30]
     assert covering_nodes(counts) == 12
