@@ -1,7 +1,10 @@
 """Runtimes that execute a model on named NumPy inputs: ONNX Runtime, TorchScript, eager.
 
 One small interface, ``run(inputs) -> outputs`` (dicts of name -> array), shared by
-the export parity check, the clip runner and the profiler. ``RUNTIMES`` lists every
+the export parity check, the clip runner and the profiler, and ``queries(feeds,
+carried)``, the timed loop's query: query i runs feed ``i % len(feeds)``, each input
+named in ``carried`` (input -> output) taking the previous query's output except at
+feed 0 (a clip's start, which gives its own). ``RUNTIMES`` lists every
 runtime ``profile`` can time, those run outside Python included.
 """
 
@@ -10,7 +13,7 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -109,6 +112,32 @@ class OnnxRuntime:
         values = self.session.run(self.output_names, {name: inputs[name] for name in self.input_names})
         return dict(zip(self.output_names, values))
 
+    def queries(self, feeds: Sequence[Arrays], carried: Mapping[str, str] = {}) -> Callable[[int], Arrays]:
+        """``queries`` through one I/O binding per feed, made beforehand: the inputs
+        bound to the feed's arrays and the outputs to arrays allocated once, so that a
+        query converts and allocates nothing (``run`` wraps every input and output
+        anew on each call). The outputs a query returns are overwritten by the next."""
+        outputs = {name: np.empty_like(value) for name, value in self.run(feeds[0]).items()}
+        state = {name: np.array(feeds[0][name]) for name in carried}  # one buffer each, bound in every binding
+        bindings = []  # each with the arrays it points at, kept alive with it
+        for feed in feeds:
+            binding = self.session.io_binding()
+            arrays = [state[name] if name in state else np.ascontiguousarray(feed[name]) for name in self.input_names]
+            for name, array in zip(self.input_names, arrays):
+                binding.bind_cpu_input(name, array)
+            for name, array in outputs.items():
+                binding.bind_output(name, "cpu", 0, array.dtype, list(array.shape), array.ctypes.data)
+            bindings.append((binding, arrays))
+
+        def query(i: int) -> Arrays:
+            index = i % len(bindings)
+            for name, output in carried.items():
+                np.copyto(state[name], feeds[0][name] if index == 0 else outputs[output])
+            self.session.run_with_iobinding(bindings[index][0])
+            return outputs
+
+        return query
+
 
 class TorchModuleRuntime:
     """A torch module (eager or TorchScript) fed positionally in ``input_names`` order,
@@ -141,6 +170,18 @@ class TorchModuleRuntime:
             outputs = (outputs,)
         values = {**dict(zip(self.output_names, outputs)), **extra}
         return {name: out.numpy() for name, out in values.items()}
+
+    def queries(self, feeds: Sequence[Arrays], carried: Mapping[str, str] = {}) -> Callable[[int], Arrays]:
+        """``queries``, each a ``run``."""
+        state = {}
+
+        def query(i: int) -> Arrays:
+            index = i % len(feeds)
+            out = self.run({**feeds[index], **(state if index else {})})
+            state.update({name: out[output] for name, output in carried.items()})
+            return out
+
+        return query
 
 
 def load_torchscript(path: str | Path):

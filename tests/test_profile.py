@@ -335,6 +335,37 @@ def test_profile_exports_first_when_artifacts_are_missing(tmp_path):
     assert (artifacts / "sg2vec.onnx").is_file() and len(profiles_in(out)) == 1
 
 
+@pytest.mark.parametrize("runtime", ["onnxruntime", "torchscript"])
+def test_the_timed_query_is_the_model_stepped_through_the_clip(artifacts, runtime):
+    """The profiler's query i (ONNX Runtime's through I/O bindings made beforehand)
+    against the PyTorch model stepped frame by frame: the state carried, and reset
+    where the cycle starts the clip again."""
+    import numpy as np
+    import torch
+
+    from sg2vec_edge.artifacts import read_facts
+    from sg2vec_edge.checkpoints import bundled_weights
+    from sg2vec_edge.profiling.inputs import sg2vec_inputs
+    from sg2vec_edge.profiling.session import make_query, open_runtime, prepare_runtime
+
+    path = artifacts / ("sg2vec.onnx" if runtime == "onnxruntime" else "sg2vec.torchscript.pt")
+    facts = read_facts(path, "sg2vec")
+    feeds = sg2vec_inputs(facts).feeds[:6]
+    query = make_query(open_runtime(path, prepare_runtime(runtime, (), None, False, print), facts, 1), facts, feeds)
+    module = bundled_weights("sg2vec").build().eval()  # what the default export holds
+    for i in range(2 * len(feeds)):
+        if i % len(feeds) == 0:
+            h = c = torch.zeros(1, 1, module.config.lstm_dim)
+        with torch.inference_mode():
+            tensors = [
+                torch.from_numpy(feeds[i % len(feeds)][name]) for name in ("node_features", "node_mask", "adjacency")
+            ]
+            log_probs, h, c = module(*tensors, h, c)
+        got = query(i)
+        for name, want in (("log_probs", log_probs), ("h1", h), ("c1", c)):
+            np.testing.assert_allclose(got[name], want.numpy(), atol=2e-6, rtol=0, err_msg=f"query {i}: {name}")
+
+
 def test_profile_table_and_energy_of_onnx_files_never_import_torch(artifacts, tmp_path):
     """A board that times ONNX files has ONNX Runtime, NumPy and psutil, not PyTorch
     or the onnx package: the commands run with both made unimportable."""

@@ -93,27 +93,15 @@ def open_runtime(path: Path, setup: RuntimeSetup, facts: dict, threads: int):
     return TorchModuleRuntime(module, *names)
 
 
-def make_query(runtime, facts: dict, feeds: list) -> Callable[[int], None]:
+def make_query(runtime, facts: dict, feeds: list) -> Callable[[int], object]:
     """Query i of the timed loop: feed i (cycled); for sg2vec one frame with (h, c)
-    carried, reset at the clip's first frame."""
+    carried, from zeros at the clip's first frame."""
     if facts["model"] != "sg2vec":
-        return lambda i: runtime.run(feeds[i % len(feeds)])
+        return runtime.queries(feeds)
     import numpy as np
 
-    state_shape = (1, 1, facts["config"]["lstm_dim"])
-    zeros = np.zeros(state_shape, np.float32)
-    state = {"h0": zeros, "c0": zeros}
-
-    def query(i: int) -> None:
-        index = i % len(feeds)
-        if index == 0:
-            state["h0"], state["c0"] = zeros, zeros
-        feed = feeds[index]
-        feed["h0"], feed["c0"] = state["h0"], state["c0"]
-        out = runtime.run(feed)
-        state["h0"], state["c0"] = out["h1"], out["c1"]
-
-    return query
+    zeros = np.zeros((1, 1, facts["config"]["lstm_dim"]), np.float32)
+    return runtime.queries([{**feed, "h0": zeros, "c0": zeros} for feed in feeds], {"h0": "h1", "c0": "c1"})
 
 
 @dataclass(frozen=True)
