@@ -18,7 +18,8 @@ so that a slow spell of a shared machine falls on all of them alike.
    initial state).
 3. DPM / sg2vec AIT in each Python runtime (the paper: 5.5x on its PC, 9.4x on the PX 2).
 4. The profiler's AIT with and without a meter sampling (RAPL's poller, on a powercap
-   tree in a temporary folder: the real sampling thread and file reads).
+   tree in a temporary folder: the real sampling thread and file reads): whole
+   profiles, and the profiler's query in alternating blocks of 0.25 s.
 5. sg2vec at N_max 16, 24, 32, 48 and 64, each against its own floor, and the share
    of the simulated frames each holds (the default N_max is chosen from these counts).
 6. Export time of both models for each ONNX flavour the targets use, and the peak
@@ -121,8 +122,8 @@ def dpm_macs(zero_state_skipped: bool = False) -> dict[str, int]:
 
 
 def floor_model(rows: int, macs: int, columns: int):
-    """A session of one MatMul [rows, K] @ [K, columns] (constant, as weights are) with
-    at least ``macs`` multiply-accumulates, and its feed."""
+    """The query of one MatMul [rows, K] @ [K, columns] (constant, as weights are) with
+    at least ``macs`` multiply-accumulates, run as the profiler runs a model, and its shape."""
     from onnx import TensorProto, helper, numpy_helper
 
     depth = math.ceil(macs / (rows * columns))
@@ -138,8 +139,7 @@ def floor_model(rows: int, macs: int, columns: int):
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
     runtime = OnnxRuntime(model.SerializeToString(), intra_op_threads=1)
     feed = {"x": rng.standard_normal((rows, depth)).astype(np.float32)}
-    names = [o.name for o in runtime.session.get_outputs()]
-    return (lambda i: runtime.session.run(names, feed)), f"MatMul [{rows}, {depth}] @ [{depth}, {columns}]"
+    return runtime.queries([feed]), f"MatMul [{rows}, {depth}] @ [{depth}, {columns}]"
 
 
 def interleaved(candidates: dict[str, Callable[[int], object]], queries: int, rounds: int) -> dict[str, dict]:
@@ -317,9 +317,46 @@ def ait(folder: Path, model: str, runtime: str, timing: TimingSettings, meter=No
     return profile["ait_ms"]["mean"]
 
 
-def meter_group(folder: Path, scratch: Path, duration: float, rounds: int) -> dict:
+def sampling_blocks(query: Callable[[int], object], meter, pairs: int, block_s: float) -> list[float]:
+    """Per-query time of ``query`` in back-to-back blocks of ``block_s`` with ``meter``
+    sampling and without (the order swapped every other pair): each pair's ratio.
+    Blocks a fraction of a second long see nearly the same host, where whole profiles
+    seconds apart do not."""
+    done = 0
+
+    def block() -> float:
+        nonlocal done
+        start, queries = time.perf_counter_ns(), 0
+        while time.perf_counter_ns() - start < block_s * 1e9:
+            query(done + queries)
+            queries += 1
+        done += queries
+        return (time.perf_counter_ns() - start) / queries
+
+    ratios = []
+    for pair in range(pairs):
+        times = {}
+        for sampling in (True, False) if pair % 2 == 0 else (False, True):
+            if sampling:
+                meter.start()
+            times[sampling] = block()
+            if sampling:
+                meter.stop()
+        ratios.append(times[True] / times[False])
+    return ratios
+
+
+def median_interval(values: list[float], resamples: int = 10_000) -> tuple[float, float]:
+    """A 95% bootstrap interval of the median of ``values`` (seeded: the same run, the same interval)."""
+    draws = np.random.default_rng(0).choice(values, (resamples, len(values)))
+    low, high = np.quantile(np.median(draws, axis=1), [0.025, 0.975])
+    return float(low), float(high)
+
+
+def meter_group(folder: Path, scratch: Path, duration: float, rounds: int, pairs: int) -> dict:
     """The profiler's own mean AIT of sg2vec, with no meter and with RAPL's poller;
-    and what one of the poller's readings costs, which bounds its share of the time."""
+    the profiler's query in short blocks with the poller sampling and without; and
+    what one of the poller's readings costs, which bounds its share of the time."""
     timing = TimingSettings(duration_s=duration, idle_s=0.6, warmup_queries=100, min_queries=200)
     root = fake_powercap(scratch / "powercap")
     rapl = RaplMeter(root)
@@ -328,6 +365,8 @@ def meter_group(folder: Path, scratch: Path, duration: float, rounds: int) -> di
     for round_index in range(rounds):
         for name, meter in meters.items() if round_index % 2 == 0 else reversed(meters.items()):
             means[name].append(ait(folder, "sg2vec", "onnxruntime", timing, meter))
+    inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"))  # the profile's own synthetic clip
+    blocks = sampling_blocks(profiler_query(folder, "sg2vec", "onnxruntime", inputs), rapl, pairs, 0.25)
     counter = rapl.zones()["package-0"] / "energy_uj"  # what each of the poller's readings reads
     reads = []
     for _ in range(1000):
@@ -335,6 +374,8 @@ def meter_group(folder: Path, scratch: Path, duration: float, rounds: int) -> di
         int(counter.read_text())
         reads.append((time.perf_counter_ns() - start) / 1e3)
     result = {name: {"median_ms": statistics.median(v), "rounds_ms": v} for name, v in means.items()}
+    result["blocks"] = {"block_s": 0.25, "ratios": blocks, "median": statistics.median(blocks)}
+    result["blocks"]["interval_95"] = median_interval(blocks)
     result["reading_us"] = statistics.median(reads)
     result["reading_share"] = statistics.median(reads) * 1e-6 / rapl.interval_s
     return result
@@ -449,6 +490,12 @@ def report(results: dict) -> None:
         f"{100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading takes "
         f"{m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s"
     )
+    b = m["blocks"]
+    print(
+        f"the profiler's query in {len(b['ratios'])} pairs of {b['block_s']:g} s blocks, RAPL's poller sampling "
+        f"against not: {100 * (b['median'] - 1):+.2f}% (median; 95% interval {100 * (b['interval_95'][0] - 1):+.2f}% "
+        f"to {100 * (b['interval_95'][1] - 1):+.2f}%)"
+    )
     p, default = results["padding"]["times"], f"sg2vec N_max={DEFAULT_MAX_NODES}"
     print(f"\n| N_max | simulated frames held | sg2vec AIT (ms) | / floor | / N_max={DEFAULT_MAX_NODES} |")
     print("|---|---|---|---|---|")
@@ -494,7 +541,9 @@ def main() -> None:
             "coverage": coverage(clips),
             "sg2vec": sg2vec_group(folder, clip, 50 if args.quick else 400, rounds),
             "dpm": dpm_group(folder, 3 if args.quick else 20, rounds),
-            "meter": meter_group(folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else 21),
+            "meter": meter_group(
+                folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else 21, 4 if args.quick else 60
+            ),
             "padding": padding_group(scratch, clip, 50 if args.quick else 400, rounds),
             "commands": commands_group(scratch, {"host": FLAVOURS["host"]} if args.quick else FLAVOURS),
         }
