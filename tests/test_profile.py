@@ -366,6 +366,42 @@ def test_the_timed_query_is_the_model_stepped_through_the_clip(artifacts, runtim
             np.testing.assert_allclose(got[name], want.numpy(), atol=2e-6, rtol=0, err_msg=f"query {i}: {name}")
 
 
+def test_a_dataset_folder_gives_the_recorded_clip(artifacts, tmp_path):
+    """``--clip`` and ``--frames`` take a dataset of ``simulate``/``extract``/``convert``:
+    the clip at ``--clip-index`` among those of the model's kind (a frames-only clip
+    is no sg2vec clip), each frame a query, each stride-1 window a DPM query."""
+    import numpy as np
+
+    from sg2vec_edge.clips import Clip, write_dataset
+    from sg2vec_edge.scenes import random_clip
+    from sg2vec_edge.vocab import SG_COLLISION
+
+    rng = np.random.default_rng(7)
+    images = rng.integers(0, 256, (9, 64, 64), dtype=np.uint8)
+    clips = [
+        Clip("frames-only", 0, None, None, rng.integers(0, 256, (6, 64, 64), dtype=np.uint8)),
+        Clip("both", 1, 8, random_clip(rng, 9, 3), images),
+    ]
+    write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
+    out = tmp_path / "profiles"
+    args = ("--target", "host", "--meter", "none", "--clip", str(tmp_path / "ds"), "--frames", str(tmp_path / "ds"))
+    result = profile_cli(artifacts, out, *args, "--clip-index", "0")  # sg2vec's first is "both", DPM's "frames-only"
+    assert result.returncode == 0, result.stderr
+    inputs = {p["model"]: p["inputs"] for p in profiles_in(out)}
+    assert inputs["sg2vec"]["source"] == f"recorded clip both (label 1) of {tmp_path / 'ds'}"
+    assert inputs["sg2vec"]["frames"] == 9
+    assert inputs["dpm"]["source"] == f"recorded clip frames-only (label 0) of {tmp_path / 'ds'}"
+    assert inputs["dpm"]["windows"] == 6 - 4
+    beyond = profile_cli(artifacts, tmp_path / "none", *args[:-2], "--model", "sg2vec", "--clip-index", "1")
+    assert_user_error(beyond, "holds 1 clips", "--clip-index must be below 1")
+    write_dataset(tmp_path / "frames-only", clips[:1], SG_COLLISION, 15, {})
+    no_graphs = profile_cli(
+        artifacts, tmp_path / "none", *args[:4], "--model", "sg2vec", "--clip", str(tmp_path / "frames-only")
+    )
+    assert_user_error(no_graphs, "no clip of the dataset", "has scene graphs")
+    assert not (tmp_path / "none").exists()
+
+
 def test_profile_table_and_energy_of_onnx_files_never_import_torch(artifacts, tmp_path):
     """A board that times ONNX files has ONNX Runtime, NumPy and psutil, not PyTorch
     or the onnx package: the commands run with both made unimportable."""
