@@ -402,42 +402,15 @@ def _profile_summary(profile: dict) -> str:
     return line
 
 
-def _dataset_clips(folder: Path, model: str) -> list:
-    """The clips of a dataset folder (``simulate``, ``extract``, ``convert``) as the
-    profiler takes them: sg2vec's scene graphs, or DPM's stride-1 windows [n, 5, 64, 64]."""
-    import numpy as np
-
-    from .artifacts import DPM_FRAMES
-    from .clips import read_dataset
-    from .datasets import Clip
-
-    clips = []
-    for clip in read_dataset(folder).clips:
-        if model == "sg2vec":
-            frames = clip.graphs
-        elif clip.images is not None and len(clip.images) >= DPM_FRAMES:
-            windows = np.lib.stride_tricks.sliding_window_view(clip.images, DPM_FRAMES, axis=0)
-            frames = np.moveaxis(windows, -1, 1).astype(np.float32)
-        else:
-            frames = None
-        if frames is not None:  # a clip of the other model's kind only is left out
-            clips.append(Clip(clip.label, clip.name, frames))
-    if not clips:
-        what = "scene graphs" if model == "sg2vec" else f"frames ({DPM_FRAMES} or more)"
-        raise UserError(
-            f"no clip of the dataset {folder} has {what}: give --{'clip' if model == 'sg2vec' else 'frames'} one that has"
-        )
-    return clips
-
-
 def _recorded_clips(args) -> dict:
     """model -> (Clip, file) for the recorded clips asked for: a public pickle, or a dataset folder."""
     from .datasets import load_dpm_clips, load_scene_graph_clips
+    from .profiling.inputs import dataset_clips
 
     recorded = {}
     for model, path, load in (("sg2vec", args.clip, load_scene_graph_clips), ("dpm", args.frames, load_dpm_clips)):
         if path:
-            clips = _dataset_clips(path, model) if path.is_dir() else load(path)
+            clips = dataset_clips(path, model) if path.is_dir() else load(path)
             if args.clip_index >= len(clips):
                 raise UserError(f"{path} holds {len(clips)} clips: --clip-index must be below {len(clips)}")
             recorded[model] = (clips[args.clip_index], str(path))

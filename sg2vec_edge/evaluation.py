@@ -22,7 +22,7 @@ from .metrics import ClipPredictions, clip_metrics
 
 
 def _dpm_probabilities(runtime, clip) -> np.ndarray:
-    from .training import windows
+    from .frames import windows
 
     p = np.full(clip.length, np.nan)
     for end in range(DPM_FRAMES - 1, clip.length):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .artifacts import DPM_SIZE
+from .artifacts import DPM_FRAMES, DPM_SIZE
 from .errors import UserError
 
 FT_PER_PX = 2.0
@@ -79,3 +79,10 @@ def from_video(path: Path) -> np.ndarray:
     if not frames:
         raise UserError(f"OpenCV could not decode any frame of {path}: give a video file OpenCV can read (mp4, avi)")
     return np.stack(frames)
+
+
+def windows(images: np.ndarray, ends) -> np.ndarray:
+    """The 5-frame windows ending at frames ``ends`` as float32 [n, 5, 1, 64, 64], raw 0-255."""
+    ends = np.asarray(ends)
+    index = ends[:, None] + np.arange(1 - DPM_FRAMES, 1)[None, :]
+    return images[index][:, :, None].astype(np.float32)

@@ -30,6 +30,7 @@ import numpy as np
 
 from .artifacts import DPM_FRAMES
 from .errors import UserError
+from .frames import windows
 from .metrics import ClipPredictions, clip_metrics, frame_metrics
 from .runner import WINDOW_FRAMES
 
@@ -178,13 +179,6 @@ class _Sg2vecTask:
 
 
 # ---- DPM ----------------------------------------------------------------------------
-
-
-def windows(images: np.ndarray, ends) -> np.ndarray:
-    """The 5-frame windows ending at frames ``ends`` as float32 [n, 5, 1, 64, 64], raw 0-255."""
-    ends = np.asarray(ends)
-    index = ends[:, None] + np.arange(1 - DPM_FRAMES, 1)[None, :]
-    return images[index][:, :, None].astype(np.float32)
 
 
 class _DpmTask:

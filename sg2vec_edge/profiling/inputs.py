@@ -29,6 +29,27 @@ def _recorded(clip: Clip, source: str) -> dict:
     return {"source": f"recorded clip {clip.folder} (label {clip.label}) of {source}"}
 
 
+def dataset_clips(folder, model: str) -> list[Clip]:
+    """The clips of a dataset folder (``simulate``, ``extract``, ``convert``) as the
+    timed loop takes them: sg2vec's scene graphs, or DPM's stride-1 windows [n, 5, 64, 64].
+    A clip of the other model's kind only is left out."""
+    from ..clips import read_dataset
+    from ..frames import windows
+
+    clips = []
+    for clip in read_dataset(folder).clips:
+        if model == "sg2vec" and clip.graphs is not None:
+            clips.append(Clip(clip.label, clip.name, clip.graphs))
+        elif model == "dpm" and clip.images is not None and len(clip.images) >= DPM_FRAMES:
+            clips.append(
+                Clip(clip.label, clip.name, windows(clip.images, range(DPM_FRAMES - 1, len(clip.images)))[:, :, 0])
+            )
+    if not clips:
+        what, option = ("scene graphs", "clip") if model == "sg2vec" else (f"{DPM_FRAMES} frames or more", "frames")
+        raise UserError(f"no clip of the dataset {folder} has {what}: give --{option} one that has")
+    return clips
+
+
 def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -> Inputs:
     """One padded frame per query; the runner carries (h, c) and resets at each
     clip start. A recorded clip if given, else a synthetic one."""
