@@ -54,7 +54,7 @@ from sg2vec_edge.datasets import Clip
 from sg2vec_edge.errors import UserError
 from sg2vec_edge.padding import DEFAULT_MAX_NODES, covering_nodes, suggested_max_nodes
 from sg2vec_edge.profiling.host import host_metadata
-from sg2vec_edge.profiling.inputs import dpm_inputs, sg2vec_inputs
+from sg2vec_edge.profiling.inputs import dataset_clips, dpm_inputs, sg2vec_inputs
 from sg2vec_edge.profiling.session import (
     TimingSettings,
     artifact_path,
@@ -211,9 +211,7 @@ def simulated_graphs(data: Path | None, seed: int = 0) -> list[list]:
     """Each clip's scene graphs: those of the dataset at ``data``, else of clips
     simulated here as ``sg2vec-edge simulate --seed 0`` makes them."""
     if data is not None:
-        from sg2vec_edge.clips import read_dataset
-
-        return [clip.graphs for clip in read_dataset(data).clips if clip.graphs]
+        return [clip.frames for clip in dataset_clips(data, "sg2vec")]
     from sg2vec_edge.simulation import simulate, to_clip
 
     return [to_clip(clip, f"{i:05d}").graphs for i, clip in enumerate(simulate(SIM_CLIPS, seed))]

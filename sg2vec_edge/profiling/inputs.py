@@ -45,8 +45,11 @@ def dataset_clips(folder, model: str) -> list[Clip]:
                 Clip(clip.label, clip.name, windows(clip.images, range(DPM_FRAMES - 1, len(clip.images)))[:, :, 0])
             )
     if not clips:
-        what, option = ("scene graphs", "clip") if model == "sg2vec" else (f"{DPM_FRAMES} frames or more", "frames")
-        raise UserError(f"no clip of the dataset {folder} has {what}: give --{option} one that has")
+        what = "scene graphs" if model == "sg2vec" else f"{DPM_FRAMES} frames or more"
+        raise UserError(
+            f"no clip of the dataset {folder} has {what}: give a dataset whose clips have them "
+            "(simulate writes scene graphs and frames)"
+        )
     return clips
 
 
