@@ -27,13 +27,15 @@ import math
 import os
 import shutil
 import tempfile
+import zipfile
+import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from .artifacts import DPM_SIZE
-from .errors import GraphError, UserError
+from .errors import GraphError, UserError, first_line
 from .files import check_writable, create_folder, remove_empty
 from .padding import SceneGraph, scene_graph
 from .vocab import Vocabulary
@@ -215,6 +217,10 @@ def _read_clip(folder: Path, entry, number: int, relations: int, features: int) 
         raise ClipsError(f"cannot read {file}: {exc.strerror or exc}") from exc
     except ValueError as exc:
         raise ClipsError(f"{file} is not a NumPy archive of plain arrays: {exc}") from exc
+    except (EOFError, zipfile.BadZipFile, zlib.error) as exc:  # truncated, emptied or bit-flipped
+        raise ClipsError(
+            f"{file} is damaged ({first_line(exc)}): make the dataset again with sg2vec-edge simulate, extract or convert"
+        ) from exc
     where = str(file)
     graphs, images = _graphs(arrays, where, frames), _images(arrays, where, frames)
     if graphs is None and images is None:

@@ -96,6 +96,19 @@ def test_a_clip_archive_holding_a_pickle_is_refused(tmp_path):
         read_dataset(tmp_path / "ds")
 
 
+@pytest.mark.parametrize(
+    "damage",
+    [lambda b: b[: len(b) // 2], lambda b: b"", lambda b: b[:-200] + bytes(x ^ 0xFF for x in b[-200:-100]) + b[-100:]],
+    ids=["truncated", "emptied", "bits flipped"],
+)
+def test_a_damaged_clip_archive_is_one_line_naming_it(tmp_path, damage):
+    write_dataset(tmp_path / "ds", small_clips(), SG_COLLISION, 15, {})
+    archive = tmp_path / "ds" / "clips" / "00000.npz"
+    archive.write_bytes(damage(archive.read_bytes()))
+    with pytest.raises(ClipsError, match=r"00000\.npz is damaged \(.+\): make the dataset again"):
+        read_dataset(tmp_path / "ds")
+
+
 def test_convert_joins_the_public_pickles_of_one_dataset(tmp_path, generator_class):  # noqa: F811
     clip = write_scene_graph_dataset(tmp_path / "sg.pkl", generator_class, 4)
     frames = rng.integers(0, 256, (len(clip), 64, 64)).astype(np.float64)
