@@ -22,6 +22,7 @@ is never half-written.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -34,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .artifacts import DPM_SIZE
+from .artifacts import DPM_SIZE, file_sha256
 from .errors import GraphError, UserError, first_line
 from .files import check_writable, create_folder, remove_empty
 from .padding import SceneGraph, scene_graph
@@ -87,10 +88,6 @@ def _arrays(clip: Clip) -> dict[str, np.ndarray]:
     return arrays
 
 
-def _sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def check_new_folder(folder: Path) -> None:
     """Refuse a dataset folder that exists or cannot be made, before any work."""
     if folder.exists():
@@ -116,7 +113,7 @@ def write_dataset(folder: Path, clips: list[Clip], vocabulary: Vocabulary, fps: 
                     "impact_frame": clip.impact_frame,
                     "frames": clip.length,
                     "file": file,
-                    "sha256": _sha256(work / file),
+                    "sha256": file_sha256(work / file),
                 }
             )
         index = {
@@ -210,11 +207,21 @@ def _read_clip(folder: Path, entry, number: int, relations: int, features: int) 
     file = folder / _field(entry, "file", str, where)
     if folder.resolve() not in file.resolve().parents:
         raise ClipsError(f"{where}: its file {entry['file']} lies outside the dataset folder")
+    digest = _field(entry, "sha256", str, where)
     try:
-        with np.load(file, allow_pickle=False) as archive:
-            arrays = {key: archive[key] for key in archive.files}
+        data = file.read_bytes()
     except OSError as exc:
         raise ClipsError(f"cannot read {file}: {exc.strerror or exc}") from exc
+    # The index pins each clip's bytes, so that the index's own hash (which a training
+    # run records) stands for the whole dataset.
+    if hashlib.sha256(data).hexdigest() != digest.lower():
+        raise ClipsError(
+            f"{file} is damaged or was changed (its sha256 is not the one {INDEX} gives): "
+            "make the dataset again with sg2vec-edge simulate, extract or convert"
+        )
+    try:
+        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+            arrays = {key: archive[key] for key in archive.files}
     except ValueError as exc:
         raise ClipsError(f"{file} is not a NumPy archive of plain arrays: {exc}") from exc
     except (EOFError, zipfile.BadZipFile, zlib.error) as exc:  # truncated, emptied or bit-flipped

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import pickle
 
@@ -89,23 +90,55 @@ def test_a_damaged_index_is_refused_naming_what_is_wrong(tmp_path, change, messa
         read_dataset(tmp_path / "ds")
 
 
+def rehash(folder, number: int) -> None:
+    """Write clip ``number``'s present sha256 into the index, as a tool that rewrote
+    the clip and its index would."""
+    index = json.loads((folder / "dataset.json").read_text())
+    entry = index["clips"][number]
+    entry["sha256"] = hashlib.sha256((folder / entry["file"]).read_bytes()).hexdigest()
+    (folder / "dataset.json").write_text(json.dumps(index))
+
+
 def test_a_clip_archive_holding_a_pickle_is_refused(tmp_path):
     write_dataset(tmp_path / "ds", small_clips(), SG_COLLISION, 15, {})
     np.savez(tmp_path / "ds" / "clips" / "00001.npz", node_counts=np.array([object()], dtype=object))
+    rehash(tmp_path / "ds", 1)
     with pytest.raises(ClipsError, match="not a NumPy archive of plain arrays"):
         read_dataset(tmp_path / "ds")
 
 
-@pytest.mark.parametrize(
-    "damage",
-    [lambda b: b[: len(b) // 2], lambda b: b"", lambda b: b[:-200] + bytes(x ^ 0xFF for x in b[-200:-100]) + b[-100:]],
-    ids=["truncated", "emptied", "bits flipped"],
-)
+DAMAGES = {
+    "truncated": lambda b: b[: len(b) // 2],
+    "emptied": lambda b: b"",
+    "bits flipped": lambda b: b[:-200] + bytes(x ^ 0xFF for x in b[-200:-100]) + b[-100:],
+}
+
+
+@pytest.mark.parametrize("damage", DAMAGES.values(), ids=DAMAGES.keys())
 def test_a_damaged_clip_archive_is_one_line_naming_it(tmp_path, damage):
     write_dataset(tmp_path / "ds", small_clips(), SG_COLLISION, 15, {})
     archive = tmp_path / "ds" / "clips" / "00000.npz"
     archive.write_bytes(damage(archive.read_bytes()))
+    with pytest.raises(
+        ClipsError, match=r"00000\.npz is damaged or was changed \(its sha256 .+\): make the dataset again"
+    ):
+        read_dataset(tmp_path / "ds")
+    rehash(tmp_path / "ds", 0)  # the index rewritten to match: the archive itself is refused
     with pytest.raises(ClipsError, match=r"00000\.npz is damaged \(.+\): make the dataset again"):
+        read_dataset(tmp_path / "ds")
+
+
+def test_a_clip_changed_into_another_valid_one_is_refused(tmp_path):
+    clips = small_clips()
+    write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
+    write_dataset(tmp_path / "other", clips[::-1], SG_COLLISION, 15, {})
+    (tmp_path / "ds" / "clips" / "00000.npz").write_bytes((tmp_path / "other" / "clips" / "00000.npz").read_bytes())
+    with pytest.raises(ClipsError, match=r"00000\.npz is damaged or was changed"):
+        read_dataset(tmp_path / "ds")
+    index = json.loads((tmp_path / "ds" / "dataset.json").read_text())
+    del index["clips"][0]["sha256"]
+    (tmp_path / "ds" / "dataset.json").write_text(json.dumps(index))
+    with pytest.raises(ClipsError, match="clip 0: 'sha256' must be a string, not null"):
         read_dataset(tmp_path / "ds")
 
 
