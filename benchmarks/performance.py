@@ -13,14 +13,19 @@ so that a slow spell of a shared machine falls on all of them alike.
    (``tests/reference_pyg.py``; same weights, same frames, each at its real size,
    unpadded), and against eager PyTorch of this project's dense model. The frames
    are simulated ones (``sg2vec-edge simulate``'s, from ``--data`` or simulated here).
+   Beside them, a graph of only the export's 13 products at their shapes
+   (``products_graph``): what these products cost one node each, before any of the
+   rest of the model.
 2. DPM likewise, its convolutions counted as the MatMuls of equal work (``dpm_macs``):
    as the model writes them, and as the export computes them (none over the zero
    initial state).
 3. DPM / sg2vec AIT in each Python runtime (the paper: 5.5x on its PC, 9.4x on the PX 2).
 4. The profiler's AIT with and without a meter sampling (RAPL's poller, on a powercap
    tree in a temporary folder: the real sampling thread and file reads): whole
-   profiles, and the profiler's query in alternating blocks of 0.25 s.
-5. sg2vec at N_max 16, 24, 32, 48 and 64, each against its own floor, and the share
+   profiles, and the profiler's query in alternating blocks of 0.25 s, beside the
+   same blocks with no meter on either side (the pairs' spread by chance).
+5. sg2vec at N_max 16, 24, 32, 48 and 64, each against its own floor (and the
+   products-only graph at each), and the share
    of the simulated frames each holds (the default N_max is chosen from these counts).
 6. Export time of both models for each ONNX flavour the targets use, and the peak
    resident memory of ``export`` and ``profile``.
@@ -121,14 +126,24 @@ def dpm_macs(zero_state_skipped: bool = False) -> dict[str, int]:
     return parts
 
 
+def graph_query(model) -> Callable[[int], object]:
+    """The query of an ONNX graph run as the profiler runs a model (one intra-op
+    thread, inputs bound once), on random inputs of its shapes."""
+    rng = np.random.default_rng(0)
+    feed = {
+        value.name: rng.random([d.dim_value for d in value.type.tensor_type.shape.dim]).astype(np.float32)
+        for value in model.graph.input
+    }
+    return OnnxRuntime(model.SerializeToString(), intra_op_threads=1).queries([feed])
+
+
 def floor_model(rows: int, macs: int, columns: int):
     """The query of one MatMul [rows, K] @ [K, columns] (constant, as weights are) with
-    at least ``macs`` multiply-accumulates, run as the profiler runs a model, and its shape."""
+    at least ``macs`` multiply-accumulates, and its shape."""
     from onnx import TensorProto, helper, numpy_helper
 
     depth = math.ceil(macs / (rows * columns))
-    rng = np.random.default_rng(0)
-    weight = numpy_helper.from_array(rng.standard_normal((depth, columns)).astype(np.float32), "w")
+    weight = numpy_helper.from_array(np.random.default_rng(0).standard_normal((depth, columns)).astype(np.float32), "w")
     graph = helper.make_graph(
         [helper.make_node("MatMul", ["x", "w"], ["y"])],
         "floor",
@@ -137,9 +152,74 @@ def floor_model(rows: int, macs: int, columns: int):
         [weight],
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
-    runtime = OnnxRuntime(model.SerializeToString(), intra_op_threads=1)
-    feed = {"x": rng.standard_normal((rows, depth)).astype(np.float32)}
-    return runtime.queries([feed]), f"MatMul [{rows}, {depth}] @ [{depth}, {columns}]"
+    return graph_query(model), f"MatMul [{rows}, {depth}] @ [{depth}, {columns}]"
+
+
+def products_graph(config: Sg2vecConfig, nodes: int):
+    """A graph of only the products the sg2vec export computes per frame, at the
+    export's shapes, chained by the reshapes, concatenations and transpose between
+    them, and nothing else: no normalisation, bias, activation, ranking or LSTM gate.
+    Its time bounds from below what any graph of these products takes in a runtime
+    that runs them one node each."""
+    from onnx import TensorProto, helper, numpy_helper
+
+    relations, hidden, pooled = config.num_relations + 1, config.hidden_dim, config.hidden_dim * config.num_layers
+    rng = np.random.default_rng(0)
+    constants, graph_nodes = [], []
+
+    def weight(name: str, dims: tuple[int, ...]) -> str:
+        constants.append(numpy_helper.from_array(rng.standard_normal(dims).astype(np.float32), f"{name}.weight"))
+        return f"{name}.weight"
+
+    def target_shape(name: str, dims: tuple[int, ...]) -> str:
+        constants.append(numpy_helper.from_array(np.array(dims, np.int64), name))
+        return name
+
+    def node(op: str, inputs: list[str], output: str, **attributes) -> str:
+        graph_nodes.append(helper.make_node(op, inputs, [output], **attributes))
+        return output
+
+    # The adjacency stacked destination-major with the identity (the root transform),
+    # its degrees, and the outer product that zeroes the padded sources.
+    degrees = node("MatMul", ["adjacency", "mask_column"], "degrees")
+    adjacency = node("MatMul", [degrees, "mask_row"], "normalized")
+    x, width, layers = "node_features", config.num_features, []
+    for i in range(config.num_layers):
+        aggregated = node("MatMul", [adjacency, x], f"aggregated{i}")
+        stacked = node(
+            "Reshape", [aggregated, target_shape(f"stacked{i}_shape", (nodes, relations * width))], f"stacked{i}"
+        )
+        x = node("MatMul", [stacked, weight(f"conv{i}", (relations * width, hidden))], f"conv{i}")
+        layers.append(x)
+        width = hidden
+    features = node("Concat", layers, "features", axis=1)
+    transposed = node("Transpose", [features], "features_t")
+    per_relation = node("MatMul", [weight("scorer", (relations, pooled)), transposed], "per_relation")
+    row = node("Reshape", [per_relation, target_shape("row_shape", (1, 1, relations * nodes))], "per_relation_row")
+    score = node("MatMul", [row, adjacency], "score")
+    rank = node("MatMul", [score, weight("comparisons", (nodes, nodes))], "rank")
+    readout = node("MatMul", [rank, features], "readout")
+    flat = node("Reshape", [readout, target_shape("flat_shape", (1, pooled))], "flat")
+    fc1 = node("Gemm", [flat, weight("fc1", (config.fc_dim, pooled))], "fc1", transB=1)
+    lstm_in = node("Concat", [fc1, "h"], "lstm_in", axis=1)
+    node("MatMul", [lstm_in, weight("lstm", (config.fc_dim + config.lstm_dim, 4 * config.lstm_dim))], "gates")
+    node("Gemm", ["h", weight("fc2", (config.num_classes, config.lstm_dim))], "logits", transB=1)
+    inputs = {
+        "adjacency": (1, relations * nodes, nodes),
+        "mask_column": (1, nodes, 1),
+        "mask_row": (1, 1, nodes),
+        "node_features": (1, nodes, config.num_features),
+        "h": (1, config.lstm_dim),
+    }
+    outputs = {"gates": (1, 4 * config.lstm_dim), "logits": (1, config.num_classes)}
+    graph = helper.make_graph(
+        graph_nodes,
+        "products",
+        [helper.make_tensor_value_info(name, TensorProto.FLOAT, dims) for name, dims in inputs.items()],
+        [helper.make_tensor_value_info(name, TensorProto.FLOAT, dims) for name, dims in outputs.items()],
+        constants,
+    )
+    return helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
 
 
 def interleaved(candidates: dict[str, Callable[[int], object]], queries: int, rounds: int) -> dict[str, dict]:
@@ -255,7 +335,11 @@ def sg2vec_group(folder: Path, clip: Clip, queries: int, rounds: int) -> dict:
         agreement = max(agreement, float(np.abs(out["log_probs"] - theirs(i).numpy()).max()))
     macs = sg2vec_macs(module.config, facts["n_max"])
     floor, floor_shape = floor_model(facts["n_max"], sum(macs.values()), FLOOR_COLUMNS)
-    candidates = {"floor": floor, "torch_geometric": theirs}
+    candidates = {
+        "floor": floor,
+        "products only": graph_query(products_graph(module.config, facts["n_max"])),
+        "torch_geometric": theirs,
+    }
     for runtime_name in PYTHON_RUNTIMES:
         candidates[runtime_name] = profiler_query(folder, "sg2vec", runtime_name, inputs)
     return {
@@ -294,6 +378,7 @@ def padding_group(scratch: Path, clip: Clip, queries: int, rounds: int) -> dict:
         candidates[f"floor N_max={n_max}"], shapes[n_max] = floor_model(
             n_max, sum(sg2vec_macs(config, n_max).values()), FLOOR_COLUMNS
         )
+        candidates[f"products only N_max={n_max}"] = graph_query(products_graph(config, n_max))
     return {"floors": shapes, "times": interleaved(candidates, queries, rounds)}
 
 
@@ -364,7 +449,12 @@ def meter_group(folder: Path, scratch: Path, duration: float, rounds: int, pairs
         for name, meter in meters.items() if round_index % 2 == 0 else reversed(meters.items()):
             means[name].append(ait(folder, "sg2vec", "onnxruntime", timing, meter))
     inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"))  # the profile's own synthetic clip
-    blocks = sampling_blocks(profiler_query(folder, "sg2vec", "onnxruntime", inputs), rapl, pairs, 0.25)
+    query = profiler_query(folder, "sg2vec", "onnxruntime", inputs)
+    # The same blocks with no meter on either side: how far pairs differ by chance alone.
+    blocks = {
+        "RAPL's poller sampling in one block of each pair": sampling_blocks(query, rapl, pairs, 0.25),
+        "no meter in either block (chance alone)": sampling_blocks(query, NullMeter(), pairs, 0.25),
+    }
     counter = rapl.zones()["package-0"] / "energy_uj"  # what each of the poller's readings reads
     reads = []
     for _ in range(1000):
@@ -372,8 +462,10 @@ def meter_group(folder: Path, scratch: Path, duration: float, rounds: int, pairs
         int(counter.read_text())
         reads.append((time.perf_counter_ns() - start) / 1e3)
     result = {name: {"median_ms": statistics.median(v), "rounds_ms": v} for name, v in means.items()}
-    result["blocks"] = {"block_s": 0.25, "ratios": blocks, "median": statistics.median(blocks)}
-    result["blocks"]["interval_95"] = median_interval(blocks)
+    result["blocks"] = {
+        name: {"block_s": 0.25, "ratios": r, "median": statistics.median(r), "interval_95": median_interval(r)}
+        for name, r in blocks.items()
+    }
     result["reading_us"] = statistics.median(reads)
     result["reading_share"] = statistics.median(reads) * 1e-6 / rapl.interval_s
     return result
@@ -453,7 +545,7 @@ def report(results: dict) -> None:
     )
     print("| sg2vec | AIT (ms) | / floor | torch_geometric / this |")
     print("|---|---|---|---|")
-    for name in ("floor", "onnxruntime", "eager", "torchscript", "torch_geometric"):
+    for name in ("floor", "products only", "onnxruntime", "eager", "torchscript", "torch_geometric"):
         print(
             f"| {name} | {st[name]['median_ms']:.4f} | {ratio(st, name, 'floor'):.2f} | "
             f"{ratio(st, 'torch_geometric', name):.2f} |"
@@ -488,19 +580,22 @@ def report(results: dict) -> None:
         f"{100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading takes "
         f"{m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s"
     )
-    b = m["blocks"]
-    print(
-        f"the profiler's query in {len(b['ratios'])} pairs of {b['block_s']:g} s blocks, RAPL's poller sampling "
-        f"against not: {100 * (b['median'] - 1):+.2f}% (median; 95% interval {100 * (b['interval_95'][0] - 1):+.2f}% "
-        f"to {100 * (b['interval_95'][1] - 1):+.2f}%)"
-    )
+    for name, b in m["blocks"].items():
+        print(
+            f"the profiler's query in {len(b['ratios'])} pairs of {b['block_s']:g} s blocks, {name}: "
+            f"{100 * (b['median'] - 1):+.2f}% (median; 95% interval "
+            f"{100 * (b['interval_95'][0] - 1):+.2f}% to {100 * (b['interval_95'][1] - 1):+.2f}%)"
+        )
     p, default = results["padding"]["times"], f"sg2vec N_max={DEFAULT_MAX_NODES}"
-    print(f"\n| N_max | simulated frames held | sg2vec AIT (ms) | / floor | / N_max={DEFAULT_MAX_NODES} |")
-    print("|---|---|---|---|---|")
+    print(
+        f"\n| N_max | simulated frames held | sg2vec AIT (ms) | / floor | products only / floor | / N_max={DEFAULT_MAX_NODES} |"
+    )
+    print("|---|---|---|---|---|---|")
     for n in N_MAX_SWEEP:
         print(
             f"| {n} | {100 * c['share_held'][str(n)]:.2f}% | {p[f'sg2vec N_max={n}']['median_ms']:.4f} "
-            f"| {ratio(p, f'sg2vec N_max={n}', f'floor N_max={n}'):.2f} | {ratio(p, f'sg2vec N_max={n}', default):.2f} |"
+            f"| {ratio(p, f'sg2vec N_max={n}', f'floor N_max={n}'):.2f} "
+            f"| {ratio(p, f'products only N_max={n}', f'floor N_max={n}'):.2f} | {ratio(p, f'sg2vec N_max={n}', default):.2f} |"
         )
     c = results["commands"]
     print("\n| command | wall time (s) | peak memory (MiB) |")
@@ -540,7 +635,7 @@ def main() -> None:
             "sg2vec": sg2vec_group(folder, clip, 50 if args.quick else 400, rounds),
             "dpm": dpm_group(folder, 3 if args.quick else 20, rounds),
             "meter": meter_group(
-                folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else 21, 4 if args.quick else 60
+                folder, scratch, 0.8 if args.quick else 1.0, 2 if args.quick else 21, 4 if args.quick else 150
             ),
             "padding": padding_group(scratch, clip, 50 if args.quick else 400, rounds),
             "commands": commands_group(scratch, {"host": FLAVOURS["host"]} if args.quick else FLAVOURS),

@@ -1,5 +1,5 @@
 """The performance benchmark's multiply-accumulate counts (what its floors are made
-of), against counts by hand."""
+of), against counts by hand, and its products-only graph against the export's products."""
 
 from __future__ import annotations
 
@@ -8,9 +8,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
 
-from performance import dpm_macs, sg2vec_macs  # noqa: E402
+import math  # noqa: E402
+
+import onnx  # noqa: E402
+from performance import dpm_macs, products_graph, sg2vec_macs  # noqa: E402
 
 from sg2vec_edge.models import Sg2vecConfig  # noqa: E402
+from sg2vec_edge.padding import DEFAULT_MAX_NODES  # noqa: E402
 
 
 def test_sg2vec_counts_each_layer_in_its_cheaper_order():
@@ -44,3 +48,33 @@ def test_dpm_counts_its_convolutions_as_written_and_without_the_zero_state():
     # h is zero at the first step: its 8 channels' share of that step's 5x5 convolution.
     assert parts["convlstm1"] - skipped["convlstm1"] == 25 * 8 * 32 * 64 * 64
     assert sum(skipped.values()) == 196_055_168
+
+
+def products(model) -> list[tuple[int, int]]:
+    """(output elements, inner dimension) of every MatMul and Gemm, shapes inferred."""
+    model = onnx.shape_inference.infer_shapes(model)
+    graph = model.graph
+    dims = {
+        v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
+        for v in [*graph.input, *graph.value_info, *graph.output]
+    }
+    dims.update({t.name: list(t.dims) for t in graph.initializer})
+    found = []
+    for node in graph.node:
+        if node.op_type in ("MatMul", "Gemm"):
+            assert all(a.name != "transA" or a.i == 0 for a in node.attribute)
+            found.append((math.prod(dims[node.output[0]]), dims[node.input[0]][-1]))
+    return sorted(found)
+
+
+def test_the_products_only_graph_has_the_exports_products(default_export):
+    folder, _ = default_export
+    exported = products(onnx.load(folder / "sg2vec.onnx"))
+    bound = products(products_graph(Sg2vecConfig(), DEFAULT_MAX_NODES))
+    assert bound == exported
+    assert len(bound) == 13
+    # Its work: the least-work count, plus the identity relation's share of the
+    # degrees, both aggregations and the scorer's (1 + 8 + 64 + 1 N^2), the masks'
+    # outer product (13 N^2) and the rank's comparisons (N^2).
+    n, least = DEFAULT_MAX_NODES, sum(sg2vec_macs(Sg2vecConfig(), DEFAULT_MAX_NODES).values())
+    assert sum(a * b for a, b in bound) == least + (1 + 8 + 64 + 1 + 13 + 1) * n * n
