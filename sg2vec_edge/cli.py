@@ -412,7 +412,8 @@ def _recorded_clips(args) -> dict:
         if path:
             clips = dataset_clips(path, model) if path.is_dir() else load(path)
             if args.clip_index >= len(clips):
-                raise UserError(f"{path} holds {len(clips)} clips: --clip-index must be below {len(clips)}")
+                held = f"{len(clips)} clip{'s' if len(clips) != 1 else ''}"
+                raise UserError(f"{path} holds {held}: --clip-index must be below {len(clips)}")
             recorded[model] = (clips[args.clip_index], str(path))
     return recorded
 

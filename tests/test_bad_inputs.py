@@ -309,7 +309,7 @@ CASES = [
         "--clip-index past the end",
         {"clip.pkl": scene_graph_pickle([{"sequence": [good_frame()], "label": 1}])},
         ["profile", "--target", "host", "--meter", "none", "--clip", "clip.pkl", "--clip-index", "3", *QUICK],
-        "holds 1 clips",
+        "holds 1 clip:",
     ),
     # table: profiles that are not ones this tool wrote
     ("table: not JSON", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),

@@ -393,7 +393,7 @@ def test_a_dataset_folder_gives_the_recorded_clip(artifacts, tmp_path):
     assert inputs["dpm"]["source"] == f"recorded clip frames-only (label 0) of {tmp_path / 'ds'}"
     assert inputs["dpm"]["windows"] == 6 - 4
     beyond = profile_cli(artifacts, tmp_path / "none", *args[:-2], "--model", "sg2vec", "--clip-index", "1")
-    assert_user_error(beyond, "holds 1 clips", "--clip-index must be below 1")
+    assert_user_error(beyond, "holds 1 clip:", "--clip-index must be below 1")
     write_dataset(tmp_path / "frames-only", clips[:1], SG_COLLISION, 15, {})
     no_graphs = profile_cli(
         artifacts, tmp_path / "none", *args[:4], "--model", "sg2vec", "--clip", str(tmp_path / "frames-only")
