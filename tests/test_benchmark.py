@@ -13,6 +13,7 @@ import math  # noqa: E402
 import onnx  # noqa: E402
 from performance import dpm_macs, products_graph, sg2vec_macs  # noqa: E402
 
+from sg2vec_edge.exporters.onnx_passes import _static_shapes  # noqa: E402
 from sg2vec_edge.models import Sg2vecConfig  # noqa: E402
 from sg2vec_edge.padding import DEFAULT_MAX_NODES  # noqa: E402
 
@@ -52,12 +53,8 @@ def test_dpm_counts_its_convolutions_as_written_and_without_the_zero_state():
 
 def products(model) -> list[tuple[int, int]]:
     """(output elements, inner dimension) of every MatMul and Gemm, shapes inferred."""
-    model = onnx.shape_inference.infer_shapes(model)
-    graph = model.graph
-    dims = {
-        v.name: [d.dim_value for d in v.type.tensor_type.shape.dim]
-        for v in [*graph.input, *graph.value_info, *graph.output]
-    }
+    graph = onnx.shape_inference.infer_shapes(model).graph
+    dims = _static_shapes(graph)
     dims.update({t.name: list(t.dims) for t in graph.initializer})
     found = []
     for node in graph.node:
