@@ -22,12 +22,12 @@ from pathlib import Path
 
 from performance import ait
 
-from sg2vec_edge.checkpoints import default_weights
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
-from sg2vec_edge.models import Sg2vecConfig
-from sg2vec_edge.padding import DEFAULT_MAX_NODES
+from sg2vec_edge.models import registry
+from sg2vec_edge.models.weights import default_weights
 from sg2vec_edge.profiling.host import host_metadata
-from sg2vec_edge.profiling.session import TimingSettings
+from sg2vec_edge.profiling.timing import TimingSettings
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.targets import load_target
 
 PAIRS = (("onnxruntime", "cpp-onnxruntime"), ("torchscript", "cpp-libtorch"))
@@ -43,9 +43,9 @@ def main() -> None:
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
-        weights = tuple(default_weights(m, Sg2vecConfig()) for m in ("sg2vec", "dpm"))
+        weights = tuple(default_weights(m) for m in registry.NAMES)
         run_export(ExportRequest(weights, load_target("host"), folder, DEFAULT_MAX_NODES))
-        for model in ("sg2vec", "dpm"):
+        for model in registry.NAMES:
             for python, cpp in PAIRS:
                 means = {python: [], cpp: []}
                 for _ in range(args.rounds):

@@ -49,26 +49,22 @@ from typing import Callable
 
 import numpy as np
 
-from sg2vec_edge.artifacts import DPM_FRAMES, DPM_SIZE, read_facts
-from sg2vec_edge.checkpoints import default_weights
+from sg2vec_edge.errors import UserError
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
 from sg2vec_edge.meters.base import NullMeter
 from sg2vec_edge.meters.rapl import RaplMeter
-from sg2vec_edge.models import Sg2vecConfig
-from sg2vec_edge.datasets import Clip
-from sg2vec_edge.errors import UserError
-from sg2vec_edge.padding import DEFAULT_MAX_NODES, covering_nodes, suggested_max_nodes
+from sg2vec_edge.models import registry
+from sg2vec_edge.models.config import DPM_FRAMES, DPM_HIDDEN, DPM_SIZE, Sg2vecConfig
+from sg2vec_edge.models.weights import default_weights
 from sg2vec_edge.profiling.host import host_metadata
-from sg2vec_edge.profiling.inputs import dataset_clips, dpm_inputs, sg2vec_inputs
-from sg2vec_edge.profiling.session import (
-    TimingSettings,
-    artifact_path,
-    make_query,
-    open_runtime,
-    prepare_runtime,
-    profile_model,
-)
-from sg2vec_edge.runtimes import OnnxRuntime
+from sg2vec_edge.profiling.inputs import RecordedClip, dataset_clips, model_inputs
+from sg2vec_edge.profiling.runners import prepare_runner
+from sg2vec_edge.profiling.runners.python import make_query, open_runtime
+from sg2vec_edge.profiling.session import artifact_path, profile_model
+from sg2vec_edge.profiling.timing import TimingSettings
+from sg2vec_edge.runtimes.artifacts import read_facts
+from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, suggested_max_nodes
 from sg2vec_edge.targets import load_target
 
 REPO = Path(__file__).resolve().parents[1]
@@ -114,7 +110,7 @@ def dpm_macs(zero_state_skipped: bool = False) -> dict[str, int]:
     """Multiply-accumulates of one DPM window: each ConvLSTM's strided 1x1 and 5x5
     gate convolution per step, then the two linear layers. ``zero_state_skipped``:
     without the state's share of the first step's gates (h is zero there)."""
-    parts, size, channels, hidden = {}, DPM_SIZE, 1, 8
+    parts, size, channels, hidden = {}, DPM_SIZE, 1, DPM_HIDDEN
     for layer, stride in enumerate((1, 2, 2), 1):
         size //= stride
         pixels = size * size
@@ -246,8 +242,7 @@ def profiler_query(folder: Path, model: str, runtime: str, inputs) -> Callable[[
     runs it (one intra-op thread; for sg2vec, (h, c) carried)."""
     path = artifact_path(folder, model, runtime)
     facts = read_facts(path, model)
-    setup = prepare_runtime(runtime, (), None, False, lambda message: None)
-    return make_query(open_runtime(path, setup, facts, 1), facts, inputs.feeds)
+    return make_query(open_runtime(path, runtime, (), facts, 1), facts, inputs.feeds)
 
 
 def pyg_query(reference, graphs) -> Callable[[int], object]:
@@ -291,8 +286,8 @@ def simulated_graphs(data: Path | None, seed: int = 0) -> list[list]:
     """Each clip's scene graphs: those of the dataset at ``data``, else of clips
     simulated here as ``sg2vec-edge simulate --seed 0`` makes them."""
     if data is not None:
-        return [clip.frames for clip in dataset_clips(data, "sg2vec")]
-    from sg2vec_edge.simulation import simulate, to_clip
+        return [clip.source for clip in dataset_clips(data, registry.SG2VEC)]
+    from sg2vec_edge.datasets.simulation import simulate, to_clip
 
     return [to_clip(clip, f"{i:05d}").graphs for i, clip in enumerate(simulate(SIM_CLIPS, seed))]
 
@@ -310,21 +305,22 @@ def coverage(clips: list[list]) -> dict:
     }
 
 
-def timed_clip(clips: list[list]) -> Clip:
+def timed_clip(clips: list[list]) -> RecordedClip:
     """The first clips' frames as one clip: the frames each query runs in turn."""
-    return Clip(label=0, folder="simulated", frames=[g for graphs in clips[:TIMED_CLIPS] for g in graphs])
+    frames = [g for graphs in clips[:TIMED_CLIPS] for g in graphs]
+    return RecordedClip("simulated", 0, frames, "sg2vec-edge simulate")
 
 
 def export(folder: Path, models: tuple[str, ...], max_nodes: int = DEFAULT_MAX_NODES, target: str = "host") -> Path:
-    weights = tuple(default_weights(m, Sg2vecConfig()) for m in models)
+    weights = tuple(default_weights(m) for m in models)
     run_export(ExportRequest(weights, load_target(target), folder, max_nodes))
     return folder
 
 
-def sg2vec_group(folder: Path, clip: Clip, queries: int, rounds: int) -> dict:
+def sg2vec_group(folder: Path, clip: RecordedClip, queries: int, rounds: int) -> dict:
     facts = read_facts(folder / "sg2vec.onnx", "sg2vec")
-    inputs = sg2vec_inputs(facts, clip, "sg2vec-edge simulate")
-    module = default_weights("sg2vec", Sg2vecConfig()).build()
+    inputs = model_inputs(registry.SG2VEC, facts, clip)
+    module = default_weights("sg2vec").build()
     theirs = pyg_query(public_reference(module.state_dict()), inputs.source)
     # The same frames through both, one clip from a zero state: the same log-probabilities.
     runtime = OnnxRuntime(folder / "sg2vec.onnx", intra_op_threads=1)
@@ -352,7 +348,7 @@ def sg2vec_group(folder: Path, clip: Clip, queries: int, rounds: int) -> dict:
 
 
 def dpm_group(folder: Path, queries: int, rounds: int) -> dict:
-    inputs = dpm_inputs()
+    inputs = model_inputs(registry.DPM, read_facts(folder / "dpm.onnx", "dpm"))
     full, least = sum(dpm_macs().values()), sum(dpm_macs(zero_state_skipped=True).values())
     rows = (DPM_SIZE // 2) ** 2  # the middle layer's im2col: output pixels x (kernel x channels)
     floor, floor_shape = floor_model(rows, full, 32)
@@ -369,11 +365,11 @@ def dpm_group(folder: Path, queries: int, rounds: int) -> dict:
     }
 
 
-def padding_group(scratch: Path, clip: Clip, queries: int, rounds: int) -> dict:
+def padding_group(scratch: Path, clip: RecordedClip, queries: int, rounds: int) -> dict:
     config, candidates, shapes = Sg2vecConfig(), {}, {}
     for n_max in N_MAX_SWEEP:
         folder = export(scratch / f"n{n_max}", ("sg2vec",), n_max)
-        inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"), clip, "sg2vec-edge simulate")
+        inputs = model_inputs(registry.SG2VEC, read_facts(folder / "sg2vec.onnx", "sg2vec"), clip)
         candidates[f"sg2vec N_max={n_max}"] = profiler_query(folder, "sg2vec", "onnxruntime", inputs)
         candidates[f"floor N_max={n_max}"], shapes[n_max] = floor_model(
             n_max, sum(sg2vec_macs(config, n_max).values()), FLOOR_COLUMNS
@@ -393,9 +389,9 @@ def fake_powercap(root: Path) -> Path:
 
 def ait(folder: Path, model: str, runtime: str, timing: TimingSettings, meter=None) -> float:
     """Mean AIT of ``model`` in ``runtime``, measured by the profiler itself."""
-    setup = prepare_runtime(runtime, (), None, False, lambda message: None)
+    runner = prepare_runner(runtime, (), None, False, lambda message: None)
     profile = profile_model(
-        model, setup, folder, load_target("host"), meter or NullMeter(), "benchmark", timing, lambda message: None
+        model, runner, folder, load_target("host"), meter or NullMeter(), "benchmark", timing, lambda message: None
     )
     return profile["ait_ms"]["mean"]
 
@@ -448,7 +444,7 @@ def meter_group(folder: Path, scratch: Path, duration: float, rounds: int, pairs
     for round_index in range(rounds):
         for name, meter in meters.items() if round_index % 2 == 0 else reversed(meters.items()):
             means[name].append(ait(folder, "sg2vec", "onnxruntime", timing, meter))
-    inputs = sg2vec_inputs(read_facts(folder / "sg2vec.onnx", "sg2vec"))  # the profile's own synthetic clip
+    inputs = model_inputs(registry.SG2VEC, read_facts(folder / "sg2vec.onnx", "sg2vec"))  # the profile's own synthetic clip
     query = profiler_query(folder, "sg2vec", "onnxruntime", inputs)
     # The same blocks with no meter on either side: how far pairs differ by chance alone.
     blocks = {

@@ -1,7 +1,14 @@
 """sg2vec-edge: take the sg2vec and DPM collision-prediction models to edge boards.
 
-Data flows one way: scene graph -> padded tensors (:mod:`padding`) -> model
-(:mod:`models`) -> artifact (:mod:`exporters`) -> profile -> table.
+Data flows one way: scene graph (``scenegraph``) -> padded tensors
+(``scenegraph.padding``) -> model (``models``) -> artifact (``exporters``) -> profile
+(``profiling``, ``meters``) -> table (``report``); ``docs/architecture.md`` draws the
+rooms.
 """
 
-__version__ = "0.1.0"
+from importlib import metadata
+
+try:
+    __version__ = metadata.version("sg2vec-edge")
+except metadata.PackageNotFoundError:  # the sources run without being installed
+    __version__ = "0+unknown"

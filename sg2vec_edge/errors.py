@@ -1,4 +1,5 @@
-"""Errors a user can fix. Each message says what is wrong and what to do.
+"""Errors a user can fix, every class of them. Each message says what is wrong and what
+to do.
 
 Only the CLI prints them (one line, exit status 2); anything else that escapes is
 a bug and keeps its traceback.
@@ -23,6 +24,42 @@ class TargetError(UserError):
 
 class ExportError(UserError):
     """An artifact that failed validation; nothing was written."""
+
+
+class DatasetError(UserError):
+    """A dataset folder (``sg2vec-edge.dataset/1``) that cannot be written, or read as one."""
+
+
+class PublicDatasetError(UserError):
+    """A public dataset pickle that is not what it should be, or asks to run code."""
+
+
+class DetectionsError(UserError):
+    """A detections file (``extract``) that does not follow its format."""
+
+
+class ProfileError(UserError):
+    """A profile file that is not one this tool wrote, or that was damaged."""
+
+
+class MeterError(UserError):
+    """A meter that is unknown, or cannot be used here for this runtime."""
+
+
+class MeterDataError(UserError):
+    """Samples that cannot give a window's energy (too few, not covering it, not physical)."""
+
+
+class RailError(UserError):
+    """A power rail to count that the meter does not report, or that double-counts."""
+
+
+class HarnessError(UserError):
+    """The C++ harness cannot be built, or did not run as its protocol says."""
+
+
+class TrtexecError(UserError):
+    """trtexec is missing, failed, or wrote something that is not its timing output."""
 
 
 def telling_line(output: str, markers: tuple[str, ...] = ()) -> str:

@@ -6,6 +6,7 @@ refused, so a typo never silently falls back to a default.
 
 from __future__ import annotations
 
+import hashlib
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -13,11 +14,11 @@ from pathlib import Path
 from .data import bundled
 from .errors import TargetError, first_line
 from .meters import METER_NAMES
-from .tomlfile import TOMLDecodeError, read_toml
-from .typed import read_table
+from .util.tomlfile import TOMLDecodeError, parse_toml
+from .util.typed import read_table
 
 EXPORTERS = ("dynamo", "legacy")
-# Opsets each exporter writes these models at (export-targets.md: dynamo's op library
+# Opsets each exporter writes these models at (docs/export.md: dynamo's op library
 # starts at 18 and breaks the ConvLSTM at 16-17; the legacy exporter works at 9-17),
 # and the range onnx.version_converter may take the result to.
 EXPORTER_OPSETS = {"dynamo": (18, 23), "legacy": (9, 17)}
@@ -34,7 +35,7 @@ class OnnxFlavour:
     export_opset: int | None = None
     ir_version: int | None = None  # None: what the exporter writes
     allowed_ops: tuple[str, ...] | None = None  # None: any standard op
-    # What ``check`` holds any ONNX file to (export-targets.md): the highest opset the
+    # What ``check`` holds any ONNX file to (docs/check.md): the highest opset the
     # board's parser takes (None: ``opset``), and TopK's limits.
     max_opset: int | None = None
     topk_max_k: int | None = None
@@ -68,13 +69,17 @@ class Target:
     description: str
     arch: str  # platform.machine() of the board, e.g. "aarch64"; "any" for the host
     onnx: OnnxFlavour
-    path: str  # the file it was read from
+    path: str  # the file it was read from, for messages: never recorded, it is the machine's
+    sha256: str  # of the file's contents: with the name, what manifests and profiles record
     tensorrt: str | None = None  # TensorRT version(s) the board runs
     jetpack: str | None = None  # the JetPack / DRIVE OS release the flavour is for
     power: PowerSpec = PowerSpec()
 
     def as_dict(self) -> dict:
+        """The settings as manifests and profiles record them: the file by its name and
+        the sha256 of its contents, so that two machines exporting alike write alike."""
         settings = asdict(self)
+        del settings["path"]
         settings["onnx"]["allowed_ops"] = list(self.onnx.allowed_ops) if self.onnx.allowed_ops else None
         settings["power"] = self.power.as_dict()
         return settings
@@ -123,10 +128,12 @@ def load_target(name_or_path: str) -> Target:
             )
     where = str(path)
     try:
-        table = read_toml(path)
+        content = path.read_bytes()
+        table = parse_toml(content)
     except (OSError, UnicodeDecodeError, TOMLDecodeError) as exc:
         raise TargetError(f"cannot read target file {where}: {first_line(exc)}") from exc
-    target = Target(**read_table(table, Target, where, TargetError, given=("path",)), path=where)
+    fields = read_table(table, Target, where, TargetError, given=("path", "sha256"))
+    target = Target(**fields, path=where, sha256=hashlib.sha256(content).hexdigest())
     if target.onnx.exporter not in EXPORTERS:
         raise TargetError(f"{where}: onnx.exporter must be one of {', '.join(EXPORTERS)}, not '{target.onnx.exporter}'")
     _check_opsets(target.onnx, where)

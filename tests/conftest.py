@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from reference_pyg import PublicMRGCN
 
 REPO = Path(__file__).resolve().parent.parent

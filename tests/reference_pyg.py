@@ -19,7 +19,7 @@ class RGCNSAGPooling(nn.Module):
     scorer's pre-activation z instead of tanh(z). tanh is monotone, so the kept set
     is the same wherever the public code's is defined; where tanh(z) saturates to
     exactly 1.0 for several nodes, the public code's choice among those ties is
-    whatever torch.sort returns, and no export can reproduce it (models.md)."""
+    whatever torch.sort returns, and no export can reproduce it (docs/export.md, "Top-k")."""
 
     def __init__(self, in_channels, num_relations, ratio):
         super().__init__()

@@ -25,17 +25,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import QUICK, REPO, assert_user_error, run_cli
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from conftest import QUICK, REPO, assert_user_error, run_cli
-from sg2vec_edge.energy import Window, window_energy
 from sg2vec_edge.errors import UserError
 from sg2vec_edge.meters.csvlog import PRESETS, parse_log
+from sg2vec_edge.meters.energy import Window, window_energy
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.report.table import render
 from sg2vec_edge.targets import load_target
-from sg2vec_edge.tomlfile import read_toml
+from sg2vec_edge.util.tomlfile import read_toml
 
 T0 = 1_765_000_000.0
 

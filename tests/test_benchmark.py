@@ -14,8 +14,8 @@ import onnx  # noqa: E402
 from performance import dpm_macs, products_graph, sg2vec_macs  # noqa: E402
 
 from sg2vec_edge.exporters.onnx_passes import _static_shapes  # noqa: E402
-from sg2vec_edge.models import Sg2vecConfig  # noqa: E402
-from sg2vec_edge.padding import DEFAULT_MAX_NODES  # noqa: E402
+from sg2vec_edge.models.config import Sg2vecConfig  # noqa: E402
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES  # noqa: E402
 
 
 def test_sg2vec_counts_each_layer_in_its_cheaper_order():

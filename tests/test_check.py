@@ -6,9 +6,9 @@ from __future__ import annotations
 import numpy as np
 import onnx
 import pytest
+from conftest import assert_user_error, export, run_cli
 from onnx import TensorProto, helper, numpy_helper
 
-from conftest import assert_user_error, export, run_cli
 from sg2vec_edge.targets import known_targets, load_target
 
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 import torch
-
 from conftest import assert_user_error, public_reference, run_cli
-from sg2vec_edge.checkpoints import default_weights
+
+from sg2vec_edge.models.weights import default_weights
 
 
 def export_into(out: Path, *args: str):

@@ -10,12 +10,13 @@ import pickle
 import cv2
 import numpy as np
 import pytest
-
 from conftest import assert_user_error, run_cli
-from sg2vec_edge.clips import Clip, ClipsError, read_dataset, write_dataset
-from sg2vec_edge.scenes import random_clip
-from sg2vec_edge.vocab import SG_COLLISION
 from test_datasets import generator_class, write_scene_graph_dataset  # noqa: F401 - a fixture
+
+from sg2vec_edge.datasets.format import Clip, read_dataset, write_dataset
+from sg2vec_edge.errors import DatasetError
+from sg2vec_edge.scenegraph.synthetic import random_clip
+from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
 
 rng = np.random.default_rng(3)
 
@@ -53,7 +54,7 @@ def test_a_dataset_reads_back_as_written(tmp_path):
 
 def test_an_existing_folder_is_never_written_into(tmp_path):
     (tmp_path / "ds").mkdir()
-    with pytest.raises(ClipsError, match="already exists"):
+    with pytest.raises(DatasetError, match="already exists"):
         write_dataset(tmp_path / "ds", small_clips(), SG_COLLISION, 15, {})
 
 
@@ -86,7 +87,7 @@ def test_a_damaged_index_is_refused_naming_what_is_wrong(tmp_path, change, messa
     index = json.loads(path.read_text())
     change(index)
     path.write_text(json.dumps(index))
-    with pytest.raises(ClipsError, match=message.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(DatasetError, match=message.replace("(", r"\(").replace(")", r"\)")):
         read_dataset(tmp_path / "ds")
 
 
@@ -103,7 +104,7 @@ def test_a_clip_archive_holding_a_pickle_is_refused(tmp_path):
     write_dataset(tmp_path / "ds", small_clips(), SG_COLLISION, 15, {})
     np.savez(tmp_path / "ds" / "clips" / "00001.npz", node_counts=np.array([object()], dtype=object))
     rehash(tmp_path / "ds", 1)
-    with pytest.raises(ClipsError, match="not a NumPy archive of plain arrays"):
+    with pytest.raises(DatasetError, match="not a NumPy archive of plain arrays"):
         read_dataset(tmp_path / "ds")
 
 
@@ -120,11 +121,11 @@ def test_a_damaged_clip_archive_is_one_line_naming_it(tmp_path, damage):
     archive = tmp_path / "ds" / "clips" / "00000.npz"
     archive.write_bytes(damage(archive.read_bytes()))
     with pytest.raises(
-        ClipsError, match=r"00000\.npz is damaged or was changed \(its sha256 .+\): make the dataset again"
+        DatasetError, match=r"00000\.npz is damaged or was changed \(its sha256 .+\): make the dataset again"
     ):
         read_dataset(tmp_path / "ds")
     rehash(tmp_path / "ds", 0)  # the index rewritten to match: the archive itself is refused
-    with pytest.raises(ClipsError, match=r"00000\.npz is damaged \(.+\): make the dataset again"):
+    with pytest.raises(DatasetError, match=r"00000\.npz is damaged \(.+\): make the dataset again"):
         read_dataset(tmp_path / "ds")
 
 
@@ -133,12 +134,12 @@ def test_a_clip_changed_into_another_valid_one_is_refused(tmp_path):
     write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
     write_dataset(tmp_path / "other", clips[::-1], SG_COLLISION, 15, {})
     (tmp_path / "ds" / "clips" / "00000.npz").write_bytes((tmp_path / "other" / "clips" / "00000.npz").read_bytes())
-    with pytest.raises(ClipsError, match=r"00000\.npz is damaged or was changed"):
+    with pytest.raises(DatasetError, match=r"00000\.npz is damaged or was changed"):
         read_dataset(tmp_path / "ds")
     index = json.loads((tmp_path / "ds" / "dataset.json").read_text())
     del index["clips"][0]["sha256"]
     (tmp_path / "ds" / "dataset.json").write_text(json.dumps(index))
-    with pytest.raises(ClipsError, match="clip 0: 'sha256' must be a string, not null"):
+    with pytest.raises(DatasetError, match="clip 0: 'sha256' must be a string, not null"):
         read_dataset(tmp_path / "ds")
 
 

@@ -14,17 +14,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import assert_user_error, profile_cli, run_cli
-from sg2vec_edge import cpp_harness
-from sg2vec_edge.padding import scene_graph
-from sg2vec_edge.profiling.inputs import dpm_inputs
-from sg2vec_edge.profiling.session import TimingSettings
-from sg2vec_edge.runner import ClipRunner
-from sg2vec_edge.runtimes import OnnxRuntime
-from sg2vec_edge.extraction import SKELETON
-from sg2vec_edge.padding import DEFAULT_MAX_NODES
-from sg2vec_edge.scenes import random_clip
+
+from sg2vec_edge.models import registry
+from sg2vec_edge.profiling.runners import cpp_harness
+from sg2vec_edge.profiling.timing import TimingSettings
+from sg2vec_edge.runtimes.clip_runner import ClipRunner
+from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
+from sg2vec_edge.scenegraph.extraction import SKELETON
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES, scene_graph
+from sg2vec_edge.scenegraph.synthetic import random_clip
 
 RUNTIMES = ("cpp-onnxruntime", "cpp-libtorch")
 ARTIFACT = {"cpp-onnxruntime": "onnx", "cpp-libtorch": "torchscript.pt"}
@@ -84,7 +83,8 @@ def test_sg2vec_clip_matches_python_with_state_carried(cache, pyg_exports, tmp_p
 def test_dpm_windows_from_pgm_frames_match_python(cache, default_export, tmp_path, runtime):
     _, binaries = cache
     export, _ = default_export
-    windows = dpm_inputs().source[:6]
+    windows, _ = registry.DPM.queries.synthetic({})
+    windows = windows[:6]
     inputs = cpp_harness.write_inputs("dpm", windows, tmp_path)
     assert len(list(tmp_path.glob("*.pgm"))) == 6 + 4  # stride-1 windows share frames
     result = harness_json(binaries[runtime], export / f"dpm.{ARTIFACT[runtime]}", inputs, *QUICK)

@@ -11,10 +11,11 @@ import types
 import numpy as np
 import pytest
 import torch
-
 from conftest import assert_user_error, profile_cli
-from sg2vec_edge.datasets import DatasetError, load_dpm_clips, load_scene_graph_clips
-from sg2vec_edge.scenes import random_clip, random_frame
+
+from sg2vec_edge.datasets.public import load_dpm_clips, load_scene_graph_clips
+from sg2vec_edge.errors import PublicDatasetError
+from sg2vec_edge.scenegraph.synthetic import random_clip, random_frame
 
 
 @pytest.fixture
@@ -82,7 +83,7 @@ def test_a_pickle_that_runs_code_is_refused_and_does_not_run(tmp_path):
     path = tmp_path / "evil.pkl"
     with open(path, "wb") as handle:
         pickle.dump(([{"sequence": [RunsCode()]}], []), handle)
-    with pytest.raises(DatasetError, match=r"asks for posix\.system"):
+    with pytest.raises(PublicDatasetError, match=r"asks for posix\.system"):
         load_scene_graph_clips(path)
     assert not marker.exists()
 
@@ -94,7 +95,7 @@ def test_dpm_pickle(tmp_path):
         pickle.dump([(windows, np.zeros(7), "0007")], handle)
     (clip,) = load_dpm_clips(path)
     assert clip.frames.shape == (7, 5, 64, 64) and clip.frames.dtype == np.float32
-    with pytest.raises(DatasetError, match="not a DPM dataset"):
+    with pytest.raises(PublicDatasetError, match="not a DPM dataset"):
         load_dpm_clips(_write(tmp_path / "x.pkl", {"a": 1}))
 
 

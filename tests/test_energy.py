@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sg2vec_edge.energy import (
+from sg2vec_edge.meters.energy import (
     MeterDataError,
     Samples,
     Window,

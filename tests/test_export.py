@@ -12,15 +12,16 @@ import numpy as np
 import onnx
 import pytest
 import torch
+from conftest import FEATURES, SATURATED, assert_matches_pyg, export, public_reference, run_cli
 
 import sg2vec_edge
-from conftest import FEATURES, SATURATED, assert_matches_pyg, export, public_reference, run_cli
-from sg2vec_edge.scenes import random_clip
-from sg2vec_edge.artifacts import read_facts
-from sg2vec_edge.extraction import SKELETON
-from sg2vec_edge.padding import DEFAULT_MAX_NODES, pad_graph
-from sg2vec_edge.runner import ClipRunner
-from sg2vec_edge.runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
+from sg2vec_edge.runtimes.artifacts import read_facts
+from sg2vec_edge.runtimes.clip_runner import ClipRunner
+from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
+from sg2vec_edge.runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
+from sg2vec_edge.scenegraph.extraction import SKELETON
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES, pad_graph
+from sg2vec_edge.scenegraph.synthetic import random_clip
 from sg2vec_edge.targets import load_target
 
 FILES = ("sg2vec.onnx", "sg2vec.torchscript.pt", "dpm.onnx", "dpm.torchscript.pt")
@@ -260,8 +261,8 @@ def test_dpm_files_equal_the_public_dpm_structure(tmp_path):
 
 
 def test_the_runner_refuses_a_graph_larger_than_n_max(pyg_exports):
-    from sg2vec_edge.scenes import random_frame
     from sg2vec_edge.errors import GraphError
+    from sg2vec_edge.scenegraph.synthetic import random_frame
 
     runner = ClipRunner(pyg_exports[8] / "sg2vec.onnx")
     with pytest.raises(GraphError, match="N_max=16"):
@@ -280,9 +281,9 @@ def test_jetpack_5_flavour_is_legacy_opset_17_for_both_models(tmp_path):
 
 
 def test_an_exporter_failure_is_one_line_naming_the_opset_and_leaves_nothing(tmp_path, monkeypatch):
-    from sg2vec_edge.checkpoints import default_weights
     from sg2vec_edge.errors import ExportError
     from sg2vec_edge.exporters import pipeline
+    from sg2vec_edge.models.weights import default_weights
 
     def broken(*args, **kwargs):  # as onnxscript fails on an opset it has no translation for
         raise RuntimeError("no translation of aten::lstm at this opset\nand 16 more lines")
@@ -301,11 +302,11 @@ def test_an_exporter_failure_is_one_line_naming_the_opset_and_leaves_nothing(tmp
 
 def test_the_bundled_dpm_responds_to_its_input(default_export):
     """Different windows give different probabilities (the untrained DPM's span 3e-5)."""
-    from sg2vec_edge.scenes import synthetic_frames
+    from sg2vec_edge.scenegraph.synthetic import synthetic_frames
 
     runtime = OnnxRuntime(default_export[0] / "dpm.onnx")
     rng = np.random.default_rng(0)
-    windows = [synthetic_frames(rng, 5)[None, :, None] for _ in range(4)] + [
+    windows = [synthetic_frames(rng, 5, 64)[None, :, None] for _ in range(4)] + [
         np.full((1, 5, 1, 64, 64), 100.0, np.float32)
     ]
     p = [float(runtime.run({"frames": w.astype(np.float32)})["probs"][0, 1]) for w in windows]

@@ -1,4 +1,5 @@
-"""The extraction rules of scene-graphs.md, case by case, on hand-drawn scenes."""
+"""The extraction rules (``sg2vec_edge.scenegraph.extraction``, after the sg2vec paper
+and its public code), case by case, on hand-drawn scenes."""
 
 from __future__ import annotations
 
@@ -7,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from sg2vec_edge.detections import homography, to_ground
+from sg2vec_edge.datasets.detections import homography, to_ground
 from sg2vec_edge.errors import UserError
-from sg2vec_edge.extraction import RoadObject, distance, frame_graph
+from sg2vec_edge.scenegraph.extraction import RoadObject, distance, frame_graph
 
 CAR, PED, LANE, ROAD = 0, 3, 4, 7
 IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)

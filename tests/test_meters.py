@@ -11,15 +11,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import with_path
-from sg2vec_edge.energy import Samples, Window, window_energy
-from sg2vec_edge.errors import UserError
-from sg2vec_edge.meters import MeterError, MeterOptions, choose
+
+from sg2vec_edge.errors import MeterError, RailError, UserError
+from sg2vec_edge.meters import MeterOptions, choose
 from sg2vec_edge.meters.csvlog import PRESETS, CsvMeter, detect_format, parse_log
+from sg2vec_edge.meters.energy import Samples, Window, window_energy
 from sg2vec_edge.meters.ina3221 import Ina3221Meter
 from sg2vec_edge.meters.nvml import NvmlMeter
-from sg2vec_edge.meters.rails import RailError
 from sg2vec_edge.meters.rapl import RaplMeter
 from sg2vec_edge.meters.tegrastats import TegrastatsMeter, parse_rails
 
@@ -133,7 +132,7 @@ def test_a_board_without_a_module_input_rail_needs_rail(fake_tegrastats):
 
 def test_tegrastats_without_rails_asks_for_root(fake_tegrastats):
     fake_tegrastats(real_lines("NANO")[-1:])
-    from sg2vec_edge.energy import MeterDataError
+    from sg2vec_edge.errors import MeterDataError
 
     meter = TegrastatsMeter(interval_ms=20)
     meter.start()
@@ -374,7 +373,7 @@ def test_cumulative_energy_column_via_a_format_file(tmp_path):
 def test_bad_logs(tmp_path, text, message):
     path = tmp_path / "log.csv"
     path.write_text(text)
-    from sg2vec_edge.energy import MeterDataError
+    from sg2vec_edge.errors import MeterDataError
 
     with pytest.raises(MeterDataError, match=message):
         CsvMeter(path).stop()

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from sg2vec_edge.metrics import ClipPredictions, clip_metrics
+from sg2vec_edge.training.metrics import ClipPredictions, clip_metrics
 
 NAN = math.nan
 

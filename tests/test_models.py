@@ -5,11 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-
 from conftest import FEATURES, SATURATED, assert_matches_pyg, public_reference
-from sg2vec_edge.scenes import random_clip
-from sg2vec_edge.models import DPM, Sg2vec, Sg2vecConfig
-from sg2vec_edge.padding import pad_graph
+
+from sg2vec_edge.models.config import Sg2vecConfig
+from sg2vec_edge.models.dpm import DPM
+from sg2vec_edge.models.sg2vec import Sg2vec
+from sg2vec_edge.scenegraph.padding import pad_graph
+from sg2vec_edge.scenegraph.synthetic import random_clip
 
 
 def count(module) -> int:
@@ -90,7 +92,8 @@ def test_pooling_ranks_by_the_pre_activation_where_tanh_saturates():
 
 def test_dpm_equals_the_public_dpm_structure(tmp_path):
     from reference_dpm import PublicDPM
-    from sg2vec_edge.checkpoints import load_checkpoint
+
+    from sg2vec_edge.models.weights import load_checkpoint
 
     torch.manual_seed(5)
     reference = PublicDPM()

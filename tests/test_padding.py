@@ -8,10 +8,16 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sg2vec_edge.scenes import random_frame
 from sg2vec_edge.errors import GraphError
-from sg2vec_edge.models import Sg2vec
-from sg2vec_edge.padding import covering_nodes, fitting_max_nodes, pad_graph, scene_graph, suggested_max_nodes
+from sg2vec_edge.models.sg2vec import Sg2vec
+from sg2vec_edge.scenegraph.padding import (
+    covering_nodes,
+    fitting_max_nodes,
+    pad_graph,
+    scene_graph,
+    suggested_max_nodes,
+)
+from sg2vec_edge.scenegraph.synthetic import random_frame
 
 torch.manual_seed(3)
 MODEL = Sg2vec().eval()

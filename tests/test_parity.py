@@ -6,22 +6,22 @@ from __future__ import annotations
 import json
 import math
 
+import mutations
 import numpy as np
 import onnx
 import pytest
 import torch
+from conftest import FEATURES, assert_user_error, export, public_reference, run_cli
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-import mutations
-from conftest import FEATURES, assert_user_error, export, public_reference, run_cli
-from sg2vec_edge.checkpoints import bundled_weights, default_weights, load_checkpoint
 from sg2vec_edge.exporters.onnx_export import export_onnx
 from sg2vec_edge.exporters.parity import EPS32, PYTORCH32, ambiguous_top_k, check_parity, verify
 from sg2vec_edge.exporters.pipeline import PARITY_SEED, spec_for
 from sg2vec_edge.models import rgcn, sagpool
-from sg2vec_edge.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.models import sg2vec as sg2vec_module
+from sg2vec_edge.models.weights import bundled_weights, default_weights, load_checkpoint
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.targets import load_target
 
 ARTIFACT_RUNTIMES = {"torchscript", "onnxruntime (optimizations off)", "onnxruntime (all optimizations)"}

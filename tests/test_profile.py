@@ -11,7 +11,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from conftest import REPO, assert_user_error, export, profile_cli, run_cli
 
 DATA = Path(__file__).parent / "data" / "tegrastats"
@@ -265,8 +264,8 @@ def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment
         (["--meter", "rapl", "--rapl-root", "/nonexistent"], "no powercap tree at /nonexistent"),
         (["--meter", "tegrastats"], "'tegrastats' is not on PATH"),
         (["--target", "tx9000"], "unknown target 'tx9000'"),
-        (["--duration", "0"], "must be more than 0"),
-        (["--idle", "-1"], "must be more than 0"),
+        (["--duration", "0"], "must be in (0, 86400] s, got 0"),
+        (["--idle", "-1"], "must be in (0, 86400] s, got -1"),
         (["--duration", "soon"], "'soon' is not a number"),
         (["--min-queries", "0"], "must be at least 1"),
     ],
@@ -343,15 +342,16 @@ def test_the_timed_query_is_the_model_stepped_through_the_clip(artifacts, runtim
     import numpy as np
     import torch
 
-    from sg2vec_edge.artifacts import read_facts
-    from sg2vec_edge.checkpoints import bundled_weights
-    from sg2vec_edge.profiling.inputs import sg2vec_inputs
-    from sg2vec_edge.profiling.session import make_query, open_runtime, prepare_runtime
+    from sg2vec_edge.models import registry
+    from sg2vec_edge.models.weights import bundled_weights
+    from sg2vec_edge.profiling.inputs import model_inputs
+    from sg2vec_edge.profiling.runners.python import make_query, open_runtime
+    from sg2vec_edge.runtimes.artifacts import read_facts
 
     path = artifacts / ("sg2vec.onnx" if runtime == "onnxruntime" else "sg2vec.torchscript.pt")
     facts = read_facts(path, "sg2vec")
-    feeds = sg2vec_inputs(facts).feeds[:6]
-    query = make_query(open_runtime(path, prepare_runtime(runtime, (), None, False, print), facts, 1), facts, feeds)
+    feeds = model_inputs(registry.SG2VEC, facts).feeds[:6]
+    query = make_query(open_runtime(path, runtime, (), facts, 1), facts, feeds)
     module = bundled_weights("sg2vec").build().eval()  # what the default export holds
     for i in range(2 * len(feeds)):
         if i % len(feeds) == 0:
@@ -372,9 +372,9 @@ def test_a_dataset_folder_gives_the_recorded_clip(artifacts, tmp_path):
     is no sg2vec clip), each frame a query, each stride-1 window a DPM query."""
     import numpy as np
 
-    from sg2vec_edge.clips import Clip, write_dataset
-    from sg2vec_edge.scenes import random_clip
-    from sg2vec_edge.vocab import SG_COLLISION
+    from sg2vec_edge.datasets.format import Clip, write_dataset
+    from sg2vec_edge.scenegraph.synthetic import random_clip
+    from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
 
     rng = np.random.default_rng(7)
     images = rng.integers(0, 256, (9, 64, 64), dtype=np.uint8)

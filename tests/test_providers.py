@@ -7,7 +7,6 @@ import json
 
 import onnxruntime
 import pytest
-
 from conftest import assert_user_error, profile_cli
 
 

@@ -7,12 +7,12 @@ import json
 
 import numpy as np
 import pytest
-
 from conftest import assert_user_error, run_cli
-from sg2vec_edge import simulation
-from sg2vec_edge.clips import read_dataset
-from sg2vec_edge.frames import EGO, render
-from sg2vec_edge.padding import DEFAULT_MAX_NODES, suggested_max_nodes
+
+from sg2vec_edge.datasets import simulation
+from sg2vec_edge.datasets.format import read_dataset
+from sg2vec_edge.datasets.frames import EGO, render
+from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES, suggested_max_nodes
 
 
 @pytest.fixture(scope="module")

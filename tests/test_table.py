@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-
 from conftest import REPO, assert_user_error, run_cli
+
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.report.table import render
 

@@ -8,14 +8,14 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from conftest import assert_user_error, run_cli
-from sg2vec_edge.checkpoints import load_checkpoint
-from sg2vec_edge.clips import Clip, Dataset, write_dataset
-from sg2vec_edge.extraction import CAR, RoadObject, frame_graph
-from sg2vec_edge.models import Sg2vec
-from sg2vec_edge.training import Settings, sg2vec_log_probs, train, _batch, _clip_tensors
-from sg2vec_edge.vocab import SG_COLLISION
+
+from sg2vec_edge.datasets.format import Clip, Dataset, write_dataset
+from sg2vec_edge.models.sg2vec import Sg2vec
+from sg2vec_edge.models.weights import load_checkpoint
+from sg2vec_edge.scenegraph.extraction import CAR, RoadObject, frame_graph
+from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
+from sg2vec_edge.training.protocol import Settings, _batch, _clip_tensors, sg2vec_log_probs, train
 
 
 def approaching_clip(rng, collision: bool, frames: int = 12) -> list:
@@ -76,7 +76,12 @@ def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "2-fold pooled: accuracy" in result.stdout
     metrics = json.loads((tmp_path / "run" / "sg2vec-metrics.json").read_text())
-    assert metrics["command"].startswith("sg2vec-edge train --model sg2vec")
+    # The record names folders, never the machine's paths.
+    assert metrics["command"] == (
+        "sg2vec-edge train --model sg2vec --data ds --mode full --folds 2 --seed 0 --epochs 2 --windows-per-clip 3 "
+        "--threads 1 --out run"
+    )
+    assert metrics["dataset"]["folder"] == "ds" and str(tmp_path) not in json.dumps(metrics)
     assert metrics["settings"]["learning_rate"] == 5e-5 and metrics["dataset"]["clips"] == 12
     assert len(metrics["folds"]) == 2 and metrics["final"]["best_epoch"] in (1, 2)
     weights = load_checkpoint(tmp_path / "run" / "sg2vec.pt", "sg2vec")
@@ -88,14 +93,12 @@ def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
         "export", "--model", "sg2vec", "--checkpoint", str(tmp_path / "run" / "sg2vec.pt"), "--out", str(tmp_path / "x")
     )
     assert export.returncode == 0, export.stderr
-    evaluated = run_cli(
-        "evaluate",
-        str(tmp_path / "x" / "sg2vec.onnx"),
-        "--data",
-        str(tmp_path / "ds"),
-        "--out",
-        str(tmp_path / "e.json"),
-    )
+    evaluate = ("evaluate", str(tmp_path / "x" / "sg2vec.onnx"), "--data", str(tmp_path / "ds"))
+    # The manifest names the checkpoint by file name and sha256 only: not beside the
+    # file nor in the current folder, it must be named.
+    assert_user_error(run_cli(*evaluate), "from checkpoint sg2vec.pt", "pass that checkpoint with --checkpoint")
+    checkpoint = ("--checkpoint", str(tmp_path / "run" / "sg2vec.pt"))
+    evaluated = run_cli(*evaluate, *checkpoint, "--out", str(tmp_path / "e.json"))
     assert evaluated.returncode == 0, evaluated.stderr
     report = json.loads((tmp_path / "e.json").read_text())
     assert report["agreement"]["decisions_agree"] == 1.0 and report["agreement"]["frames"] == 12 * 12

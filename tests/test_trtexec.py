@@ -10,9 +10,10 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from conftest import assert_user_error, profile_cli
-from sg2vec_edge.trtexec import TrtexecError, failure, parse_averages, parse_times, version_of
+
+from sg2vec_edge.errors import TrtexecError
+from sg2vec_edge.profiling.runners.trtexec import failure, parse_averages, parse_times, version_of
 
 DATA = Path(__file__).parent / "data" / "trtexec"
 

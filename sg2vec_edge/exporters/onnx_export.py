@@ -8,10 +8,10 @@ import warnings
 
 import onnx
 
-from ..compat import check_model, default_opset
+from ..models.specs import ModelSpec
 from ..targets import OnnxFlavour, Target
 from . import onnx_passes
-from .specs import ModelSpec
+from .check import check_model, default_opset
 
 
 def _trace(module, sample: tuple, spec: ModelSpec, flavour: OnnxFlavour) -> onnx.ModelProto:

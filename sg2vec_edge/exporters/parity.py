@@ -29,7 +29,8 @@ from typing import Callable
 import numpy as np
 
 from ..errors import first_line
-from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
+from ..runtimes.onnx_runtime import OnnxRuntime
+from ..runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
 
 # How much worse than PyTorch float32's own rounding an artifact may be: other
 # runtimes sum in other orders and use other tanh/exp approximations.
@@ -232,31 +233,30 @@ def ambiguous_top_k(z64: np.ndarray, z32: np.ndarray, pooled64: np.ndarray, rati
     return _max_abs(near - near[0]) > FLOOR_ULPS * EPS32 * max(_max_abs(pooled64), 1e-30)
 
 
-def sg2vec_knife_edge(module32, module64) -> Callable[[Arrays], bool]:
-    """For sg2vec parity inputs: whether a case's top-k decision is a knife edge."""
+def knife_edge(top_k, module32, module64) -> Callable[[Arrays], bool]:
+    """Whether a case's ``top_k`` decision (a ``models.specs.TopK``) is a knife edge,
+    from the float32 module and its float64 copy."""
     import torch
 
-    def pool_view(module, case: Arrays, dtype):
-        names = ("node_features", "node_mask", "adjacency")
-        tensors = [torch.from_numpy(np.asarray(case[n], dtype)) for n in names]
+    def view(module, case: Arrays, dtype):
+        tensors = [torch.from_numpy(np.asarray(case[n], dtype)) for n in top_k.inputs]
         with torch.inference_mode():
-            x, adjacency = module.encode(*tensors)
-            z = module.pool1.scores(x, adjacency)
-            return z[0].numpy(), (x * torch.tanh(z).unsqueeze(-1))[0].numpy()
+            scores, pooled = getattr(module, top_k.method)(*tensors)
+        return scores[0].numpy(), pooled[0].numpy()
 
-    def knife_edge(case: Arrays) -> bool:
-        n = int(case["node_mask"].sum())
-        z32, _ = pool_view(module32, case, np.float32)
-        z64, pooled64 = pool_view(module64, case, np.float64)
-        return ambiguous_top_k(z64[:n], z32[:n], pooled64[:n], module32.config.pooling_ratio)
+    def decide(case: Arrays) -> bool:
+        n = int(case[top_k.mask].sum())
+        z32, _ = view(module32, case, np.float32)
+        z64, pooled64 = view(module64, case, np.float64)
+        return ambiguous_top_k(z64[:n], z32[:n], pooled64[:n], top_k.ratio)
 
-    return knife_edge
+    return decide
 
 
 def parity_cases(spec, module32, module64, seed: int) -> tuple[list[Arrays], int]:
     """The spec's parity inputs, drawn with ``seed``, knife edges drawn again."""
-    knife_edge = spec.knife_edge(module32, module64) if spec.knife_edge else (lambda case: False)
-    return spec.parity_inputs(np.random.default_rng(seed), knife_edge)
+    decide = knife_edge(spec.top_k, module32, module64) if spec.top_k else (lambda case: False)
+    return spec.parity_inputs(np.random.default_rng(seed), decide)
 
 
 def verify(module, spec, onnx_path=None, torchscript_path=None, seed: int = 0) -> tuple[ParityReport, list[str]]:

@@ -19,19 +19,20 @@ from typing import Callable
 
 import numpy as np
 
-from ..artifacts import DPM_FRAMES, DPM_SIZE, EXTRA_FILE, METADATA_KEY, artifact_names, file_sha256
-from ..checkpoints import Weights
-from ..compat import default_opset
 from ..errors import ExportError, first_line
-from ..files import cannot, check_writable, create_folder, remove_empty
-from ..runtimes import OnnxRuntime, TorchModuleRuntime, load_torchscript
+from ..models import registry
+from ..models.specs import ModelSpec
+from ..models.weights import Weights
+from ..runtimes.artifacts import EXTRA_FILE, METADATA_KEY, artifact_names
+from ..runtimes.onnx_runtime import OnnxRuntime
+from ..runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
 from ..targets import Target
-from ..versions import library_versions
-from ..vocab import vocabulary_for
+from ..util.files import cannot, check_writable, create_folder, file_sha256, remove_empty
+from ..util.versions import library_versions
+from .check import default_opset
 from .onnx_export import check_onnx, embed_metadata, export_onnx
 from .parity import verify
-from .specs import ModelSpec, dpm_spec, sg2vec_spec
-from .torchscript_export import save_torchscript
+from .torchscript_export import TorchScriptWriter
 
 MANIFEST = "manifest.json"
 MANIFEST_SCHEMA = "sg2vec-edge.manifest/1"
@@ -47,12 +48,7 @@ class ExportRequest:
 
 
 def spec_for(weights: Weights, max_nodes: int) -> ModelSpec:
-    if weights.model == "dpm":
-        return dpm_spec()
-    config = weights.sg2vec_config
-    vocab = vocabulary_for(config.num_features, config.num_relations)
-    num_types = len(vocab.node_types) if vocab else config.num_features
-    return sg2vec_spec(max_nodes, config.num_features, config.num_relations, num_types, config.lstm_dim)
+    return registry.get(weights.model).spec(weights.config, max_nodes)
 
 
 def _sample(spec: ModelSpec) -> tuple:
@@ -74,44 +70,20 @@ def _outputs(onnx_path: Path, ts_path: Path, spec: ModelSpec) -> dict:
     return {f"{fmt} {k}": v for fmt, runtime in runtimes.items() for k, v in runtime.run(feed).items()}
 
 
-def _model_facts(weights: Weights, spec: ModelSpec, module, max_nodes: int, target: Target) -> dict:
-    facts = {
+def _model_facts(weights: Weights, module, max_nodes: int, target: Target) -> dict:
+    return {
         "model": weights.model,
         "params": sum(p.numel() for p in module.parameters()),
         "weights": weights.source,
         "target": target.as_dict(),
         "versions": library_versions(onnxscript=target.onnx.exporter == "dynamo"),
+        **registry.get(weights.model).facts(weights.config, max_nodes),
     }
-    if weights.model == "sg2vec":
-        config = weights.sg2vec_config
-        vocab = vocabulary_for(config.num_features, config.num_relations)
-        facts.update(
-            n_max=max_nodes,
-            R=config.num_relations,
-            F=config.num_features,
-            pooling_ratio=config.pooling_ratio,
-            config=config.as_dict(),
-            vocabulary=vocab.as_dict() if vocab else None,
-            vocabulary_source=(
-                f"inferred from F={config.num_features}, R={config.num_relations}"
-                if vocab
-                else "unknown: no known vocabulary has this F and R"
-            ),
-            adjacency="adjacency[0, r, dst, src] = number of edges src -> dst of relation r",
-        )
-    else:
-        facts["frames"] = {
-            "count": DPM_FRAMES,
-            "height": DPM_SIZE,
-            "width": DPM_SIZE,
-            "channels": 1,
-            "order": "oldest first",
-            "values": "raw grayscale 0-255, not normalized",
-        }
-    return facts
 
 
-def _write_checked(weights: Weights, module, spec: ModelSpec, target: Target, paths: dict, progress) -> tuple:
+def _write_checked(
+    weights: Weights, module, spec: ModelSpec, target: Target, paths: dict, torchscript: TorchScriptWriter, progress
+) -> tuple:
     """Write both files (``paths``: format -> path) and check them, parity included:
     (the ONNX model, the parity report); raises ExportError listing every problem."""
     import onnx
@@ -128,7 +100,7 @@ def _write_checked(weights: Weights, module, spec: ModelSpec, target: Target, pa
         ) from exc
     problems = check_onnx(onnx_model, spec, target)
     onnx.save(onnx_model, onnx_path)
-    save_torchscript(weights, ts_path)
+    torchscript.script(weights, ts_path)
 
     progress(f"{weights.model}: checking parity against PyTorch float64")
     parity, load_problems = verify(module, spec, onnx_path, ts_path, seed=PARITY_SEED)
@@ -148,17 +120,17 @@ def _flat_facts(facts: dict) -> dict[str, str]:
     """The facts a C++ program needs, each under its own key as text, so that it reads
     them without a JSON parser (ONNX metadata_props; TorchScript extra files)."""
     flat = {"model": facts["model"], "weights": facts["weights"]["kind"]}
-    if facts["model"] == "sg2vec":
-        flat.update(
-            n_max=str(facts["n_max"]),
-            num_relations=str(facts["R"]),
-            num_features=str(facts["F"]),
-            lstm_dim=str(facts["config"]["lstm_dim"]),
-        )
+    for key, dotted in registry.get(facts["model"]).reader_facts.items():
+        value = facts
+        for part in dotted.split("."):
+            value = value[part]
+        flat[key] = str(value)
     return flat
 
 
-def _embed_facts(weights: Weights, spec: ModelSpec, onnx_model, facts: dict, described: dict, paths: dict) -> None:
+def _embed_facts(
+    weights: Weights, spec: ModelSpec, onnx_model, facts: dict, described: dict, paths: dict, torchscript
+) -> None:
     """Rewrite both checked files with ``facts`` embedded (each with its format's
     ``described`` artifact entry), and prove the rewritten files compute exactly what
     the checked ones did."""
@@ -168,30 +140,32 @@ def _embed_facts(weights: Weights, spec: ModelSpec, onnx_model, facts: dict, des
     flat = _flat_facts(facts)
     checked = _outputs(paths["onnx"], paths["torchscript"], spec)
     onnx.save(embed_metadata(onnx_model, {METADATA_KEY: embedded["onnx"], **flat}), paths["onnx"])
-    save_torchscript(weights, paths["torchscript"], {EXTRA_FILE: embedded["torchscript"], **flat})
+    torchscript.save(weights.model, paths["torchscript"], {EXTRA_FILE: embedded["torchscript"], **flat})
     rewritten = _outputs(paths["onnx"], paths["torchscript"], spec)
     for key, value in checked.items():
         if not np.array_equal(value, rewritten[key]):
             raise ExportError(f"{weights.model}: the files with metadata compute another {key} than the checked ones")
 
 
-def _export_model(weights: Weights, request: ExportRequest, workdir: Path, progress: Callable[[str], None]):
+def _export_model(
+    weights: Weights, request: ExportRequest, workdir: Path, torchscript: TorchScriptWriter, progress: Callable[[str], None]
+):
     """One model's checked files in ``workdir``: (its manifest facts, its artifact entries)."""
     module = weights.build()
     spec = spec_for(weights, request.max_nodes)
     flavour = request.target.onnx
     names = artifact_names(weights.model)
     paths = {fmt: workdir / name for fmt, name in names.items()}
-    onnx_model, parity = _write_checked(weights, module, spec, request.target, paths, progress)
+    onnx_model, parity = _write_checked(weights, module, spec, request.target, paths, torchscript, progress)
 
-    facts = _model_facts(weights, spec, module, request.max_nodes, request.target)
+    facts = _model_facts(weights, module, request.max_nodes, request.target)
     facts["parity"] = parity.as_dict()
     formats = {
         "onnx": {"opset": default_opset(onnx_model), "ir_version": onnx_model.ir_version, "exporter": flavour.exporter},
         "torchscript": {"loader": "torch::jit::load", "scripted": True},
     }
     described = {fmt: {"file": names[fmt], "format": fmt, **formats[fmt], **spec.signature()} for fmt in formats}
-    _embed_facts(weights, spec, onnx_model, facts, described, paths)
+    _embed_facts(weights, spec, onnx_model, facts, described, paths, torchscript)
     artifacts = [
         {"model": weights.model, **entry, "sha256": file_sha256(paths[fmt]), "bytes": paths[fmt].stat().st_size}
         for fmt, entry in described.items()
@@ -233,10 +207,11 @@ def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda 
         raise cannot("write into", out_dir, exc, "choose another --out") from exc
     try:
         models, artifacts = {}, []
-        for weights in request.weights:
-            facts, written = _export_model(weights, request, workdir, progress)
-            models[weights.model] = facts
-            artifacts.extend(written)
+        with TorchScriptWriter() as torchscript:
+            for weights in request.weights:
+                facts, written = _export_model(weights, request, workdir, torchscript, progress)
+                models[weights.model] = facts
+                artifacts.extend(written)
         old_models, old_artifacts = _previous_entries(out_dir, set(models))
         manifest = {
             "schema": MANIFEST_SCHEMA,

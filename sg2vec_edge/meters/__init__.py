@@ -9,55 +9,57 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..errors import UserError
-from . import ina3221, rapl
+from ..errors import MeterError
 from .base import Meter, NullMeter
+from .csvlog import CsvMeter, load_format
+from .ina3221 import DEFAULT_ROOT as INA3221_ROOT
+from .ina3221 import Ina3221Meter
+from .nvml import NvmlMeter
 from .rails import TOTAL_RAILS
-
-# Names a target file may list; ``auto`` probes them in the target's order.
-METER_NAMES = ("rapl", "tegrastats", "ina3221", "nvml")
-
-
-class MeterError(UserError):
-    pass
+from .rapl import DEFAULT_ROOT as RAPL_ROOT
+from .rapl import RaplMeter
+from .tegrastats import DEFAULT_INTERVAL_MS, TegrastatsMeter
 
 
 @dataclass(frozen=True)
 class MeterOptions:
+    """What the command line says of meters; each meter takes the options it needs."""
+
     rails: tuple[str, ...] = ()
     total_rails: tuple[str, ...] = TOTAL_RAILS
-    tegrastats_interval_ms: int = 100
-    rapl_root: str = str(rapl.DEFAULT_ROOT)
+    tegrastats_interval_ms: int = DEFAULT_INTERVAL_MS
+    rapl_root: str = str(RAPL_ROOT)
     rapl_dram: bool = False
-    ina3221_root: str = str(ina3221.DEFAULT_ROOT)
+    ina3221_root: str = str(INA3221_ROOT)
     csv_format: str | None = None
     csv_offset_s: float = 0.0
     csv_start_s: float | None = None
 
 
+# The meters a target file may list, by name, each built from the options. ``auto``
+# tries those the target lists, in the target's order (a board's own rails first,
+# then what else it may have), so this order is only the one error messages list.
+METERS = {
+    "rapl": lambda o: RaplMeter(o.rapl_root, include_dram=o.rapl_dram),
+    "tegrastats": lambda o: TegrastatsMeter(
+        interval_ms=o.tegrastats_interval_ms, rails=o.rails, total_rails=o.total_rails
+    ),
+    "ina3221": lambda o: Ina3221Meter(o.ina3221_root, rails=o.rails, total_rails=o.total_rails),
+    "nvml": lambda o: NvmlMeter(),
+}
+METER_NAMES = tuple(METERS)
+
+
 def build(name: str, options: MeterOptions) -> Meter:
+    """The meter ``--meter NAME`` names: ``none``, ``csv:PATH`` (an external log), or one of ``METERS``."""
     if name == "none":
         return NullMeter()
     if name.startswith("csv:"):
-        from .csvlog import CsvMeter, load_format
-
         fmt = load_format(options.csv_format) if options.csv_format else None
         return CsvMeter(name[4:], fmt, options.csv_offset_s, options.csv_start_s)
-    if name == "rapl":
-        return rapl.RaplMeter(options.rapl_root, include_dram=options.rapl_dram)
-    if name == "tegrastats":
-        from .tegrastats import TegrastatsMeter
-
-        return TegrastatsMeter(
-            interval_ms=options.tegrastats_interval_ms, rails=options.rails, total_rails=options.total_rails
-        )
-    if name == "ina3221":
-        return ina3221.Ina3221Meter(options.ina3221_root, rails=options.rails, total_rails=options.total_rails)
-    if name == "nvml":
-        from .nvml import NvmlMeter
-
-        return NvmlMeter()
-    raise MeterError(f"unknown meter '{name}': choose auto, none, {', '.join(METER_NAMES)} or csv:PATH")
+    if name not in METERS:
+        raise MeterError(f"unknown meter '{name}': choose auto, none, {', '.join(METER_NAMES)} or csv:PATH")
+    return METERS[name](options)
 
 
 def _misses(meter: Meter, device: str) -> str | None:

@@ -2,9 +2,9 @@
 
 A meter says whether it can be used here (``unavailable()`` returns None, or the
 reason and what to do), ``start()``s a sampling session, and ``stop()``s it,
-returning raw :class:`~sg2vec_edge.energy.Samples` stamped with the host's
+returning raw :class:`~sg2vec_edge.meters.energy.Samples` stamped with the host's
 monotonic clock (an external log: its own wall clock). ``channels()`` picks which of the sampled channels count (rails, zones).
-Joules are computed from samples by :mod:`sg2vec_edge.energy`, never here.
+Joules are computed from samples by :mod:`sg2vec_edge.meters.energy`, never here.
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..energy import MeterDataError, Samples
-from ..errors import first_line
+from ..errors import MeterDataError, first_line
+from .energy import Samples
 
 
 class Meter:

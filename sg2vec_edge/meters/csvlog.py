@@ -19,11 +19,11 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 
-from ..energy import MeterDataError, Samples
-from ..errors import UserError, first_line
-from ..tomlfile import TOMLDecodeError, read_toml
-from ..typed import read_table
+from ..errors import MeterDataError, UserError, first_line
+from ..util.tomlfile import TOMLDecodeError, read_toml
+from ..util.typed import finite_number, read_table
 from .base import Meter
+from .energy import Samples
 
 _UNITS = {
     "W": 1.0,
@@ -214,10 +214,7 @@ def _instant(stamp: datetime, zone) -> float:
 
 
 def _number(text: str) -> float:
-    value = float(text)
-    if not np.isfinite(value):
-        raise ValueError(f"time {text!r} is not a finite number")
-    return value
+    return finite_number(float(text), f"time {text!r}", ValueError)
 
 
 def _time_s(text: str, fmt: CsvFormat, start_s: float | None) -> float:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..energy import Samples
 from .base import Meter, Poller
+from .energy import Samples
 from .rails import TOTAL_RAILS, select_rails
 
 DEFAULT_ROOT = Path("/sys/bus/i2c/drivers")

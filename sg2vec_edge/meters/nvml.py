@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from ..energy import Samples
 from .base import Meter, Poller
+from .energy import Samples
 
 
 def _import_nvml():

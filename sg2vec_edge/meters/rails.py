@@ -2,15 +2,11 @@
 
 from __future__ import annotations
 
-from ..errors import UserError
+from ..errors import RailError
 
 # Module-input rails: the whole module's power. Each already includes the board's
 # other rails, so a total is never added to them.
 TOTAL_RAILS = ("VDD_IN", "POM_5V_IN")
-
-
-class RailError(UserError):
-    pass
 
 
 def select_rails(available: list[str], requested: tuple[str, ...], totals: tuple[str, ...], source: str) -> list[str]:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..energy import MeterDataError, Samples
-from ..errors import first_line
+from ..errors import MeterDataError, first_line
 from .base import Meter, Poller
+from .energy import Samples
 
 DEFAULT_ROOT = Path("/sys/class/powercap")
 

@@ -10,10 +10,13 @@ import time
 
 import numpy as np
 
-from ..energy import MeterDataError, Samples
+from ..errors import MeterDataError, RailError
 from .base import Meter
-from .rails import TOTAL_RAILS, RailError, select_rails
+from .energy import Samples
+from .rails import TOTAL_RAILS, select_rails
 
+# How often tegrastats prints a line, unless told otherwise (``--tegrastats-interval``).
+DEFAULT_INTERVAL_MS = 100
 # ``NAME cur/avg`` (L4T <= 32, mW without unit), ``NAME curmW/avgmW`` (JetPack 5/6),
 # ``NAME curmW/avgmW/maxmW`` (JetPack 7). The first number is instantaneous; the
 # second a running average since tegrastats started, so it is never used.
@@ -41,7 +44,7 @@ class TegrastatsMeter(Meter):
     def __init__(
         self,
         command: str = "tegrastats",
-        interval_ms: int = 100,
+        interval_ms: int = DEFAULT_INTERVAL_MS,
         rails: tuple[str, ...] = (),
         total_rails: tuple[str, ...] = TOTAL_RAILS,
     ):

@@ -1,6 +1,9 @@
-"""The two models, written for export (dense, static shapes, batch size 1)."""
+"""The two models and everything that is a fact of theirs: the dense modules written for
+export (``rgcn``, ``sagpool``, ``sg2vec``, ``dpm``; these import torch), their
+configurations and constants (``config``), their export specs (``specs``), how their
+queries are built (``queries``), their weights (``weights``), and the registry with
+one entry per model that every other room asks (``registry``).
 
-from .dpm import DPM
-from .sg2vec import Sg2vec, Sg2vecConfig
-
-__all__ = ["DPM", "Sg2vec", "Sg2vecConfig"]
+Nothing here imports torch at import time but the modules themselves, so that a board
+timing exported files can read the registry.
+"""

@@ -6,7 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from ..artifacts import DPM_FRAMES, DPM_SIZE
+from .config import DPM_FRAMES, DPM_HIDDEN, DPM_SIZE
 
 
 class ConvLSTM(nn.Module):
@@ -67,12 +67,12 @@ class DPM(nn.Module):
 
     def __init__(self):
         super().__init__()
-        self.convlstm1 = ConvLSTM(1, 8, 5, stride=1)
+        self.convlstm1 = ConvLSTM(1, DPM_HIDDEN, 5, stride=1)
         self.bnorm3d_1 = nn.BatchNorm3d(self.frames)
-        self.convlstm2 = ConvLSTM(8, 8, 5, stride=2)
+        self.convlstm2 = ConvLSTM(DPM_HIDDEN, DPM_HIDDEN, 5, stride=2)
         self.bnorm3d_2 = nn.BatchNorm3d(self.frames)
-        self.convlstm3 = ConvLSTM(8, 8, 5, stride=2)
-        self.linear1 = nn.Linear(self.frames * 8 * (self.size // 4) ** 2, 64)
+        self.convlstm3 = ConvLSTM(DPM_HIDDEN, DPM_HIDDEN, 5, stride=2)
+        self.linear1 = nn.Linear(self.frames * DPM_HIDDEN * (self.size // 4) ** 2, 64)
         self.linear2 = nn.Linear(64, 2)
 
     def first_layer(self, frames: Tensor) -> Tensor:

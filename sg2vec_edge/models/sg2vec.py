@@ -2,30 +2,12 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import torch
 from torch import Tensor, nn
 
+from .config import Sg2vecConfig
 from .rgcn import DenseRGCNConv, relational_adjacency
 from .sagpool import DenseSAGPool
-
-
-@dataclass(frozen=True)
-class Sg2vecConfig:
-    """The paper's configuration; F and R come from the checkpoint when one is given."""
-
-    num_features: int = 8
-    num_relations: int = 12
-    hidden_dim: int = 64
-    num_layers: int = 2
-    pooling_ratio: float = 0.25  # the paper's; the public code defaults to 0.5
-    fc_dim: int = 50
-    lstm_dim: int = 20
-    num_classes: int = 2
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 def lstm_step(lstm: nn.LSTM, x: Tensor, h: Tensor, c: Tensor) -> tuple[Tensor, Tensor]:
@@ -88,6 +70,14 @@ class Sg2vec(nn.Module):
             x = torch.relu(conv(x, adjacency)).reshape(batch, nodes, conv.out_channels)
             layer_outputs.append(x)
         return torch.cat(layer_outputs, dim=-1), adjacency
+
+    def pool_view(self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor) -> tuple[Tensor, Tensor]:
+        """SAGPool's decision as export parity judges it: the scorer's pre-activation z
+        [B, N], which the pool ranks, and every row pooled as if kept, x * tanh(z)
+        [B, N, 128]. Not part of ``forward``, so not in the exported files."""
+        x, adjacency = self.encode(node_features, node_mask, adjacency)
+        z = self.pool1.scores(x, adjacency)
+        return z, x * torch.tanh(z).unsqueeze(-1)
 
     def embed(self, node_features: Tensor, node_mask: Tensor, adjacency: Tensor) -> Tensor:
         """Each frame's input to the LSTM, fc1's output [B, 50]: frames are

@@ -1,3 +1,4 @@
-"""Profiling: the SingleStream timing loop, its inputs, host metadata, profile files."""
-
-PROFILE_SCHEMA = "sg2vec-edge.profile/1"
+"""Profiling: the SingleStream timing loop and its settings (``timing``), its inputs
+(``inputs``), the runners that time a runtime in this process or a child
+(``runners``), host metadata (``host``), one profile's windows and figures
+(``session``), and profile files read and written (``store``)."""

@@ -8,7 +8,7 @@ import platform
 import socket
 from pathlib import Path
 
-from ..versions import library_versions
+from ..util.versions import library_versions
 
 
 def _cpu_model() -> str:

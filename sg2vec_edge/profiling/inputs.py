@@ -1,21 +1,29 @@
 """Model inputs for the timed loop, prepared before it (the paper timed the model
-only: no data loading or preprocessing inside a query)."""
+only: no data loading or preprocessing inside a query): a synthetic clip, or a
+recorded one from a public pickle or a dataset folder."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
-import numpy as np
-
-from ..artifacts import DPM_FRAMES
-from ..datasets import Clip
+from ..datasets.format import read_dataset
+from ..datasets.public import load_dpm_clips, load_scene_graph_clips
 from ..errors import UserError
-from ..padding import pad_graph
-from ..extraction import SKELETON
-from ..scenes import random_clip, synthetic_frames
+from ..models.registry import ModelEntry
 
-CLIP_FRAMES = 40  # the 1043-syn clips average 37.3 frames
-CLIP_SEED = 0
+# The public pickle that holds each kind of query's clips.
+_PUBLIC = {"graphs": load_scene_graph_clips, "images": load_dpm_clips}
+
+
+@dataclass(frozen=True)
+class RecordedClip:
+    """A clip to time on: sg2vec's scene graphs or DPM's stride-1 windows [n, 5, 64, 64]."""
+
+    name: str
+    label: int
+    source: object
+    origin: str  # the file or folder it came from
 
 
 @dataclass(frozen=True)
@@ -25,27 +33,17 @@ class Inputs:
     source: object  # what the feeds were made of: sg2vec's scene graphs, DPM's windows [n, 5, 64, 64]
 
 
-def _recorded(clip: Clip, source: str) -> dict:
-    return {"source": f"recorded clip {clip.folder} (label {clip.label}) of {source}"}
-
-
-def dataset_clips(folder, model: str) -> list[Clip]:
+def dataset_clips(folder: Path, entry: ModelEntry) -> list[RecordedClip]:
     """The clips of a dataset folder (``simulate``, ``extract``, ``convert``) as the
-    timed loop takes them: sg2vec's scene graphs, or DPM's stride-1 windows [n, 5, 64, 64].
-    A clip of the other model's kind only is left out."""
-    from ..clips import read_dataset
-    from ..frames import windows
-
+    timed loop takes them; a clip with nothing for this model is left out."""
     clips = []
     for clip in read_dataset(folder).clips:
-        if model == "sg2vec" and clip.graphs is not None:
-            clips.append(Clip(clip.label, clip.name, clip.graphs))
-        elif model == "dpm" and clip.images is not None and len(clip.images) >= DPM_FRAMES:
-            clips.append(
-                Clip(clip.label, clip.name, windows(clip.images, range(DPM_FRAMES - 1, len(clip.images)))[:, :, 0])
-            )
+        source = entry.queries.recorded(clip)
+        if source is not None:
+            clips.append(RecordedClip(clip.name, clip.label, source, str(folder)))
     if not clips:
-        what = "scene graphs" if model == "sg2vec" else f"{DPM_FRAMES} frames or more"
+        kind = entry.queries
+        what = f"{kind.min_frames} {kind.noun} or more" if kind.min_frames > 1 else kind.noun
         raise UserError(
             f"no clip of the dataset {folder} has {what}: give a dataset whose clips have them "
             "(simulate writes scene graphs and frames)"
@@ -53,52 +51,25 @@ def dataset_clips(folder, model: str) -> list[Clip]:
     return clips
 
 
-def sg2vec_inputs(facts: dict, recorded: Clip | None = None, source: str = "") -> Inputs:
-    """One padded frame per query; the runner carries (h, c) and resets at each
-    clip start. A recorded clip if given, else a synthetic one."""
-    if recorded is None:
-        if facts["n_max"] < len(SKELETON):
-            raise UserError(
-                f"the sg2vec artifact has N_max={facts['n_max']} node slots, fewer than the {len(SKELETON)} nodes "
-                "(road, three lanes, ego) of every synthetic frame: profile it on a recorded clip with --clip, "
-                f"or re-export with --max-nodes {len(SKELETON)} or more"
-            )
-        rng = np.random.default_rng(CLIP_SEED)
-        max_users = facts["n_max"] - len(SKELETON)
-        clip = random_clip(rng, CLIP_FRAMES, max_users=max_users, extra_columns=max(0, facts["F"] - 8))
-        description = {
-            "source": "synthetic clip: scene graphs built by the paper's extraction rules "
-            "(sg2vec_edge.scenes); pass --clip for a recorded one",
-            "seed": CLIP_SEED,
-        }
+def recorded_clip(path: Path, entry: ModelEntry, index: int) -> RecordedClip:
+    """Clip ``index`` of a public pickle or a dataset folder, for ``entry``."""
+    if path.is_dir():
+        clips = dataset_clips(path, entry)
     else:
-        clip = recorded.frames
-        description = _recorded(recorded, source)
-    feeds = [pad_graph(g, facts["n_max"], facts["R"], facts["F"]).inputs() for g in clip]
-    nodes = [g.num_nodes for g in clip]
-    description.update(
-        frames=len(clip),
-        nodes_min=min(nodes),
-        nodes_max=max(nodes),
-        nodes_mean=float(np.mean(nodes)),
-        per_query="one frame, LSTM state carried, reset at the clip's start",
-    )
-    return Inputs(feeds, description, clip)
+        clips = [RecordedClip(c.folder, c.label, c.frames, str(path)) for c in _PUBLIC[entry.queries.part](path)]
+    if index >= len(clips):
+        held = f"{len(clips)} clip{'s' if len(clips) != 1 else ''}"
+        raise UserError(f"{path} holds {held}: --clip-index must be below {len(clips)}")
+    return clips[index]
 
 
-def dpm_inputs(recorded: Clip | None = None, source: str = "") -> Inputs:
-    """One 5-frame window per query, stride 1."""
+def model_inputs(entry: ModelEntry, facts: dict, recorded: RecordedClip | None = None) -> Inputs:
+    """One query's inputs per frame or window of a recorded clip if given, else of a
+    synthetic one."""
     if recorded is None:
-        frames = synthetic_frames(np.random.default_rng(CLIP_SEED), CLIP_FRAMES)
-        windows = np.stack([frames[t : t + DPM_FRAMES] for t in range(CLIP_FRAMES - DPM_FRAMES + 1)])
-        description = {
-            "source": "synthetic clip: rendered 64x64 grayscale road frames (sg2vec_edge.scenes); "
-            "pass --frames for a recorded one",
-            "seed": CLIP_SEED,
-        }
+        source, description = entry.queries.synthetic(facts)
     else:
-        windows = recorded.frames
-        description = _recorded(recorded, source)
-    feeds = [{"frames": np.ascontiguousarray(w[None, :, None], dtype=np.float32)} for w in windows]
-    description.update(windows=len(feeds), per_query="one 5-frame window, stride 1")
-    return Inputs(feeds, description, windows)
+        source = recorded.source
+        description = {"source": f"recorded clip {recorded.name} (label {recorded.label}) of {recorded.origin}"}
+    feeds = entry.queries.feeds(facts, source)
+    return Inputs(feeds, {**description, **entry.queries.describe(source)}, source)

@@ -1,7 +1,8 @@
 """One profile: an idle window, a warm-up, a timed SingleStream run window, the
-meter's samples over both, and the profile file (written whole or not at all). The
-warm-up and the run happen in this process (the Python runtimes) or in a child
-process that reports them (the C++ harness, trtexec); the idle window is always here."""
+meter's samples over both, and the profile (written whole or not at all by
+``store``). The warm-up and the run happen in this process (the Python runtimes) or
+in a child process that reports them (the C++ harness, trtexec): ``runners`` prepares
+each; the idle window is always here."""
 
 from __future__ import annotations
 
@@ -13,150 +14,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from .. import cpp_harness
-from ..artifacts import artifact_names, file_sha256, read_facts
-from ..energy import MIN_SAMPLES, Window, summarize, window_energy
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
-from ..runtimes import RUNTIMES, OnnxRuntime, TorchModuleRuntime, load_torchscript
+from ..meters.energy import MIN_SAMPLES, summarize, window_energy
+from ..models import registry
+from ..runtimes.artifacts import artifact_names, read_facts
 from ..targets import Target
-from . import PROFILE_SCHEMA
+from ..util.files import file_sha256
 from .host import host_metadata
-from .inputs import dpm_inputs, sg2vec_inputs
-from .timing import single_stream, warm_up
-
-
-@dataclass(frozen=True)
-class TimingSettings:
-    duration_s: float = 10.0
-    idle_s: float = 5.0
-    warmup_queries: int = 100
-    min_queries: int = 1024  # MLPerf Inference v0.5 SingleStream
-    threads: int = 1  # intra-op threads: one query at batch 1 on one core, as on a small board
-    cpus: tuple[int, ...] | None = None  # CPU affinity, if set
-
-    def as_dict(self) -> dict:
-        return {
-            "duration_s": self.duration_s,
-            "idle_s": self.idle_s,
-            "warmup_queries": self.warmup_queries,
-            "min_queries": self.min_queries,
-            "intra_op_threads": self.threads,
-            "cpu_affinity": list(self.cpus) if self.cpus else None,
-        }
+from .inputs import RecordedClip, model_inputs
+from .runners import RUNTIMES, Runner
+from .store import PROFILE_SCHEMA
+from .timing import TimedRun, TimingSettings, timed_window
 
 
 def artifact_path(artifacts: Path, model: str, runtime: str) -> Path:
     return artifacts / artifact_names(model)[RUNTIMES[runtime].artifact]
-
-
-@dataclass(frozen=True)
-class RuntimeSetup:
-    """A runtime ready to time: what ``profile`` found and checked for it before measuring."""
-
-    name: str
-    providers: tuple[str, ...] = ()  # ONNX Runtime's execution providers, in order
-    binary: Path | None = None  # the C++ harness
-    trtexec: object | None = None  # a trtexec.Trtexec
-
-
-def prepare_runtime(name: str, providers: tuple[str, ...], trtexec_path, fp16: bool, progress) -> RuntimeSetup:
-    """Build or find what ``name`` needs, so that nothing is missing after a model was measured."""
-    if providers and name != "onnxruntime":
-        raise UserError("--providers chooses ONNX Runtime's execution providers: it needs --runtime onnxruntime")
-    if fp16 and name != "trtexec":
-        raise UserError("--fp16 builds a TensorRT engine in half precision: it needs --runtime trtexec")
-    if name in cpp_harness.BINARIES:
-        return RuntimeSetup(name, binary=cpp_harness.build(name, progress))
-    if name == "trtexec":
-        from .. import trtexec
-
-        return RuntimeSetup(name, trtexec=trtexec.find(trtexec_path, fp16))
-    return RuntimeSetup(name, providers=providers)
-
-
-def open_runtime(path: Path, setup: RuntimeSetup, facts: dict, threads: int):
-    """The artifact at ``path`` in a Python runtime, as the timed run uses it."""
-    names = ([i["name"] for i in facts["artifact"]["inputs"]], [o["name"] for o in facts["artifact"]["outputs"]])
-    if setup.name == "onnxruntime":
-        providers = setup.providers or ("CPUExecutionProvider",)
-        return OnnxRuntime(path, optimize=True, intra_op_threads=threads, providers=providers)
-    import torch  # only the torch runtimes need it: a board timing ONNX files has none
-
-    torch.set_num_threads(threads)
-    module = load_torchscript(path)
-    if setup.name == "eager":
-        from ..checkpoints import build_model
-
-        # The TorchScript file holds the exported weights; eager runs them in the Python model.
-        module = build_model(facts["model"], facts.get("config"), dict(module.state_dict()))
-    return TorchModuleRuntime(module, *names)
-
-
-def make_query(runtime, facts: dict, feeds: list) -> Callable[[int], object]:
-    """Query i of the timed loop: feed i (cycled); for sg2vec one frame with (h, c)
-    carried, from zeros at the clip's first frame."""
-    if facts["model"] != "sg2vec":
-        return runtime.queries(feeds)
-    import numpy as np
-
-    zeros = np.zeros((1, 1, facts["config"]["lstm_dim"]), np.float32)
-    return runtime.queries([{**feed, "h0": zeros, "c0": zeros} for feed in feeds], {"h0": "h1", "c0": "c1"})
-
-
-@dataclass(frozen=True)
-class Timed:
-    """What a runtime's timed run gives: the warm-up, the run and its window, and
-    what the profile records of how it ran (``runtime_facts``)."""
-
-    warmup_ns: tuple
-    measurement: object  # timing.Measurement or timing.RunAverages
-    window: Window
-    runtime_facts: dict
-    no_power: str = ""  # why the run window's power is not the model's, if it is not
-
-
-def _python_run(path: Path, setup: RuntimeSetup, facts: dict, inputs, timing: TimingSettings, progress):
-    """A timed run of a Python runtime: warm-up and SingleStream in this process."""
-    session = open_runtime(path, setup, facts, timing.threads)
-    query = make_query(session, facts, inputs.feeds)
-    ran = {"providers": list(session.providers)} if setup.name == "onnxruntime" else {}
-
-    def timed() -> Timed:
-        warm = warm_up(query, timing.warmup_queries)
-        window, measurement = _window(
-            "run",
-            lambda: single_stream(
-                query,
-                timing.min_queries,
-                timing.duration_s,
-                first_index=len(warm),
-                progress=lambda n, s: progress(
-                    f"{facts['model']}: {s:.0f} s, {n} queries (runs to {timing.duration_s:g} s and "
-                    f"{timing.min_queries} queries)"
-                ),
-            ),
-        )
-        return Timed(warm, measurement, window, ran)
-
-    return timed
-
-
-def _harness_run(path: Path, setup: RuntimeSetup, facts: dict, inputs, timing: TimingSettings, folder: Path):
-    """A timed run of the C++ harness, as a child process on the same inputs."""
-    inputs_file = cpp_harness.write_inputs(facts["model"], inputs.source, folder)
-
-    def timed() -> Timed:
-        run = cpp_harness.run(setup.binary, path, inputs_file, len(inputs.feeds), timing)
-        return Timed(run.warmup_ns, run.measurement, run.window, {"harness": run.facts})
-
-    return timed
-
-
-def _window(name: str, action: Callable[[], object]) -> tuple[Window, object]:
-    start, start_mono = time.time(), time.monotonic()
-    result = action()
-    return Window(name, start, time.time(), start_mono, time.monotonic()), result
 
 
 def host_mismatch(target: Target) -> str | None:
@@ -214,17 +87,17 @@ def _pin(cpus: tuple[int, ...] | None) -> None:
 @dataclass(frozen=True)
 class Measured:
     windows: dict  # name -> Window
-    timed: Timed
+    timed: TimedRun
     samples: object  # the meter's Samples
 
 
-def _measure(model: str, runtime: str, timed: Callable[[], Timed], meter: Meter, timing: TimingSettings, progress):
+def _measure(model: str, runtime: str, timed: Callable[[], TimedRun], meter: Meter, timing: TimingSettings, progress):
     """The idle window, then the runtime's warm-up and timed run, with ``meter`` sampling throughout."""
     meter.start()
     try:
         # Always measured, so that an external meter's log can still be applied later.
         progress(f"{model}: idle window, {timing.idle_s:g} s")
-        idle, _ = _window("idle", lambda: time.sleep(timing.idle_s))
+        idle, _ = timed_window("idle", lambda: time.sleep(timing.idle_s))
         progress(
             f"{model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
             f"{timing.min_queries} queries and {timing.duration_s:g} s"
@@ -288,31 +161,26 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
 
 def profile_model(
     model: str,
-    setup: RuntimeSetup,
+    runner: Runner,
     artifacts: Path,
     target: Target,
     meter: Meter,
     meter_reason: str,
     timing: TimingSettings,
     progress: Callable[[str], None],
-    recorded: tuple = (),
+    recorded: RecordedClip | None = None,
 ) -> dict:
-    """Profile one model; ``recorded`` is (Clip, its file) to time on, else a synthetic clip."""
-    path = artifact_path(artifacts, model, setup.name)
+    """Profile one model, on ``recorded`` if given, else on a synthetic clip."""
+    path = artifact_path(artifacts, model, runner.name)
     facts = read_facts(path, model)
     _pin(timing.cpus)
-    inputs = sg2vec_inputs(facts, *recorded) if model == "sg2vec" else dpm_inputs(*recorded)
+    inputs = model_inputs(registry.get(model), facts, recorded)
     with tempfile.TemporaryDirectory(prefix="sg2vec-edge-inputs-") as folder:
-        if setup.binary:
-            timed = _harness_run(path, setup, facts, inputs, timing, Path(folder))
-        elif setup.trtexec:
-            timed = setup.trtexec.prepare(path, timing, Path(folder), progress)
-        else:
-            timed = _python_run(path, setup, facts, inputs, timing, progress)
-        measured = _measure(model, setup.name, timed, meter, timing, progress)
-    profile = _record(model, setup.name, path, facts, target, measured)
+        timed = runner.prepare(path, facts, inputs, timing, Path(folder), progress)
+        measured = _measure(model, runner.name, timed, meter, timing, progress)
+    profile = _record(model, runner.name, path, facts, target, measured)
     profile.update(meter_choice=meter_reason, timing=timing.as_dict(), inputs=inputs.description)
-    profile.update(measured.timed.runtime_facts)
+    profile.update(measured.timed.facts)
     if measured.timed.no_power:
         profile["warnings"].append(measured.timed.no_power)
     elif not isinstance(meter, NullMeter):

@@ -8,17 +8,14 @@ import os
 import time
 from pathlib import Path
 
-from ..artifacts import MODELS
-from ..errors import UserError
-from ..files import cannot, create_folder, remove_empty, staged, write_atomic
-from ..typed import is_number
-from . import PROFILE_SCHEMA
+from ..errors import ProfileError, UserError
+from ..models import registry
+from ..util.files import cannot, create_folder, remove_empty, staged, write_atomic
+from ..util.typed import is_number
+
+PROFILE_SCHEMA = "sg2vec-edge.profile/1"
 
 _WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
-
-
-class ProfileError(UserError):
-    """A profile file that is not one this tool wrote, or that was damaged."""
 
 
 def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: bool = False):
@@ -40,7 +37,7 @@ def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: boo
 def _validate(path: Path, profile) -> dict:
     if not isinstance(profile, dict) or profile.get("schema") != PROFILE_SCHEMA:
         raise ProfileError(f"{path} is not a {PROFILE_SCHEMA} profile: give a file written by 'sg2vec-edge profile'")
-    _check(path, profile, "model", lambda v: v in MODELS, f"one of {', '.join(MODELS)}")
+    _check(path, profile, "model", lambda v: v in registry.NAMES, f"one of {', '.join(registry.NAMES)}")
     for key in ("runtime", "target"):
         _check(path, profile, key, lambda v: _line(v) and v != "", "a name")
     _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")

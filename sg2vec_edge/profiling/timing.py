@@ -1,6 +1,7 @@
 """SingleStream timing (MLPerf Inference): one query at batch size 1 at a time, the
 next issued when the last completes, each one timed on its own so that p90/p99 are
-real per-query latencies."""
+real per-query latencies; the settings of a profile's windows, and what a timed run
+gives, wherever it ran (this process, the C++ harness, trtexec)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,31 @@ import statistics
 import time
 from dataclasses import dataclass
 from typing import Callable
+
+from ..meters.energy import Window
+
+
+@dataclass(frozen=True)
+class TimingSettings:
+    """A profile's timing protocol; the defaults are the command line's, and the C++
+    harness's (``data/cpp/harness.hpp``), which a test holds equal to these."""
+
+    duration_s: float = 10.0
+    idle_s: float = 5.0
+    warmup_queries: int = 100
+    min_queries: int = 1024  # MLPerf Inference v0.5 SingleStream
+    threads: int = 1  # intra-op threads: one query at batch 1 on one core, as on a small board
+    cpus: tuple[int, ...] | None = None  # CPU affinity, if set
+
+    def as_dict(self) -> dict:
+        return {
+            "duration_s": self.duration_s,
+            "idle_s": self.idle_s,
+            "warmup_queries": self.warmup_queries,
+            "min_queries": self.min_queries,
+            "intra_op_threads": self.threads,
+            "cpu_affinity": list(self.cpus) if self.cpus else None,
+        }
 
 
 @dataclass(frozen=True)
@@ -113,3 +139,25 @@ def single_stream(
             progress(len(latencies), (end - start) / 1e9)
             next_report = end + int(progress_every_s * 1e9)
     return Measurement(tuple(latencies))
+
+
+@dataclass(frozen=True)
+class TimedRun:
+    """What a runner's timed run gives: the warm-up, the run and its window, what the
+    profile records of how it ran (``facts``), and why the run window's power is not
+    the model's, if it is not (``no_power``). ``outputs``: the first output of each
+    input, in order, where the runner reports them (the C++ harness)."""
+
+    warmup_ns: tuple[int, ...]
+    measurement: Measurement | RunAverages
+    window: Window
+    facts: dict
+    no_power: str = ""
+    outputs: object = None
+
+
+def timed_window(name: str, action: Callable[[], object]) -> tuple[Window, object]:
+    """``action()`` inside a window named ``name``, with its wall-clock and monotonic edges."""
+    start, start_mono = time.time(), time.monotonic()
+    result = action()
+    return Window(name, start, time.time(), start_mono, time.monotonic()), result

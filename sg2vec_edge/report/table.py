@@ -11,18 +11,18 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from ..artifacts import MODELS
 from ..errors import UserError
+from ..models import registry
+from ..profiling.runners import RUNTIMES
 
 FORMATS = ("markdown", "csv", "latex")
-LABELS = {"sg2vec": "sg2vec", "dpm": "DPM"}
+# The two models the paper compares, in its order.
+PAIR = (registry.PROPOSED.name, registry.BASELINE.name)
 
 
 def runtime_label(profile: dict) -> str:
     """The runtime as the table names it: C++ and TensorRT rows apart from Python's,
     with the execution providers or precision that ran."""
-    from ..runtimes import RUNTIMES
-
     known = RUNTIMES.get(profile["runtime"])
     label = known.label if known else profile["runtime"]
     providers = [p.replace("ExecutionProvider", "") for p in profile.get("providers") or []]
@@ -73,7 +73,7 @@ def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
         if profile.get("power_w"):
             row.power_w = profile["power_w"]["net"]
             row.energy_mj = profile["energy_per_frame_mj"]["net"]
-    ordered = sorted(rows.values(), key=lambda r: (r.source.startswith("measured"), r.source, MODELS.index(r.model)))
+    ordered = sorted(rows.values(), key=lambda r: (r.source.startswith("measured"), r.source, registry.NAMES.index(r.model)))
     return ordered, notes
 
 
@@ -103,19 +103,23 @@ def ratios(profiles: list[dict]) -> list[str]:
     present = {p["model"] for p in profiles}
     lines, skipped = [], []
     for (source, target, runtime, meter), pair in groups.items():
-        if set(pair) == set(MODELS):
-            lines.append(f"{source}, on {target}: sg2vec vs DPM: " + ", ".join(_compare(pair["sg2vec"], pair["dpm"])))
-        elif set(MODELS) <= present:
+        if set(pair) == set(PAIR):
+            proposed, baseline = (registry.get(name) for name in PAIR)
+            lines.append(
+                f"{source}, on {target}: {proposed.label} vs {baseline.label}: "
+                + ", ".join(_compare(pair[proposed.name], pair[baseline.name]))
+            )
+        elif set(PAIR) <= present:
             (model,) = pair
-            other = next(m for m in MODELS if m != model)
+            other = next(m for m in PAIR if m != model)
             skipped.append(
-                f"no ratio for {LABELS[model]} of {source} on {target} (runtime {runtime}, meter {meter}): "
-                f"no {LABELS[other]} profile of the same source, target, runtime and meter"
+                f"no ratio for {registry.get(model).label} of {source} on {target} (runtime {runtime}, meter {meter}): "
+                f"no {registry.get(other).label} profile of the same source, target, runtime and meter"
             )
     return lines + skipped
 
 
-def _number(value: float | None, digits: int, grouping: str = ",") -> str:
+def _cell(value: float | None, digits: int, grouping: str = ",") -> str:
     if value is None:
         return "-"
     return f"{value:,.{digits}f}" if grouping else f"{value:.{digits}f}"
@@ -129,9 +133,9 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
     header = ["Model", "Source"] + [f"{t} AIT (ms)" for t in targets] + ["Size (KB)", "Power (W)", "Energy/frame (mJ)"]
     grouping = "" if fmt == "csv" else ","
     body = [
-        [LABELS[r.model], r.source]
-        + [_number(r.ait_ms.get(t), 4, grouping) for t in targets]
-        + [_number(r.size_kb, 0, grouping), _number(r.power_w, 2, grouping), _number(r.energy_mj, 2, grouping)]
+        [registry.get(r.model).label, r.source]
+        + [_cell(r.ait_ms.get(t), 4, grouping) for t in targets]
+        + [_cell(r.size_kb, 0, grouping), _cell(r.power_w, 2, grouping), _cell(r.energy_mj, 2, grouping)]
         for r in rows
     ]
     footer = (

@@ -1,0 +1,59 @@
+"""The ``sg2vec-edge`` command line, the only place that prints or exits: one module
+per command group (``export``: export, check; ``profile``: profile, energy, table;
+``data``: simulate, extract, convert; ``train``: train, evaluate), each with
+``register(commands)``, which adds its commands, and ``run(args)``; ``arguments``
+holds what they share."""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import UserError
+from . import data, export, profile, train
+from .arguments import PROG, Parser
+
+GROUPS = (export, profile, data, train)
+# What export and the torch runtimes need beyond a board install (ONNX Runtime, NumPy, psutil).
+WORKSTATION_MODULES = ("torch", "onnx", "onnxscript")
+# What simulate, extract, train and evaluate need beyond it: the [train] extra.
+TRAIN_MODULES = ("highway_env", "gymnasium", "sklearn", "cv2", "tqdm")
+
+
+def build_parser() -> Parser:
+    parser = Parser(prog=PROG, description="Export sg2vec and DPM for edge boards, and profile them.")
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for group in GROUPS:
+        group.register(commands)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except UserError as exc:
+        print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as exc:
+        if exc.name in TRAIN_MODULES:
+            print(
+                f"{PROG}: error: {args.command} needs {exc.name}, which this install lacks: "
+                "pip install 'sg2vec-edge[train]'",
+                file=sys.stderr,
+            )
+            return 2
+        if exc.name not in WORKSTATION_MODULES:
+            raise
+        print(
+            f"{PROG}: error: {args.command} needs {exc.name}, which this install lacks (a board install has only "
+            f"ONNX Runtime): export on the workstation, or profile with --runtime onnxruntime",
+            file=sys.stderr,
+        )
+        return 2
+    except KeyboardInterrupt:
+        print(f"{PROG}: interrupted; nothing half-written was left behind", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

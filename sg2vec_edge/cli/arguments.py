@@ -1,0 +1,107 @@
+"""What the command line accepts: one validator factory for numbers (typed, finite,
+within their range, checked where they enter), the CPU list, the parser that answers
+a bad argument in one line, and the option groups several commands share."""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+from ..meters import MeterOptions
+from ..models import registry
+
+PROG = "sg2vec-edge"
+
+
+class Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2, as for every user error
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def number(
+    kind: type = float,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    unit: str = "",
+    why: str = "",
+):
+    """An argparse type: a finite ``kind`` (float, or int for a whole number) of at
+    least ``low`` (more than it, with ``low_open``) and at most ``high``; ``why`` says
+    what a value above ``high`` would mean."""
+    noun = "whole number" if kind is int else "number"
+
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a {noun}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be a finite number, not {text}")
+        unit_ = f" {unit}" if unit else ""
+        if why and high is not None and value > high:
+            raise argparse.ArgumentTypeError(f"{text} is more than {high:g}{unit_}: {why}")
+        if (low is not None and (value <= low if low_open else value < low)) or (high is not None and value > high):
+            if high is None or why:
+                wanted = f"more than {low:g}" if low_open else f"at least {low:g}"
+            else:
+                wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}]" if low is not None else f"at most {high:g}"
+            raise argparse.ArgumentTypeError(f"must be {wanted}{unit_}, got {text}")
+        return value
+
+    return parse
+
+
+def cpu_list(text: str) -> tuple[int, ...]:
+    try:
+        return tuple(int(part) for part in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of CPU numbers") from None
+
+
+def add_models(parser: argparse.ArgumentParser, all_too: bool = True, **options) -> None:
+    """``--model``: one of the registry's models (or ``all`` of them)."""
+    choices = (*registry.NAMES, "all") if all_too else registry.NAMES
+    parser.add_argument("--model", choices=choices, **({"default": "all"} if all_too else {}), **options)
+
+
+def chosen_models(name: str) -> tuple[str, ...]:
+    return registry.NAMES if name == "all" else (name,)
+
+
+def add_meter_options(parser: argparse.ArgumentParser) -> None:
+    defaults = MeterOptions()
+    group = parser.add_argument_group("meter options")
+    group.add_argument(
+        "--csv-format",
+        help="the log's layout: generic, ptdaemon, ptdaemon-dmy, monsoon, um25c, "
+        "or a format .toml file (default: detected from the first line)",
+    )
+    group.add_argument("--csv-offset", type=number(), default=defaults.csv_offset_s, help="seconds to add to the meter's clock")
+    group.add_argument("--csv-start", type=number(), help="Unix time of the log's start (Monsoon's ms-since-start)")
+    group.add_argument(
+        "--tegrastats-interval",
+        type=number(int, 1),
+        default=defaults.tegrastats_interval_ms,
+        help=f"ms (default {defaults.tegrastats_interval_ms})",
+    )
+    group.add_argument("--rapl-root", default=defaults.rapl_root, help=argparse.SUPPRESS)
+    group.add_argument("--rapl-dram", action="store_true", help="add the RAPL dram zones to the packages")
+    group.add_argument("--ina3221-root", default=defaults.ina3221_root, help=argparse.SUPPRESS)
+
+
+def meter_options(args, total_rails: tuple[str, ...] | None = None) -> MeterOptions:
+    """The meter options given; ``total_rails`` the target's module-input rails, if a
+    target is known."""
+    defaults = MeterOptions()
+    return MeterOptions(
+        rails=tuple(args.rail),
+        total_rails=defaults.total_rails if total_rails is None else tuple(total_rails),
+        tegrastats_interval_ms=getattr(args, "tegrastats_interval", defaults.tegrastats_interval_ms),
+        rapl_root=args.rapl_root,
+        rapl_dram=args.rapl_dram,
+        ina3221_root=args.ina3221_root,
+        csv_format=args.csv_format,
+        csv_offset_s=args.csv_offset,
+        csv_start_s=args.csv_start,
+    )

@@ -1,0 +1,94 @@
+"""``simulate``, ``extract`` and ``convert``: the three ways to a dataset folder."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+from ..datasets.detections import extract_dataset
+from ..datasets.public import convert_dataset
+from ..datasets.simulation import DEFAULT_RISKY, simulate_dataset
+from ..scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, fitting_max_nodes
+from .arguments import number
+
+
+def register(commands) -> None:
+    simulate = commands.add_parser("simulate", help="generate lane-change clips with highway-env (a dataset folder)")
+    simulate.add_argument("--clips", type=number(int, 1), required=True, help="how many clips")
+    simulate.add_argument("--seed", type=number(int, 0), default=0, help="the seed of the whole dataset (default 0)")
+    simulate.add_argument(
+        "--risky-share",
+        type=number(float, 0, 1),
+        default=DEFAULT_RISKY,
+        help=f"share of episodes whose ego waits for a too-small gap (default {DEFAULT_RISKY}: about 1 collision "
+        "clip in 8)",
+    )
+    simulate.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    simulate.set_defaults(run=run)
+
+    extract = commands.add_parser("extract", help="a dataset from your own detections (camera boxes or positions)")
+    extract.add_argument(
+        "detections", type=Path, metavar="DETECTIONS.json", help="see sg2vec_edge/datasets/detections.py"
+    )
+    extract.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    extract.set_defaults(run=run)
+
+    convert = commands.add_parser("convert", help="a dataset from the public sg2vec / DPM pickles")
+    convert.add_argument("--scene-graphs", type=Path, help="an sg-collision-prediction scene-graph pickle")
+    convert.add_argument("--frames", type=Path, help="a DPM pickle of the same clips")
+    convert.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    convert.set_defaults(run=run)
+
+
+def run(args) -> int:
+    return {"simulate": _simulate, "extract": _extract, "convert": _convert}[args.command](args)
+
+
+def _simulate(args) -> int:
+    started = time.monotonic()
+    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share)
+    collisions = sum(c.label for c in clips)
+    frames = sum(c.length for c in clips)
+    print(
+        f"wrote {args.out}: {len(clips)} clips, {collisions} collision ({collisions / len(clips):.1%}), "
+        f"{frames / len(clips):.1f} frames each on average, in {time.monotonic() - started:.0f} s"
+    )
+    _padding_advice(clips)
+    return 0
+
+
+def _extract(args) -> int:
+    _written(args.out, extract_dataset(args.detections, args.out))
+    return 0
+
+
+def _convert(args) -> int:
+    _written(args.out, convert_dataset(args.scene_graphs, args.frames, args.out))
+    return 0
+
+
+def _written(out: Path, clips) -> None:
+    collisions = sum(c.label for c in clips)
+    parts = [
+        p for p, has in (("scene graphs", clips[0].graphs is not None), ("frames", clips[0].images is not None)) if has
+    ]
+    print(f"wrote {out}: {len(clips)} clips ({collisions} collision) with {' and '.join(parts)}")
+    _padding_advice(clips)
+
+
+def _padding_advice(clips) -> None:
+    """The N_max the dataset's scene graphs need, for ``export --max-nodes``."""
+    counts = [g.num_nodes for c in clips if c.graphs is not None for g in c.graphs]
+    if not counts:
+        return
+    needed = fitting_max_nodes(counts)
+    advice = (
+        f"the default N_max {DEFAULT_MAX_NODES} holds them all"
+        if needed <= DEFAULT_MAX_NODES
+        else f"export sg2vec with --max-nodes {needed} (the default {DEFAULT_MAX_NODES} holds "
+        f"{sum(n <= DEFAULT_MAX_NODES for n in counts) / len(counts):.1%} of the frames)"
+    )
+    print(
+        f"scene graphs of {min(counts)} to {max(counts)} nodes, 99.9% of the frames at most "
+        f"{covering_nodes(counts)}: {advice}"
+    )

@@ -1,0 +1,159 @@
+"""``export`` (write checked TorchScript and ONNX artifacts and their manifest) and
+``check`` (will these ONNX files parse on a target's runtime?)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import UserError, first_line
+from ..exporters.check import check_model, summary
+from ..exporters.parity import PYTORCH32
+from ..models.config import Sg2vecConfig
+from ..models.weights import choose_weights
+from ..scenegraph.padding import DEFAULT_MAX_NODES
+from ..targets import Target, load_target
+from ..util.files import cannot
+from .arguments import add_models, chosen_models, number
+
+MAX_NODES_LIMIT = 512
+
+
+def register(commands) -> None:
+    export = commands.add_parser("export", help="write TorchScript and ONNX artifacts and manifest.json")
+    add_models(export)
+    export.add_argument(
+        "--checkpoint",
+        type=Path,
+        help="a state_dict (this project's or the public PyG layout); needs --model sg2vec or dpm",
+    )
+    export.add_argument(
+        "--untrained",
+        action="store_true",
+        help="export seeded untrained weights instead of the bundled trained ones (for tests of the toolchain)",
+    )
+    export.add_argument(
+        "--max-nodes",
+        type=number(
+            int,
+            1,
+            MAX_NODES_LIMIT,
+            why=f"the dense adjacency [1, R, N_max, N_max] would exceed {12 * MAX_NODES_LIMIT**2 * 4 // 10**6} MB "
+            "per frame",
+        ),
+        default=DEFAULT_MAX_NODES,
+        help=f"N_max, the node slots of the padded sg2vec inputs (default {DEFAULT_MAX_NODES})",
+    )
+    export.add_argument(
+        "--pooling-ratio",
+        type=number(float, 0, 1, low_open=True),
+        help=f"SAGPool ratio of sg2vec (default {Sg2vecConfig.pooling_ratio}, the paper's; the public code's default "
+        "is 0.5)",
+    )
+    export.add_argument(
+        "--target", default="host", help="a shipped target's name or a target .toml path (default host)"
+    )
+    export.add_argument("--out", type=Path, default=Path("export"), help="output folder (default export/)")
+    export.set_defaults(run=run)
+
+    check = commands.add_parser(
+        "check", help="will these ONNX files parse on a target's runtime? one line per problem, exit 1 if any"
+    )
+    check.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
+    check.add_argument("files", nargs="+", type=Path, metavar="FILE.onnx")
+    check.set_defaults(run=run)
+
+
+def run(args) -> int:
+    return {"export": _export, "check": _check}[args.command](args)
+
+
+def _export(args) -> int:
+    target = load_target(args.target)
+    names = chosen_models(args.model)
+    if args.checkpoint and len(names) > 1:
+        raise UserError("--checkpoint holds one model's weights: add --model sg2vec or --model dpm")
+    if args.checkpoint and args.untrained:
+        raise UserError("--untrained and --checkpoint exclude each other: give one of them")
+    export_models(names, target, args.out, args.max_nodes, args.pooling_ratio, args.checkpoint, args.untrained)
+    return 0
+
+
+def export_models(
+    names: tuple[str, ...],
+    target: Target,
+    out: Path,
+    max_nodes: int,
+    pooling_ratio: float | None = None,
+    checkpoint: Path | None = None,
+    untrained: bool = False,
+) -> None:
+    """Export ``names`` for ``target`` into ``out``, saying what was written (``profile``
+    exports this way too, when its artifacts are missing)."""
+    from ..exporters.pipeline import ExportRequest, run_export  # onnx: kept off a board install, which lacks it
+
+    weights = choose_weights(names, pooling_ratio, checkpoint, untrained)
+    for w in weights:
+        for notice in w.notices:
+            print(f"{w.model}: {notice}")
+        if w.source["kind"] == "untrained":
+            print(
+                f"{w.model}: --untrained: exporting UNTRAINED seeded weights "
+                f"(seed {w.source['seed']}); its predictions mean nothing"
+            )
+        elif w.source["kind"] == "bundled":
+            cv = w.source["training"]["cross_validation"]
+            print(
+                f"{w.model}: bundled weights, trained on {w.source['training']['data']['clips']} simulated "
+                f"highway-env clips; {cv['folds']}-fold pooled ROC AUC {cv['pooled']['roc_auc']:.3f}, "
+                f"MCC {cv['pooled']['mcc']:.3f}"
+            )
+    manifest = run_export(ExportRequest(weights, target, out, max_nodes), progress=print)
+    for artifact in manifest["artifacts"]:
+        if artifact["model"] in names:
+            print(f"wrote {out / artifact['file']} ({artifact['bytes'] / 1000:.1f} KB)")
+    for name in names:
+        print(f"{name}: {_parity_summary(manifest['models'][name]['parity'])}")
+    print(f"wrote {out / 'manifest.json'} (target {target.name})")
+
+
+def _parity_summary(parity: dict) -> str:
+    """The quantity closest to its bound, from a manifest's parity entry."""
+    closest = max(
+        (
+            (q, runtime, diff)
+            for q, entry in parity["quantities"].items()
+            for runtime, diff in entry["max_abs_diff"].items()
+            if runtime != PYTORCH32
+        ),
+        key=lambda item: item[2] / parity["quantities"][item[0]]["bound"],
+    )
+    name, runtime, diff = closest
+    entry = parity["quantities"][name]
+    return (
+        f"parity with PyTorch float64 on {parity['cases']} inputs: closest to its bound is {name} in {runtime}, "
+        f"|diff| {diff:.2e} (bound {entry['bound']:.2e}; PyTorch float32 {entry['max_abs_diff'][PYTORCH32]:.2e})"
+    )
+
+
+def _check(args) -> int:
+    import onnx  # kept off a board install, which has ONNX Runtime but not onnx
+    from google.protobuf.message import DecodeError
+
+    target = load_target(args.target)
+    models = {}
+    for path in args.files:  # every file is read before any is reported on
+        try:
+            models[path] = onnx.load(str(path), load_external_data=False)
+        except OSError as exc:
+            raise cannot("read", path, exc) from exc
+        except (DecodeError, ValueError, RuntimeError) as exc:
+            raise UserError(f"{path} is not an ONNX file ({first_line(exc)}): give a .onnx model") from exc
+    failed = False
+    for path, model in models.items():
+        problems = check_model(model, target)
+        for problem in problems:
+            print(f"{path}: {problem}")
+        if not problems:
+            print(f"{path}: {summary(model, target)}")
+        failed = failed or bool(problems)
+    return 1 if failed else 0

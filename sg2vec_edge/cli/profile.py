@@ -1,0 +1,239 @@
+"""``profile`` (measure AIT, size, power and energy per frame of the artifacts),
+``energy`` (fill power into a finished profile from a meter log) and ``table`` (the
+paper's hardware comparison table from profile files)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..data import bundled
+from ..errors import UserError
+from ..meters import choose
+from ..meters.energy import Window
+from ..models import registry
+from ..profiling.inputs import recorded_clip
+from ..profiling.runners import RUNTIMES, prepare_runner, runtime_device
+from ..profiling.session import artifact_path, check_windows, power_figures, profile_model
+from ..profiling.store import load_profile, run_windows, write_profile, write_updated
+from ..profiling.timing import TimingSettings
+from ..report.table import FORMATS, render
+from ..runtimes.artifacts import read_facts
+from ..runtimes.onnx_runtime import provider_names
+from ..scenegraph.padding import DEFAULT_MAX_NODES
+from ..targets import load_target
+from ..util.files import check_writable
+from .arguments import add_meter_options, add_models, chosen_models, cpu_list, meter_options, number
+from .export import export_models
+
+
+def register(commands) -> None:
+    timing = TimingSettings()
+    seconds = number(float, 0, 86_400, low_open=True, unit="s")
+    profile = commands.add_parser("profile", help="measure AIT, size, power and energy per frame of the artifacts")
+    profile.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
+    add_models(profile)
+    profile.add_argument(
+        "--runtime",
+        choices=tuple(RUNTIMES),
+        default="onnxruntime",
+        help="onnxruntime (default), torchscript, eager PyTorch with the exported weights, the C++ harness "
+        "(cpp-onnxruntime, cpp-libtorch; built on first use), or TensorRT's trtexec",
+    )
+    profile.add_argument(
+        "--providers",
+        help="ONNX Runtime's execution providers in order, e.g. tensorrt,cuda,cpu (default cpu); "
+        "one this install lacks is an error",
+    )
+    profile.add_argument("--trtexec", type=Path, help="the trtexec program (default: on PATH or /usr/src/tensorrt/bin)")
+    profile.add_argument("--fp16", action="store_true", help="trtexec: build the engine with FP16 kernels allowed")
+    profile.add_argument(
+        "--meter",
+        default="auto",
+        help="auto (default), none, rapl, tegrastats, ina3221, nvml, "
+        "or csv:PATH (an external meter's log, written during the run)",
+    )
+    profile.add_argument(
+        "--rail",
+        action="append",
+        default=[],
+        help="a tegrastats / INA3221 rail to count (repeatable); default: the target's module-input rail",
+    )
+    profile.add_argument(
+        "--duration",
+        type=seconds,
+        default=timing.duration_s,
+        help=f"the measured run window per model, s (default {timing.duration_s:g})",
+    )
+    profile.add_argument(
+        "--idle", type=seconds, default=timing.idle_s, help=f"the idle window before it, s (default {timing.idle_s:g})"
+    )
+    profile.add_argument(
+        "--warmup",
+        type=number(int, 0),
+        default=timing.warmup_queries,
+        help=f"warm-up queries, excluded (default {timing.warmup_queries})",
+    )
+    profile.add_argument(
+        "--min-queries",
+        type=number(int, 1),
+        default=timing.min_queries,
+        help=f"timed queries at least (default {timing.min_queries}, MLPerf's SingleStream minimum)",
+    )
+    profile.add_argument(
+        "--threads", type=number(int, 1), default=timing.threads, help=f"intra-op threads (default {timing.threads})"
+    )
+    profile.add_argument("--cpus", type=cpu_list, help="pin to these CPUs, e.g. 0 or 2,3")
+    profile.add_argument(
+        "--clip",
+        type=Path,
+        help="a scene-graph dataset pickle (sg-collision-prediction format) or a dataset folder "
+        "(simulate, extract, convert) whose clip sg2vec is timed on (default: a synthetic clip)",
+    )
+    profile.add_argument(
+        "--frames",
+        type=Path,
+        help="a DPM dataset pickle or a dataset folder whose clip's windows DPM is timed on (default: synthetic frames)",
+    )
+    profile.add_argument(
+        "--clip-index", type=number(int, 0), default=0, help="which clip of --clip/--frames (default 0)"
+    )
+    profile.add_argument(
+        "--artifacts",
+        type=Path,
+        default=Path("export"),
+        help="folder of the exported artifacts (default export/; exported first if missing)",
+    )
+    profile.add_argument(
+        "--out", type=Path, default=Path("profiles"), help="folder for profile files (default profiles/)"
+    )
+    add_meter_options(profile)
+    profile.set_defaults(run=run)
+
+    energy = commands.add_parser("energy", help="fill power and energy into a finished profile from a meter log")
+    energy.add_argument("profile", type=Path)
+    energy.add_argument("--meter", required=True, help="csv:PATH, the external meter's log")
+    energy.add_argument("--rail", action="append", default=[])
+    energy.add_argument("--out", type=Path, help="write the completed profile here instead of filling it in place")
+    add_meter_options(energy)
+    energy.set_defaults(run=run)
+
+    table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
+    table.add_argument("profiles", nargs="+", type=Path)
+    table.add_argument("--format", choices=FORMATS, default="markdown")
+    table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
+    table.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    return {"profile": _profile, "energy": _energy, "table": _table}[args.command](args)
+
+
+def _profile(args) -> int:
+    target = load_target(args.target)
+    names = chosen_models(args.model)
+    # Every input is checked before the first idle window, so that nothing fails after minutes of measuring.
+    providers = provider_names(args.providers) if args.providers else ()
+    device = runtime_device(args.runtime, providers)
+    meter, reason = choose(args.meter, target.power.meters, meter_options(args, target.power.total_rails), device)
+    recorded = _recorded_clips(args)
+    check_writable(args.out, "--out")
+    missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
+    if missing:
+        print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
+        export_models(tuple(missing), target, args.artifacts, DEFAULT_MAX_NODES)
+    timing = TimingSettings(
+        duration_s=args.duration,
+        idle_s=args.idle,
+        warmup_queries=args.warmup,
+        min_queries=args.min_queries,
+        threads=args.threads,
+        cpus=args.cpus,
+    )
+    check_windows(meter, timing)
+    for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
+        read_facts(artifact_path(args.artifacts, name, args.runtime), name)
+    runner = prepare_runner(args.runtime, providers, args.trtexec, args.fp16, print)
+    print(reason)
+    written = []
+    for name in names:
+        profile = profile_model(
+            name,
+            runner,
+            args.artifacts,
+            target,
+            meter,
+            reason,
+            timing,
+            lambda message: print(message, flush=True),
+            recorded.get(name),
+        )
+        path = write_profile(profile, args.out)
+        written.append(path)
+        print(f"{_profile_summary(profile)} -> {path}")
+        for warning in profile["warnings"]:
+            print(f"warning: {name}: {warning}", file=sys.stderr, flush=True)
+    print()
+    print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
+    return 0
+
+
+def _recorded_clips(args) -> dict:
+    """model -> the recorded clip asked for it (``--clip`` for a stream of scene graphs,
+    ``--frames`` for windows of frames): a public pickle, or a dataset folder. Each is
+    read whether or not its model is profiled, so that a bad file is never ignored."""
+    given = {"--clip": args.clip, "--frames": args.frames}
+    recorded = {}
+    for entry in registry.MODELS:
+        path = given[entry.queries.option]
+        if path:
+            recorded[entry.name] = recorded_clip(path, entry, args.clip_index)
+    return recorded
+
+
+def _profile_summary(profile: dict) -> str:
+    ait = profile["ait_ms"]
+    p90 = f"p90 {ait['p90']:.4f}, " if ait.get("p90") is not None else ""
+    line = f"{profile['model']}: AIT {ait['mean']:.4f} ms ({p90}n {ait['n']}), {profile['size_kb']:.0f} KB"
+    if profile["power_w"]:
+        line += f", {profile['power_w']['net']:.3f} W net, {profile['energy_per_frame_mj']['net']:.3f} mJ/frame net"
+    return line
+
+
+def _reference_profiles() -> list[Path]:
+    return sorted(Path(str(p)) for p in bundled("reference_profiles").iterdir() if p.name.endswith(".json"))
+
+
+def _table(args) -> int:
+    paths = list(args.profiles) + ([] if args.no_reference else _reference_profiles())
+    unique = {}  # the same file named twice counts once; messages keep the name given
+    for path in paths:
+        unique.setdefault(path.resolve(), path)
+    profiles = [load_profile(p) for p in unique.values()]
+    print(render(profiles, args.format), end="")
+    return 0
+
+
+def _energy(args) -> int:
+    if not args.meter.startswith("csv:"):
+        raise UserError("energy reads an external meter's log: give --meter csv:PATH")
+    profile = load_profile(args.profile)
+    if profile.get("reference"):
+        raise UserError(f"{args.profile} is a reference profile from the paper, not a measured run")
+    if profile["power_w"] is not None and args.out is None:
+        raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
+    windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
+    destination = args.out or args.profile
+    check_writable(destination.parent, "--out")
+    device = runtime_device(profile["runtime"], profile.get("providers", ()))
+    meter, _ = choose(args.meter, (), meter_options(args), device)
+    figures = power_figures(meter, meter.read(), windows, profile["ait_ms"]["mean"])
+    profile.update(figures)
+    profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
+    write_updated(profile, destination)
+    print(
+        f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
+        f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}"
+    )
+    return 0

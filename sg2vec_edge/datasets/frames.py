@@ -1,0 +1,81 @@
+"""DPM frames: 64x64 grayscale, raw 0-255, drawn from a simulated frame or decoded
+from a video file.
+
+Simulated clips are drawn with OpenCV as a top-down view centred on the ego (ahead
+is up, 2 ft per pixel, 88 ft ahead and 40 ft behind): it renders only the frames a
+clip keeps, after the episode has ended, with no display, no SDL and no pygame
+version in the loop, and it shows what the scene graph is built from (the same
+positions, headings and sizes), so both models see the same events.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import UserError
+from ..models.config import DPM_SIZE
+
+FT_PER_PX = 2.0
+EGO_ROW = 44  # pixels from the top: 88 ft ahead are in view, 40 ft behind
+GRASS, ROAD, MARK, CAR, EGO = 40, 100, 220, 180, 255
+DASH_FT, PERIOD_FT = 10.0, 40.0
+_SHIFT = 4  # OpenCV's fixed-point bits: sub-pixel polygon corners, drawn without anti-aliasing
+
+
+def _pixels(x_ft: np.ndarray, y_ft: np.ndarray) -> np.ndarray:
+    """Ego-frame points (x ahead, y right, ft) as OpenCV's fixed-point (col, row)."""
+    cols = DPM_SIZE / 2 + np.asarray(y_ft) / FT_PER_PX
+    rows = EGO_ROW - np.asarray(x_ft) / FT_PER_PX
+    return np.round(np.stack([cols, rows], axis=-1) * (1 << _SHIFT)).astype(np.int32)
+
+
+def render(frame) -> np.ndarray:
+    """A ``simulation.SimFrame`` as a uint8 [64, 64] image."""
+    import cv2
+
+    image = np.full((DPM_SIZE, DPM_SIZE), GRASS, np.uint8)
+    top, bottom = EGO_ROW * FT_PER_PX, (EGO_ROW - DPM_SIZE) * FT_PER_PX
+    lines = sorted(frame.lane_lines)
+    if lines:
+        (y_left, s_left), (y_right, s_right) = lines[0], lines[-1]
+        xs = np.array([top, top, bottom, bottom])
+        ys = np.array(
+            [y_left + s_left * top, y_right + s_right * top, y_right + s_right * bottom, y_left + s_left * bottom]
+        )
+        cv2.fillConvexPoly(image, _pixels(xs, ys), ROAD, cv2.LINE_8, _SHIFT)
+    first = math.floor((bottom + frame.travelled) / PERIOD_FT) * PERIOD_FT - frame.travelled
+    for y0, slope in lines[1:-1]:
+        for start in np.arange(first, top, PERIOD_FT):
+            xs = np.array([start, start + DASH_FT])
+            ends = _pixels(xs, y0 + slope * xs)
+            cv2.line(image, tuple(ends[0]), tuple(ends[1]), MARK, 1, cv2.LINE_8, _SHIFT)
+    for obj, shade in [(o, CAR) for o in frame.objects] + [(frame.ego, EGO)]:
+        corners = obj.corners()
+        cv2.fillConvexPoly(image, _pixels(corners[:, 0], corners[:, 1]), shade, cv2.LINE_8, _SHIFT)
+    return image
+
+
+def from_video(path: Path) -> np.ndarray:
+    """Every frame of a video file as uint8 [T, 64, 64]: OpenCV decodes it, makes it
+    grayscale and resizes it (area interpolation), as the public DPM code did."""
+    import cv2
+
+    if not path.is_file():
+        raise UserError(f"video {path} does not exist")
+    capture = cv2.VideoCapture(str(path))
+    frames = []
+    try:
+        while True:
+            ok, image = capture.read()
+            if not ok:
+                break
+            gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
+            frames.append(cv2.resize(gray, (DPM_SIZE, DPM_SIZE), interpolation=cv2.INTER_AREA))
+    finally:
+        capture.release()
+    if not frames:
+        raise UserError(f"OpenCV could not decode any frame of {path}: give a video file OpenCV can read (mp4, avi)")
+    return np.stack(frames)

@@ -1,0 +1,231 @@
+"""Weights for the models: a checkpoint mapped onto the dense modules, or seeded
+initial weights that are plainly marked untrained.
+
+Checkpoints are ``torch.save(state_dict)`` pickles, loaded with
+``weights_only=True``: a pickle that tries to run code is refused, not run.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import pickle
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from ..data import bundled
+from ..errors import CheckpointError, UserError, first_line
+from ..util.files import file_sha256
+from . import registry
+from .config import Sg2vecConfig
+
+DEFAULT_SEED = 0
+
+
+@dataclass(frozen=True)
+class Weights:
+    """A model's state_dict plus where it came from (recorded in the manifest)."""
+
+    model: str
+    state_dict: dict
+    source: dict
+    config: Sg2vecConfig | None = None  # None for a model without one (DPM)
+    notices: tuple[str, ...] = field(default=())
+
+    def build(self):
+        """The module in eval mode with these weights loaded exactly."""
+        config = self.config.as_dict() if self.config else None
+        return registry.get(self.model).build(config, self.state_dict)
+
+
+def _bundled_files(model: str):
+    folder = bundled("weights")
+    return folder / f"{model}.pt", folder / f"{model}-metrics.json"
+
+
+def training_summary(metrics: dict) -> dict:
+    """What a manifest says of how weights were trained: the data and its simulator,
+    the seeds, the commit, and the cross-validated metrics (from a metrics file of
+    ``sg2vec-edge train``)."""
+    provenance = metrics["dataset"]["provenance"]
+    return {
+        "command": metrics.get("command"),
+        "mode": metrics["mode"],
+        "settings": metrics["settings"],
+        "data": {
+            "clips": metrics["dataset"]["clips"],
+            "collision_clips": metrics["dataset"]["collision_clips"],
+            "index_sha256": metrics["dataset"]["index_sha256"],
+            "source": provenance.get("source"),
+            "simulator": provenance.get("simulator"),
+            "simulation_seed": provenance.get("seed"),
+        },
+        "training_seed": metrics["settings"]["seed"],
+        "sg2vec_edge": metrics["sg2vec_edge"],
+        "versions": metrics["versions"],
+        "cross_validation": {
+            "folds": metrics["settings"]["folds"],
+            "pooled": metrics["pooled"],
+            "fold_mean": metrics["fold_mean"],
+        },
+        "final_best_epoch": metrics["final"]["best_epoch"],
+    }
+
+
+def bundled_weights(model: str) -> Weights:
+    """The weights shipped in the package, trained by ``sg2vec-edge train`` on
+    simulated highway-env clips; the manifest says how."""
+    import io
+    import json
+
+    import torch
+
+    checkpoint, metrics_file = _bundled_files(model)
+    data = checkpoint.read_bytes()
+    state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
+    metrics = json.loads(metrics_file.read_text())
+    config = registry.get(model).config(metrics["sg2vec_config"])
+    source = {
+        "kind": "bundled",
+        "file": f"sg2vec_edge/data/weights/{model}.pt",
+        "sha256": hashlib.sha256(data).hexdigest(),
+        "description": "trained by sg2vec-edge train on simulated highway-env lane-change clips "
+        "(not the paper's CARLA clips)",
+        "training": training_summary(metrics),
+    }
+    return Weights(model, state, source, config)
+
+
+def default_weights(model: str, config=None, seed: int = DEFAULT_SEED) -> Weights:
+    """PyTorch's initialisation after ``torch.manual_seed(seed)``, plainly marked
+    untrained; ``config`` the model's (its default if None; a model without one
+    takes none)."""
+    import torch
+
+    entry = registry.get(model)
+    config = entry.config() if config is None or entry.config_class is None else config
+    torch.manual_seed(seed)
+    module = entry.new(config)
+    source = {
+        "kind": "untrained",
+        "seed": seed,
+        "description": f"UNTRAINED: PyTorch's default initialisation after torch.manual_seed({seed}); "
+        "its predictions mean nothing. Leave out --untrained for the bundled trained weights.",
+    }
+    return Weights(model, module.state_dict(), source, config)
+
+
+def _read(path: Path) -> dict:
+    import torch
+
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # pickle-protocol chatter; the outcome is reported below
+            loaded = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as exc:
+        detail = str(exc).partition("WeightsUnpickler error:")[2]
+        reason = detail.strip().splitlines()[0].split(" was not an allowed global")[0] if detail.strip() else "?"
+        raise CheckpointError(
+            f"refused to load {path}: the weights-only loader met something other than tensors ({reason[:120]}), "
+            "so it is no torch.save() file or it holds pickled objects that could run code; "
+            "save a plain state_dict with torch.save(model.state_dict(), path)"
+        ) from exc
+    except Exception as exc:  # noqa: BLE001 - on a foreign file torch.load raises IndexError, KeyError, ...
+        raise CheckpointError(f"cannot read {path} as a torch.save() file: {first_line(exc)}") from exc
+    if not isinstance(loaded, dict) or not all(isinstance(k, str) for k in loaded):
+        raise CheckpointError(f"{path} holds a {type(loaded).__name__}, not a state_dict (a dict of tensors)")
+    if not all(isinstance(v, torch.Tensor) for v in loaded.values()):
+        raise CheckpointError(f"{path} is a dict but not a state_dict: some values are not tensors")
+    broken = sorted(k for k, v in loaded.items() if v.is_floating_point() and not torch.isfinite(v).all())
+    if broken:
+        raise CheckpointError(
+            f"{path} holds NaN or infinite values in {', '.join(broken)}: a diverged or corrupted training run; "
+            "export a checkpoint from before it diverged"
+        )
+    return loaded
+
+
+def _match(state: dict, expected: dict, path: Path) -> None:
+    """Refuse a checkpoint unless keys and shapes match exactly; list every mismatch."""
+    problems = []
+    missing = sorted(set(expected) - set(state))
+    unexpected = sorted(set(state) - set(expected))
+    if missing:
+        problems.append("missing " + ", ".join(missing))
+    if unexpected:
+        problems.append("unexpected " + ", ".join(unexpected))
+    for key in sorted(set(state) & set(expected)):
+        if tuple(state[key].shape) != tuple(expected[key].shape):
+            problems.append(f"{key} is {list(state[key].shape)}, expected {list(expected[key].shape)}")
+    if problems:
+        raise CheckpointError(f"{path} does not fit the model: " + "; ".join(problems))
+
+
+def _check_model(path: Path, state: dict, expected: dict, model: str) -> None:
+    """Refuse a state_dict that shares no module with ``model`` (another model's, or
+    none at all), before any message blames a known bug of the public code."""
+    modules = sorted({k.split(".")[0] for k in expected})
+    if not any(k.split(".")[0] in modules for k in state):
+        raise CheckpointError(
+            f"{path} holds none of {model}'s weights ({', '.join(m + '.*' for m in modules)}): "
+            f"give a {model} checkpoint, or the --model it is for"
+        )
+
+
+def load_checkpoint(path: str | Path, model: str, pooling_ratio: float = Sg2vecConfig.pooling_ratio) -> Weights:
+    """A checkpoint in this project's layout or the public code's, mapped by the
+    model's ``CheckpointLayout``; the manifest records it by file name and sha256."""
+    path = Path(path)
+    entry = registry.get(model)
+    layout = entry.checkpoint
+    state = _read(path)
+    unused = sorted(k for k in state if layout.unused and k.startswith(layout.unused))
+    notices = (layout.unused_notice.format(count=len(unused)),) if unused else ()
+    public = bool(unused) or any(layout.prefixes and k.startswith(layout.prefixes) for k in state)
+    mapped = {}
+    for key, value in state.items():
+        if key in unused:
+            continue
+        for prefix in layout.prefixes:
+            key = key.removeprefix(prefix)
+        for old, new in layout.renames:
+            key = key.replace(old, new)
+        mapped[key] = value
+    default = entry.new(entry.config()).state_dict()
+    _check_model(path, mapped, default, model)
+    if not any(k.startswith(layout.trained) for k in mapped):
+        raise CheckpointError(f"{path} {layout.bug}")
+    config = layout.config_from(mapped, path, pooling_ratio) if layout.config_from else None
+    _match(mapped, entry.new(config).state_dict() if config else default, path)
+    source = {
+        "kind": "checkpoint",
+        "file": path.name,
+        "sha256": file_sha256(path),
+        "layout": layout.layouts[0] if public else layout.layouts[1],
+    }
+    return Weights(model, mapped, source, config, notices)
+
+
+def choose_weights(
+    models: tuple[str, ...], pooling_ratio: float | None = None, checkpoint: Path | None = None, untrained: bool = False
+) -> tuple[Weights, ...]:
+    """The weights ``export`` writes: a checkpoint's (one model), seeded untrained
+    ones, or the bundled trained ones (the default). ``pooling_ratio`` None: the
+    model's default, the paper's; the bundled weights take only the ratio they were
+    trained with."""
+    if checkpoint:
+        ratio = Sg2vecConfig.pooling_ratio if pooling_ratio is None else pooling_ratio
+        return (load_checkpoint(checkpoint, models[0], ratio),)
+    if untrained:
+        overrides = {} if pooling_ratio is None else {"pooling_ratio": pooling_ratio}
+        return tuple(default_weights(m, registry.get(m).config(**overrides)) for m in models)
+    weights = tuple(bundled_weights(m) for m in models)
+    for w in weights:
+        if pooling_ratio is not None and w.config is not None and w.config.pooling_ratio != pooling_ratio:
+            raise UserError(
+                f"the bundled {w.model} was trained with pooling ratio {w.config.pooling_ratio}, not {pooling_ratio}: "
+                "leave out --pooling-ratio, or give a --checkpoint trained with it (or --untrained)"
+            )
+    return weights

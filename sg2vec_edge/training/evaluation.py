@@ -1,0 +1,132 @@
+"""The paper's metrics for an exported file on a dataset, and how often its decisions
+agree with PyTorch's on the same weights, so that a user can confirm that export
+changed no prediction.
+
+sg2vec runs as it is deployed: one padded frame per query, the LSTM state carried
+over a clip (full history) or restarted over each frame's last five frames
+(5-frames). DPM runs one 5-frame window per query, for every frame from the fifth on.
+The PyTorch side is the eager model built from the weights the file records (the
+bundled ones, its checkpoint if the file is still there with the same sha256, or the
+seeded untrained ones), fed the same inputs through the same loop.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import GraphError, UserError
+from ..models import registry
+from ..models.config import Sg2vecConfig
+from ..models.weights import bundled_weights, default_weights, load_checkpoint
+from ..runtimes.artifacts import open_facts, read_facts
+from ..util.files import file_sha256
+from .metrics import ClipPredictions, clip_metrics
+
+
+def predict(artifact: Path, facts: dict, clips, mode: str, module=None) -> list[ClipPredictions]:
+    """p(collision) per frame of each clip, from the artifact (or ``module`` fed the
+    artifact's inputs), queried as the model is deployed."""
+    queries = registry.get(facts["model"]).queries
+    runtime = open_facts(artifact, facts, module)
+    predictions = []
+    for clip in clips:
+        try:
+            p = queries.p_collision(runtime.run, facts, getattr(clip, queries.part), mode)
+        except GraphError as exc:
+            raise UserError(f"clip {clip.name}: {exc}") from None
+        predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
+    return predictions
+
+
+def _usable(dataset, entry: registry.ModelEntry):
+    queries = entry.queries
+    clips = [c for c in dataset.clips if getattr(c, queries.part) is not None]
+    if not clips:
+        raise UserError(f"{dataset.folder} has no {queries.noun} for {entry.name}: give a dataset that has them")
+    if all(c.length < queries.min_frames for c in clips):
+        raise UserError(
+            f"{dataset.folder}: every clip is shorter than the {queries.min_frames} frames of one {entry.label} window"
+        )
+    return clips
+
+
+def _checkpoint_file(source: dict, artifact: Path) -> Path | None:
+    """The checkpoint a file was exported from, beside it or in the current folder,
+    if one of that name still has the recorded sha256 (the manifest names it by file
+    name only, so that it holds no path of the machine that exported it)."""
+    for folder in (artifact.parent, Path.cwd()):
+        path = folder / source.get("file", "")
+        if source.get("file") and path.is_file() and file_sha256(path) == source.get("sha256"):
+            return path
+    return None
+
+
+def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
+    """The weights a file was exported from, as the manifest records them."""
+    model, source = facts["model"], facts["weights"]
+    entry = registry.get(model)
+    ratio = facts.get("pooling_ratio", Sg2vecConfig.pooling_ratio)
+    if checkpoint is not None:
+        return load_checkpoint(checkpoint, model, ratio)
+    if source.get("kind") == "bundled":
+        weights = bundled_weights(model)
+        if weights.source["sha256"] != source.get("sha256"):
+            raise UserError(
+                f"the file was exported from other bundled {model} weights than this sg2vec-edge ships "
+                "(another version): evaluate it with that version, or --no-reference"
+            )
+        return weights
+    if source.get("kind") == "untrained":
+        return default_weights(model, entry.config(facts.get("config")), source["seed"])
+    path = _checkpoint_file(source, artifact)
+    if path is None:
+        raise UserError(
+            f"the file was exported from checkpoint {source.get('file')} (sha256 {str(source.get('sha256'))[:12]}...), "
+            "which is neither beside it nor in this folder as it was: "
+            "pass that checkpoint with --checkpoint, or --no-reference to skip the comparison with PyTorch"
+        )
+    return load_checkpoint(path, model, ratio)
+
+
+def evaluate(
+    artifact: Path, dataset, mode: str = "full", checkpoint: Path | None = None, reference: bool = True
+) -> dict:
+    facts = read_facts(artifact)
+    model = facts["model"]
+    entry = registry.get(model)
+    if mode not in entry.queries.modes:
+        owners = " or ".join(e.name for e in registry.MODELS if mode in e.queries.modes)
+        raise UserError(f"--mode {mode} is an {owners} mode: {entry.label} always sees {entry.queries.per_query}")
+    clips = _usable(dataset, entry)
+    vocab = facts.get("vocabulary") or {}
+    if vocab:
+        names = [dataset.vocabulary.get(k) for k in ("relations", "node_types")]
+        if names != [vocab.get("relations"), vocab.get("node_types")]:
+            raise UserError(
+                f"{dataset.folder} uses the {dataset.vocabulary.get('name')} vocabulary but {artifact} was made for "
+                f"{vocab.get('name')}: the ids mean different things; use a dataset in the model's vocabulary"
+            )
+    predictions = predict(artifact, facts, clips, mode)
+    result = {
+        "artifact": str(artifact),
+        "model": model,
+        "mode": mode,
+        "dataset": str(dataset.folder),
+        "clips": len(clips),
+        "metrics": clip_metrics(predictions),
+        "agreement": None,
+    }
+    if reference:
+        eager = reference_weights(facts, checkpoint, artifact).build()
+        expected = predict(artifact, facts, clips, mode, eager)
+        got = np.concatenate([p.p_collision for p in predictions])
+        want = np.concatenate([p.p_collision for p in expected])
+        keep = ~np.isnan(want)
+        result["agreement"] = {
+            "frames": int(keep.sum()),
+            "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
+            "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
+        }
+    return result

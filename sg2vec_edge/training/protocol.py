@@ -1,0 +1,417 @@
+"""Training and cross-validation of sg2vec and DPM by the paper's protocol.
+
+Adam at the paper's learning rates (sg2vec 5e-5, DPM 1e-4), an NLL loss weighted by
+the "balanced" class weights of the training frames, stratified k-fold over clips
+(never over windows: windows of one clip overlap, and splitting them leaks the test
+fold into training, as the public DPM code does). The epoch kept is chosen on a
+stratified validation split of the training folds, never on the test fold: the one
+with the lowest validation loss (the same weighted NLL; with a few collision clips in
+the split its AUC jumps from epoch to epoch), with early stopping after ``patience``
+epochs without a better one. After the folds, the same
+procedure on all clips gives the checkpoint written out; the folds' metrics describe
+that procedure.
+
+sg2vec is trained exactly as it is exported: the same module, frame embeddings from
+``Sg2vec.embed`` and the LSTM through ``Sg2vec.step``, in full-history mode (the state
+carries over a whole clip) or in 5-frames mode (a fresh LSTM pass over each frame's
+last five frames). DPM is trained on ``windows_per_clip`` windows drawn at random
+from each training clip per epoch (a pass over every window of 300 clips would take
+15 minutes on 2 cores) and tested on all of them.
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..datasets.format import INDEX
+from ..errors import UserError
+from ..models import registry
+from ..models.config import DPM_FRAMES, HISTORY_FRAMES
+from ..models.queries import windows
+from ..scenegraph.padding import pad_graph
+from ..util.files import check_writable, create_folder, file_sha256, write_atomic
+from ..util.versions import installed, library_versions, source_commit
+from .metrics import ClipPredictions, clip_metrics, frame_metrics
+
+
+@dataclass(frozen=True)
+class Settings:
+    model: str
+    mode: str = "full"
+    folds: int = 5
+    seed: int = 0
+    # None: the model's default (its registry entry's ``training``)
+    epochs: int | None = None
+    patience: int | None = None
+    batch: int | None = None  # clips (sg2vec) or windows (dpm) per step
+    validation_share: float = 0.15
+    windows_per_clip: int = 3
+    threads: int | None = None
+
+    def resolved(self) -> Settings:
+        defaults = registry.get(self.model).training
+        given = {k: getattr(self, k) for k in ("epochs", "patience", "batch", "threads")}
+        return Settings(**{**asdict(self), **{k: getattr(defaults, k) if v is None else v for k, v in given.items()}})
+
+    @property
+    def learning_rate(self) -> float:
+        return registry.get(self.model).training.learning_rate
+
+
+# ---- sg2vec -------------------------------------------------------------------------
+
+
+def _clip_tensors(clip, num_relations: int):
+    """A clip's frames padded to its largest graph: x [T, N, F], mask [T, N], adjacency [T, R, N, N]."""
+    import torch
+
+    nodes = max(g.num_nodes for g in clip.graphs)
+    padded = [pad_graph(g, nodes, num_relations) for g in clip.graphs]
+    return tuple(
+        torch.from_numpy(np.concatenate([getattr(p, k) for p in padded]))
+        for k in ("node_features", "node_mask", "adjacency")
+    )
+
+
+def _batch(items):
+    """Clips of different lengths and sizes as one batch: [B, T, N, ...] and the time
+    mask [B, T]. Time steps past a clip's end hold a one-node graph, so no frame is
+    empty; their outputs are masked out."""
+    import torch
+
+    steps = max(x.shape[0] for x, _, _ in items)
+    nodes = max(x.shape[1] for x, _, _ in items)
+    batch, features, relations = len(items), items[0][0].shape[2], items[0][2].shape[1]
+    x = torch.zeros(batch, steps, nodes, features)
+    mask = torch.zeros(batch, steps, nodes)
+    mask[:, :, 0] = 1.0
+    adjacency = torch.zeros(batch, steps, relations, nodes, nodes)
+    valid = torch.zeros(batch, steps, dtype=torch.bool)
+    for b, (cx, cm, ca) in enumerate(items):
+        t, n = cx.shape[:2]
+        x[b, :t, :n], mask[b, :t, :n], adjacency[b, :t, :, :n, :n] = cx, cm, ca
+        valid[b, :t] = True
+    return x, mask, adjacency, valid
+
+
+def sg2vec_log_probs(model, x, mask, adjacency, mode: str):
+    """log_probs [B, T, 2] of every frame of a batch of clips."""
+    import torch
+
+    batch, steps, nodes = mask.shape
+    embedded = model.embed(
+        x.reshape(batch * steps, nodes, -1), mask.reshape(batch * steps, nodes), adjacency.flatten(0, 1)
+    ).reshape(batch, steps, -1)
+    state = model.config.lstm_dim
+    if mode == "full":
+        h = c = embedded.new_zeros(batch, state)
+        outputs = []
+        for t in range(steps):
+            log_probs, h, c = model.step(embedded[:, t], h, c)
+            outputs.append(log_probs)
+        return torch.stack(outputs, dim=1)
+    # 5-frames: for every frame t at once, a fresh pass over frames t-4 .. t (fewer at a clip's start).
+    h = c = embedded.new_zeros(batch * steps, state)
+    times = torch.arange(steps)
+    for offset in range(1 - HISTORY_FRAMES, 1):
+        source = (times + offset).clamp(min=0)
+        log_probs, h_next, c_next = model.step(embedded[:, source].reshape(batch * steps, -1), h, c)
+        take = (times + offset >= 0).repeat(batch).unsqueeze(1)
+        h, c = torch.where(take, h_next, h), torch.where(take, c_next, c)
+    return log_probs.reshape(batch, steps, 2)
+
+
+class _StreamTask:
+    """A graph stream (sg2vec): whole clips per step, through the exported module's
+    own embedding and LSTM step."""
+
+    def __init__(self, dataset, settings: Settings):
+        entry = registry.get(settings.model)
+        relations = len(dataset.vocabulary["relations"])
+        self.config = entry.config(
+            num_features=len(dataset.vocabulary["node_types"]) + len(dataset.vocabulary["extra_features"]),
+            num_relations=relations,
+        )
+        self.new_model = lambda: entry.new(self.config)
+        self.tensors = [_clip_tensors(c, relations) for c in dataset.clips]
+        self.settings = settings
+
+    def frame_labels(self, clips, indices) -> np.ndarray:
+        return np.concatenate([np.full(clips[i].length, clips[i].label) for i in indices])
+
+    def epoch(self, model, optimizer, clips, indices, weights, rng):
+        import torch
+
+        model.train()
+        order = rng.permutation(indices)
+        for start in range(0, len(order), self.settings.batch):
+            chosen = order[start : start + self.settings.batch]
+            x, mask, adjacency, valid = _batch([self.tensors[i] for i in chosen])
+            labels = torch.tensor([clips[i].label for i in chosen]).unsqueeze(1).expand_as(valid)
+            log_probs = sg2vec_log_probs(model, x, mask, adjacency, self.settings.mode)
+            loss = torch.nn.functional.nll_loss(log_probs[valid], labels[valid], weight=weights)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+
+    validation_stride = 1
+
+    def predict(self, model, clips, indices, stride: int = 1) -> list[ClipPredictions]:
+        import torch
+
+        model.eval()
+        predictions = []
+        with torch.no_grad():
+            for start in range(0, len(indices), 32):
+                chosen = indices[start : start + 32]
+                x, mask, adjacency, valid = _batch([self.tensors[i] for i in chosen])
+                p = sg2vec_log_probs(model, x, mask, adjacency, self.settings.mode)[..., 1].exp()
+                for b, i in enumerate(chosen):
+                    predictions.append(
+                        ClipPredictions(clips[i].label, clips[i].impact_frame, p[b, valid[b]].double().numpy())
+                    )
+        return predictions
+
+
+# ---- DPM ----------------------------------------------------------------------------
+
+
+class _WindowTask:
+    """Frame windows (DPM): windows drawn at random from each clip per step."""
+
+    def __init__(self, dataset, settings: Settings):
+        entry = registry.get(settings.model)
+        self.config = None
+        self.new_model = lambda: entry.new(None)
+        self.settings = settings
+
+    def frame_labels(self, clips, indices) -> np.ndarray:
+        return np.concatenate([np.full(clips[i].length - DPM_FRAMES + 1, clips[i].label) for i in indices])
+
+    def epoch(self, model, optimizer, clips, indices, weights, rng):
+        import torch
+
+        model.train()
+        drawn = [
+            (i, int(end))
+            for i in indices
+            for end in rng.choice(
+                np.arange(DPM_FRAMES - 1, clips[i].length),
+                size=min(self.settings.windows_per_clip, clips[i].length - DPM_FRAMES + 1),
+                replace=False,
+            )
+        ]
+        order = rng.permutation(len(drawn))
+        for start in range(0, len(order), self.settings.batch):
+            chosen = [drawn[k] for k in order[start : start + self.settings.batch]]
+            if len(chosen) < 2:
+                continue  # BatchNorm needs two samples
+            frames = torch.from_numpy(np.concatenate([windows(clips[i].images, [end]) for i, end in chosen]))
+            labels = torch.tensor([clips[i].label for i, _ in chosen])
+            log_probs = torch.log_softmax(model.scores(frames), dim=-1)
+            loss = torch.nn.functional.nll_loss(log_probs, labels, weight=weights)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+
+    # Validation scores every third window: a pass over all of them costs half an epoch.
+    validation_stride = 3
+
+    def predict(self, model, clips, indices, stride: int = 1) -> list[ClipPredictions]:
+        import torch
+
+        model.eval()
+        predictions = []
+        with torch.no_grad():
+            for i in indices:
+                clip = clips[i]
+                p = np.full(clip.length, np.nan)
+                ends = np.arange(DPM_FRAMES - 1, clip.length, stride)
+                for start in range(0, len(ends), 64):
+                    chunk = ends[start : start + 64]
+                    p[chunk] = model(torch.from_numpy(windows(clip.images, chunk)))[:, 1].double().numpy()
+                predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
+        return predictions
+
+
+# How each kind of query trains, by what of a clip it reads.
+_TASKS = {"graphs": _StreamTask, "images": _WindowTask}
+
+
+# ---- the protocol -------------------------------------------------------------------
+
+
+def _loss(predictions: list[ClipPredictions], weights: np.ndarray) -> float:
+    """The class-weighted NLL of predictions, as training minimises it."""
+    labels = np.concatenate([np.full(len(c.p_collision), c.label) for c in predictions])
+    p = np.concatenate([c.p_collision for c in predictions])
+    keep = ~np.isnan(p)
+    labels, p = labels[keep], np.clip(p[keep], 1e-12, 1 - 1e-12)
+    nll = -np.where(labels == 1, np.log(p), np.log1p(-p))
+    return float((weights[labels] * nll).sum() / weights[labels].sum())
+
+
+def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
+    """Train on ``indices`` (a validation split of them chooses the epoch): the best
+    model and what happened."""
+    import torch
+    from sklearn.model_selection import train_test_split
+    from sklearn.utils.class_weight import compute_class_weight
+    from tqdm import tqdm
+
+    labels = np.array([clips[i].label for i in indices])
+    validation = max(2, math.ceil(settings.validation_share * len(indices)))  # one clip of each class at least
+    fit_idx, val_idx = train_test_split(np.asarray(indices), test_size=validation, stratify=labels, random_state=seed)
+    frame_labels = task.frame_labels(clips, fit_idx)
+    class_weights = compute_class_weight("balanced", classes=np.array([0, 1]), y=frame_labels)
+    weights = torch.tensor(class_weights, dtype=torch.float32)
+    torch.manual_seed(seed)
+    rng = np.random.default_rng(seed)
+    model = task.new_model()
+    optimizer = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+    best, best_loss, best_epoch, history = None, None, 0, []
+    bar = tqdm(range(1, settings.epochs + 1), desc=describe, unit="epoch", leave=False)
+    for epoch in bar:
+        task.epoch(model, optimizer, clips, fit_idx, weights, rng)
+        validation = task.predict(model, clips, val_idx, task.validation_stride)
+        scores = frame_metrics(validation)
+        loss = _loss(validation, class_weights)
+        history.append({"epoch": epoch, "validation_loss": loss, **scores})
+        if best_loss is None or loss < best_loss:
+            best, best_loss, best_epoch = copy.deepcopy(model.state_dict()), loss, epoch
+        bar.set_postfix(val_loss=f"{loss:.3f}", val_auc=_text(scores["roc_auc"]), best=best_epoch)
+        if epoch - best_epoch >= settings.patience:
+            break
+    bar.close()
+    model.load_state_dict(best)
+    return model.eval(), {
+        "fit_clips": len(fit_idx),
+        "validation_clips": len(val_idx),
+        "class_weights": [float(w) for w in class_weights],
+        "epochs_run": len(history),
+        "best_epoch": best_epoch,
+        "history": history,
+    }
+
+
+def _summary(per_fold: list[dict]) -> dict:
+    summary = {}
+    for key in ("accuracy", "roc_auc", "mcc"):
+        values = [f["metrics"][key] for f in per_fold if f["metrics"][key] is not None]
+        summary[key] = {"mean": float(np.mean(values)), "std": float(np.std(values))} if values else None
+    return summary
+
+
+def train(dataset, settings: Settings, progress=print) -> tuple[dict, dict]:
+    """Cross-validate, then train on all clips: (state_dict, metrics)."""
+    import torch
+    from sklearn.model_selection import StratifiedKFold
+
+    settings = settings.resolved()
+    least = min(int((dataset.labels == label).sum()) for label in (0, 1))
+    if least < 2 * settings.folds:
+        raise UserError(
+            f"{dataset.folder} has {int(dataset.labels.sum())} collision and {int((dataset.labels == 0).sum())} safe "
+            f"clips: {settings.folds}-fold cross-validation needs {2 * settings.folds} of each (in every fold one to "
+            "test and one to validate); use more clips or fewer --folds"
+        )
+    torch.set_num_threads(settings.threads)
+    task = _TASKS[registry.get(settings.model).queries.part](dataset, settings)
+    clips, labels = dataset.clips, dataset.labels
+    started = time.monotonic()
+    folds, pooled = [], []
+    splitter = StratifiedKFold(n_splits=settings.folds, shuffle=True, random_state=settings.seed)
+    for fold, (train_idx, test_idx) in enumerate(splitter.split(np.zeros(len(labels)), labels)):
+        model, fit = _fit(task, clips, train_idx, settings, settings.seed + fold, f"fold {fold + 1}/{settings.folds}")
+        predictions = task.predict(model, clips, test_idx)
+        pooled.extend(predictions)
+        metrics = clip_metrics(predictions)
+        folds.append({"fold": fold, "test_clips": [int(i) for i in test_idx], "fit": fit, "metrics": metrics})
+        progress(
+            f"fold {fold + 1}/{settings.folds}: {format_metrics(metrics)} (epoch {fit['best_epoch']} of {fit['epochs_run']})"
+        )
+    cv_seconds = time.monotonic() - started
+    model, final = _fit(task, clips, np.arange(len(clips)), settings, settings.seed + settings.folds, "all clips")
+    metrics = {
+        "settings": {**asdict(settings), "learning_rate": settings.learning_rate},
+        "sg2vec_config": task.config.as_dict() if task.config else None,
+        "folds": folds,
+        "pooled": clip_metrics(pooled),
+        "fold_mean": _summary(folds),
+        "final": final,
+        "seconds": {"cross_validation": round(cv_seconds, 1), "total": round(time.monotonic() - started, 1)},
+    }
+    return model.state_dict(), metrics
+
+
+def _text(value) -> str:
+    return "n/a" if value is None else f"{value:.4f}"
+
+
+def format_metrics(metrics: dict) -> str:
+    """One line of ``metrics.clip_metrics``."""
+    atp = metrics["time_of_prediction"]
+    return f"accuracy {metrics['accuracy']:.4f}, ROC AUC {_text(metrics['roc_auc'])}, MCC {metrics['mcc']:.4f}" + (
+        f", ATP {atp['atp_frames']:.2f} of {atp['mean_clip_frames']:.1f} frames ({atp['atp_ratio']:.4f})" if atp else ""
+    )
+
+
+def command_line(settings: Settings, data: Path, out: Path) -> str:
+    """The ``train`` command of a run as the metrics file records it: the options given
+    (``settings`` before defaults are resolved), its folders by name only, so that the
+    record holds no path of the machine that trained."""
+    options = {
+        "model": settings.model,
+        "data": Path(data).resolve().name,
+        "mode": settings.mode,
+        "folds": settings.folds,
+        "seed": settings.seed,
+        "epochs": settings.epochs,
+        "patience": settings.patience,
+        "windows-per-clip": settings.windows_per_clip,
+        "threads": settings.threads,
+        "out": Path(out).resolve().name,
+    }
+    return "sg2vec-edge train " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
+
+
+def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
+    """Train, then write ``MODEL.pt`` (a state_dict in this project's layout) and
+    ``MODEL-metrics.json`` into ``out``, each atomically; the metrics returned."""
+    import torch
+
+    check_writable(out, "--out")
+    made_by = {"version": __version__, "commit": source_commit()}  # before training: the code that trains
+    state_dict, metrics = train(dataset, settings, progress)
+    metrics = {
+        "schema": "sg2vec-edge.training/1",
+        "command": command_line(settings, dataset.folder, out),
+        "model": settings.model,
+        "mode": settings.mode,
+        "dataset": {
+            "folder": Path(dataset.folder).resolve().name,
+            "index_sha256": file_sha256(dataset.folder / INDEX),
+            "clips": len(dataset.clips),
+            "collision_clips": int(dataset.labels.sum()),
+            "vocabulary": dataset.vocabulary,
+            "provenance": dataset.provenance,
+        },
+        "versions": {**library_versions(), "scikit-learn": installed("scikit-learn")},
+        "sg2vec_edge": made_by,
+        **metrics,
+    }
+    create_folder(out)
+    checkpoint = io.BytesIO()
+    torch.save(state_dict, checkpoint)
+    write_atomic(out / f"{settings.model}.pt", checkpoint.getvalue())
+    write_atomic(out / f"{settings.model}-metrics.json", json.dumps(metrics, indent=1) + "\n")
+    return metrics
