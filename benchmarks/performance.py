@@ -444,7 +444,9 @@ def meter_group(folder: Path, scratch: Path, duration: float, rounds: int, pairs
     for round_index in range(rounds):
         for name, meter in meters.items() if round_index % 2 == 0 else reversed(meters.items()):
             means[name].append(ait(folder, "sg2vec", "onnxruntime", timing, meter))
-    inputs = model_inputs(registry.SG2VEC, read_facts(folder / "sg2vec.onnx", "sg2vec"))  # the profile's own synthetic clip
+    inputs = model_inputs(
+        registry.SG2VEC, read_facts(folder / "sg2vec.onnx", "sg2vec")
+    )  # the profile's own synthetic clip
     query = profiler_query(folder, "sg2vec", "onnxruntime", inputs)
     # The same blocks with no meter on either side: how far pairs differ by chance alone.
     blocks = {

@@ -1,8 +1,11 @@
-"""Shared fixtures: a public-code (PyG) sg2vec checkpoint and the CLI run as a user would."""
+"""Shared fixtures: a public-code (PyG) sg2vec checkpoint, the exports the tests share,
+and the CLI run as a user would."""
 
 from __future__ import annotations
 
+import contextlib
 import copy
+import io
 import os
 import subprocess
 import sys
@@ -13,12 +16,56 @@ import pytest
 import torch
 from reference_pyg import PublicMRGCN
 
+from sg2vec_edge.cli import main
+
 REPO = Path(__file__).resolve().parent.parent
 
 
-def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
+class _Watched(io.StringIO):
+    """Standard output that calls ``at[text]()`` the first time ``text`` is written."""
+
+    def __init__(self, at: dict):
+        super().__init__()
+        self.at = dict(at)
+
+    def write(self, text: str) -> int:
+        for marker in [m for m in self.at if m in text]:
+            self.at.pop(marker)()
+        return super().write(text)
+
+
+def run_cli(
+    *args: str, cwd: Path | None = None, env: dict | None = None, at: dict | None = None
+) -> subprocess.CompletedProcess:
+    """``sg2vec-edge ARGS`` as ``main(argv)`` in this interpreter, in folder ``cwd``
+    with ``env`` added to the environment: exit code, stdout, stderr, as a new
+    interpreter would give them, without its start (torch alone takes seconds).
+    Everything the command changes of this process is put back (folder, environment,
+    torch's thread count); an exception it lets escape fails the test, as a traceback
+    would. ``at``: text -> what to do the moment the command prints it (a power step
+    between two windows). ``run_in_new_interpreter`` is the real thing, for the
+    contract itself."""
+    out, err = _Watched(at or {}), io.StringIO()
+    saved_env, saved_cwd, saved_threads = dict(os.environ), os.getcwd(), torch.get_num_threads()
+    try:
+        os.environ.update(env or {})
+        os.chdir(cwd or REPO)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main(list(args))
+            except SystemExit as exc:  # argparse: --help, or a bad argument
+                code = exc.code if isinstance(exc.code, int) else 1
+    finally:
+        os.chdir(saved_cwd)
+        os.environ.clear()
+        os.environ.update(saved_env)
+        torch.set_num_threads(saved_threads)
+    return subprocess.CompletedProcess(["sg2vec-edge", *args], code, out.getvalue(), err.getvalue())
+
+
+def run_in_new_interpreter(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
     """``sg2vec-edge ARGS`` in a fresh interpreter (``env`` added to this one's):
-    exit code, stdout, stderr."""
+    exit code, stdout, stderr, warnings and all."""
     return subprocess.run(
         [sys.executable, "-m", "sg2vec_edge", *args],
         capture_output=True,
@@ -33,15 +80,27 @@ def run_cli(*args: str, cwd: Path | None = None, env: dict | None = None) -> sub
 QUICK = ("--duration", "1", "--idle", "1", "--warmup", "5", "--min-queries", "20")
 
 
+# What profile prints between the idle window's end and the warm-up: where a power step
+# goes, so that each window sees one level only and a misplaced window sees the other.
+WARM_UP = "warm-up queries"
+
+
 def profile_cli(
-    artifacts: Path, out: Path, *args: str, quick: bool = True, bin_dir: Path | None = None, **env: str
+    artifacts: Path,
+    out: Path,
+    *args: str,
+    quick: bool = True,
+    bin_dir: Path | None = None,
+    at: dict | None = None,
+    **env: str,
 ) -> subprocess.CompletedProcess:
     """``sg2vec-edge profile`` of ``artifacts`` into ``out``, on QUICK windows unless
-    told otherwise; ``bin_dir`` goes first on PATH, ``env`` is added."""
+    told otherwise; ``bin_dir`` goes first on PATH, ``env`` is added, ``at`` as for
+    ``run_cli``."""
     if bin_dir:
         env["PATH"] = with_path(bin_dir)
     return run_cli(
-        "profile", "--artifacts", str(artifacts), "--out", str(out), *(QUICK if quick else ()), *args, env=env
+        "profile", "--artifacts", str(artifacts), "--out", str(out), *(QUICK if quick else ()), *args, env=env, at=at
     )
 
 
@@ -129,20 +188,35 @@ def px2_export(tmp_path_factory, pyg_checkpoints) -> Path:
     return export(root, "--target", "px2", "--model", "sg2vec", "--checkpoint", str(pyg_checkpoints[8]))
 
 
+@pytest.fixture(scope="session")
+def legacy_exports(tmp_path_factory) -> dict[int, Path]:
+    """Exports of both models in the two legacy flavours the shipped targets use besides
+    px2, by their opset: 13 (jetson-trt8) and 17 (xavier-nx)."""
+    return {
+        opset: export(tmp_path_factory.mktemp(f"legacy{opset}"), "--target", target)
+        for opset, target in ((13, "jetson-trt8"), (17, "xavier-nx"))
+    }
+
+
 @pytest.fixture
 def tegrastats_bin(tmp_path) -> Path:
     """A folder holding a stand-in ``tegrastats``: it prints the lines of the file named
     by $FAKE_TEGRASTATS_LINES (blank and # lines skipped), one per --interval ms, until
-    it is stopped, as the real one does."""
+    it is stopped, as the real one does; once the file $FAKE_TEGRASTATS_STEP exists,
+    those of $FAKE_TEGRASTATS_RUN_LINES instead (a load that starts)."""
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     script = bin_dir / "tegrastats"
     script.write_text(f"""#!{sys.executable}
 import os, sys, time
 interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
-lines = [l.rstrip("\\n") for l in open(os.environ["FAKE_TEGRASTATS_LINES"]) if l.strip() and not l.startswith("#")]
+def read(name):
+    return [l.rstrip("\\n") for l in open(os.environ[name]) if l.strip() and not l.startswith("#")]
+lines, step = read("FAKE_TEGRASTATS_LINES"), os.environ.get("FAKE_TEGRASTATS_STEP")
 i = 0
 while True:
+    if step and os.path.exists(step):
+        lines, step = read("FAKE_TEGRASTATS_RUN_LINES"), None
     print(lines[i % len(lines)], flush=True)
     i += 1
     time.sleep(interval)

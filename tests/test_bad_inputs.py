@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import QUICK, REPO, assert_user_error, run_cli
-from hypothesis import HealthCheck, given, settings
+from conftest import QUICK, REPO, assert_user_error, run_cli, run_in_new_interpreter
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from sg2vec_edge.errors import UserError
@@ -434,10 +434,8 @@ CASES = [
 
 
 @pytest.fixture(scope="module")
-def good_export(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("good") / "export"
-    assert run_cli("export", "--out", str(out)).returncode == 0
-    return out
+def good_export(default_export) -> Path:
+    return default_export[0]
 
 
 def _materialize(scratch: Path, files: dict) -> None:
@@ -468,6 +466,45 @@ def test_each_bad_input_exits_2_with_one_line_and_leaves_everything_as_it_was(
     assert snapshot(tmp_path) == before  # nothing written, nothing left behind, nothing damaged
 
 
+# One bad input per command through a new interpreter, as a user meets it: the cases
+# above run in this one (``run_cli``), where a stray warning would not reach stderr.
+CONTRACT = [
+    ("export", {"mine.toml": 'name = "mine"\ndescription = "x"\narch = "any"\nonnx = 5\n'},
+     ["export", "--target", "mine.toml", "--out", "new"], "onnx must be a table, not 5"),
+    ("profile", {"export/sg2vec.onnx": "TRUNCATE"},
+     ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK], "the file is damaged"),
+    ("table", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
+    ("energy", {"log.csv": generic_log(GOOD_POWER[:10] + ["nan"] + GOOD_POWER[11:])},
+     ["energy", "good.json", "--meter", "csv:log.csv"], "not a physical reading"),
+    ("check", {"bad.onnx": b"\x00garbage"}, ["check", "--target", "px2", "bad.onnx"], "is not an ONNX file"),
+    ("simulate", {"taken/x": "x"}, ["simulate", "--clips", "1", "--out", "taken"], "taken already exists"),
+    ("extract", {"d.json": "{"}, ["extract", "d.json", "--out", "new"], "d.json is not JSON"),
+    ("convert", {"sg.pkl": b"garbage"}, ["convert", "--scene-graphs", "sg.pkl", "--out", "new"],
+     "sg.pkl is not a readable dataset pickle"),
+    ("train", {"ds/x": "x"}, ["train", "--model", "sg2vec", "--data", "ds", "--out", "run"], "ds is not a dataset"),
+    ("evaluate", {}, ["evaluate", "nothing.onnx", "--data", "ds"], "nothing.onnx does not exist"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("files,argv,message", [c[1:] for c in CONTRACT], ids=[c[0] for c in CONTRACT])
+def test_each_command_keeps_the_contract_in_a_new_interpreter(good_export, tmp_path, files, argv, message):
+    shutil.copytree(good_export, tmp_path / "export")
+    (tmp_path / "good.json").write_text(json.dumps(measured_profile()))
+    _materialize(tmp_path, files)
+    before = snapshot(tmp_path)
+    result = run_in_new_interpreter(*argv, cwd=tmp_path)
+    assert_user_error(result, message)
+    assert result.stdout == ""
+    assert snapshot(tmp_path) == before
+
+
+def test_the_contract_covers_every_command():
+    from sg2vec_edge.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    assert sorted(commands) == sorted(case[0] for case in CONTRACT)
+
+
 # --- generated malformed inputs, in-process ---------------------------------------------------
 
 _CELL = st.one_of(
@@ -484,10 +521,12 @@ _CELL = st.one_of(
     good_rows=st.integers(0, 40),
 )
 def test_a_malformed_csv_log_gives_a_finite_physical_number_or_one_line(tmp_path, rows, good_rows):
-    lines = [(repr(T0 - 1 + 0.5 * i), "2.0") for i in range(good_rows)] + list(rows)
-    path = tmp_path / "log.csv"
-    path.write_text("timestamp,power\n" + "".join(f"{t},{p}\n" for t, p in lines))
     window = Window("run", T0, T0 + 5, 0.0, 5.0)
+    path = tmp_path / "log.csv"
+    path.write_text(generic_log(GOOD_POWER))  # the log unharmed: read, and exactly its 2 W
+    assert window_energy(parse_log(path, PRESETS["generic"]), window, ["power"], "csv").power_w == pytest.approx(2.0)
+    lines = [(repr(T0 - 1 + 0.5 * i), "2.0") for i in range(good_rows)] + list(rows)
+    path.write_text("timestamp,power\n" + "".join(f"{t},{p}\n" for t, p in lines))
     try:
         energy = window_energy(parse_log(path, PRESETS["generic"]), window, ["power"], "csv")
     except UserError as exc:
@@ -555,15 +594,19 @@ def _toml(table: dict) -> str:
 def test_a_mutated_target_file_loads_or_gives_one_line(tmp_path, target, key, value):
     table = read_toml(REPO / "targets" / f"{target}.toml")
     table = {k: dict(v) if isinstance(v, dict) else v for k, v in table.items()}
+    path = tmp_path / f"{target}.toml"
+    path.write_text(_toml(table))  # the file unharmed, as this test writes it: loads as the shipped one
+    assert load_target(str(path)).as_dict() == {
+        **load_target(target).as_dict(),
+        "sha256": load_target(str(path)).sha256,
+    }
     head, _, tail = key.partition(".")
     holder, name = (table.setdefault(head, {}), tail) if tail else (table, head)
-    if not isinstance(holder, dict):
-        return
+    assume(isinstance(holder, dict))  # a key inside a value that is no table: nothing to mutate
     if value is None:
         holder.pop(name, None)
     else:
         holder[name] = value
-    path = tmp_path / f"{target}.toml"
     path.write_text(_toml(table))
     try:
         loaded = load_target(str(path))
@@ -616,15 +659,18 @@ def test_a_mutated_profile_renders_or_gives_one_line(tmp_path, key, value):
         energy_per_frame_mj={"gross": 0.75, "net": 0.5},
         meter={"kind": "rapl"},
     )
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(profile))  # the profile unharmed: its row shows its figures
+    assert "| sg2vec | measured: CPU X, ONNX Runtime from Python, 1 thread(s) | 0.2500 | 310 | 2.00 | 0.50 |" in render(
+        [load_profile(path)]
+    )
     head, _, tail = key.partition(".")
     holder, name = (profile.get(head), tail) if tail else (profile, head)
-    if not isinstance(holder, dict):
-        return
+    assume(isinstance(holder, dict))  # a key inside a value that is no table: nothing to mutate
     if value == "DELETE":
         holder.pop(name, None)
     else:
         holder[name] = value
-    path = tmp_path / "p.json"
     path.write_text(json.dumps(profile))
     try:
         text = render([load_profile(path), load_profile(path)], "csv")
@@ -666,6 +712,7 @@ def fill(folder: Path) -> None:
                 handle.flush()
 
 
+@pytest.mark.needs_root
 @pytest.mark.parametrize("state", ["read-only", "full", "too small for the export"])
 def test_export_onto_a_filesystem_that_cannot_take_it(tmp_path, state):
     size = "2m" if state == "too small for the export" else "1m"
@@ -683,6 +730,7 @@ def test_export_onto_a_filesystem_that_cannot_take_it(tmp_path, state):
         assert snapshot(mountpoint) == before
 
 
+@pytest.mark.needs_root
 @pytest.mark.parametrize("state", ["read-only", "full"])
 def test_profile_refuses_an_unwritable_out_before_measuring(good_export, tmp_path, state):
     with tmpfs("1m", readonly=state == "read-only") as mountpoint:
@@ -707,6 +755,7 @@ def test_profile_refuses_an_unwritable_out_before_measuring(good_export, tmp_pat
         assert snapshot(mountpoint) == before
 
 
+@pytest.mark.needs_root
 def test_energy_into_a_read_only_folder_leaves_the_profile_as_it_was(tmp_path):
     (tmp_path / "log.csv").write_text(generic_log(GOOD_POWER))
     with tmpfs("1m") as mountpoint:

@@ -6,19 +6,10 @@ from __future__ import annotations
 import numpy as np
 import onnx
 import pytest
-from conftest import assert_user_error, export, run_cli
+from conftest import assert_user_error, run_cli
 from onnx import TensorProto, helper, numpy_helper
 
 from sg2vec_edge.targets import known_targets, load_target
-
-
-@pytest.fixture(scope="module")
-def legacy_exports(tmp_path_factory):
-    """Exports of the two legacy flavours the shipped targets use besides px2 (opsets 13 and 17)."""
-    return {
-        opset: export(tmp_path_factory.mktemp(f"legacy{opset}"), "--target", target)
-        for opset, target in ((13, "jetson-trt8"), (17, "xavier-nx"))
-    }
 
 
 def _export_for(target: str, default_export, px2_export, legacy_exports):

@@ -18,10 +18,10 @@ from sg2vec_edge.errors import DatasetError
 from sg2vec_edge.scenegraph.synthetic import random_clip
 from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
 
-rng = np.random.default_rng(3)
 
-
-def small_clips() -> list[Clip]:
+def small_clips(seed: int = 3) -> list[Clip]:
+    """The same three clips at every call, whichever test asks first."""
+    rng = np.random.default_rng(seed)
     return [
         Clip("a", 1, 5, random_clip(rng, 6, 4), rng.integers(0, 256, (6, 64, 64), dtype=np.uint8)),
         Clip("b", 0, None, random_clip(rng, 7, 3), None),
@@ -145,7 +145,7 @@ def test_a_clip_changed_into_another_valid_one_is_refused(tmp_path):
 
 def test_convert_joins_the_public_pickles_of_one_dataset(tmp_path, generator_class):  # noqa: F811
     clip = write_scene_graph_dataset(tmp_path / "sg.pkl", generator_class, 4)
-    frames = rng.integers(0, 256, (len(clip), 64, 64)).astype(np.float64)
+    frames = np.random.default_rng(4).integers(0, 256, (len(clip), 64, 64)).astype(np.float64)
     windows = np.stack([frames[t : t + 5] for t in range(len(clip) - 4)])
     with open(tmp_path / "dpm.pkl", "wb") as handle:
         pickle.dump([(windows, np.ones(len(windows)), "0042")], handle)

@@ -28,21 +28,32 @@ from sg2vec_edge.scenegraph.synthetic import random_clip
 RUNTIMES = ("cpp-onnxruntime", "cpp-libtorch")
 ARTIFACT = {"cpp-onnxruntime": "onnx", "cpp-libtorch": "torchscript.pt"}
 
-pytestmark = pytest.mark.skipif(
-    not (shutil.which("cmake") and shutil.which("c++")), reason="needs cmake and a C++17 compiler"
-)
+pytestmark = [
+    pytest.mark.needs_cmake,
+    pytest.mark.skipif(not (shutil.which("cmake") and shutil.which("c++")), reason="needs cmake and a C++17 compiler"),
+]
 
 
 @pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    """A harness cache with both runtimes built, as ``profile`` builds them on first use."""
-    root = tmp_path_factory.mktemp("harness-cache")
-    os.environ["SG2VEC_EDGE_CACHE"] = str(root)
+def cache(request, tmp_path_factory):
+    """A harness cache with both runtimes built, as ``profile`` builds them on first
+    use: built into pytest's cache folder, so that later sessions reuse the build while
+    the key is the same (sources, library, toolchain), and copied for these tests,
+    which damage their copy."""
+    pytest_cache = getattr(request.config, "cache", None)  # none under -p no:cacheprovider
+    kept = pytest_cache.mkdir("sg2vec-edge-harness") if pytest_cache else tmp_path_factory.mktemp("harness-kept")
+    saved = os.environ.get("SG2VEC_EDGE_CACHE")
+    os.environ["SG2VEC_EDGE_CACHE"] = str(kept)
     try:
-        binaries = {runtime: cpp_harness.build(runtime, print) for runtime in RUNTIMES}
+        built = {runtime: cpp_harness.build(runtime, print) for runtime in RUNTIMES}
     finally:
-        del os.environ["SG2VEC_EDGE_CACHE"]
-    return root, binaries
+        if saved is None:
+            del os.environ["SG2VEC_EDGE_CACHE"]
+        else:
+            os.environ["SG2VEC_EDGE_CACHE"] = saved
+    root = tmp_path_factory.mktemp("harness-cache")
+    shutil.copytree(kept, root, symlinks=True, dirs_exist_ok=True)
+    return root, {runtime: root / binary.relative_to(kept) for runtime, binary in built.items()}
 
 
 def run_harness(binary: Path, model: Path, inputs: Path, *options: str) -> subprocess.CompletedProcess:

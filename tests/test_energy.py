@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sg2vec_edge.meters.energy import (
@@ -43,8 +43,7 @@ def test_unwrap_counts_one_range_per_decrease():
 def test_a_wrapping_counter_gives_the_true_energy(power, wrap, duration):
     times = np.linspace(0, duration, 400)
     step_energy = power * (times[1] - times[0])
-    if step_energy >= wrap:  # polled slower than the wrap period: outside the contract
-        return
+    assume(step_energy < wrap)  # polled slower than the wrap period: outside the contract
     raw = np.mod(power * times, wrap)
     energy = counter_energy_j(times, unwrap_counter(raw, wrap), 0.0, duration)
     assert energy == pytest.approx(power * duration, rel=1e-9)

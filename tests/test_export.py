@@ -5,6 +5,10 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import shutil
+import subprocess
+import sys
 import zipfile
 from pathlib import Path
 
@@ -12,7 +16,15 @@ import numpy as np
 import onnx
 import pytest
 import torch
-from conftest import FEATURES, SATURATED, assert_matches_pyg, export, public_reference, run_cli
+from conftest import (
+    FEATURES,
+    SATURATED,
+    assert_matches_pyg,
+    export,
+    public_reference,
+    run_cli,
+    run_in_new_interpreter,
+)
 
 import sg2vec_edge
 from sg2vec_edge.runtimes.artifacts import read_facts
@@ -113,9 +125,11 @@ def test_every_artifact_carries_the_manifest_facts(default_export):
         assert facts["artifact"]["file"] == name
     props = {p.key: p.value for p in onnx.load(str(out / "sg2vec.onnx")).metadata_props}
     assert (props["n_max"], props["num_relations"], props["num_features"]) == ("16", "12", "8")
-    extra = {"manifest.json": ""}
-    load_torchscript_with_extra = torch.jit.load(str(out / "sg2vec.torchscript.pt"), _extra_files=extra)
-    assert load_torchscript_with_extra is not None and json.loads(extra["manifest.json"])["n_max"] == 16
+    # As a C++ program reads them: torch::jit::load's extra files map, filled in by name.
+    extra = {"manifest.json": "", "n_max": "", "num_relations": "", "lstm_dim": ""}
+    torch.jit.load(str(out / "sg2vec.torchscript.pt"), _extra_files=extra)
+    assert json.loads(extra["manifest.json"])["n_max"] == 16
+    assert (extra["n_max"], extra["num_relations"], extra["lstm_dim"]) == (b"16", b"12", b"20")
 
 
 @pytest.mark.parametrize("num_features", FEATURES)
@@ -174,11 +188,31 @@ def test_unused_module_notice_is_one_line(pyg_checkpoints, tmp_path):
     assert result.returncode == 0 and len(notices) == 1
 
 
-def test_export_is_byte_for_byte_reproducible(default_export, tmp_path):
-    first, _ = default_export
-    second = export(tmp_path / "again")
+@pytest.mark.slow
+def test_export_is_the_same_bytes_from_another_install_location(default_export, tmp_path):
+    """The same weights, target and versions give the same files wherever sg2vec-edge is
+    installed: the package copied into a deeper folder exports from there (its
+    TorchScript child too) in a new interpreter, and every file equals the default
+    export's, the manifest included, which names no path of either."""
+    elsewhere = tmp_path / "another" / "install" / "location"
+    package = Path(sg2vec_edge.__file__).parent
+    shutil.copytree(package, elsewhere / "sg2vec_edge", ignore=shutil.ignore_patterns("__pycache__"))
+    env = {"PYTHONPATH": str(elsewhere)}
+    where = subprocess.run(
+        [sys.executable, "-c", "import sg2vec_edge; print(sg2vec_edge.__file__)"],
+        capture_output=True,
+        text=True,
+        env={**os.environ, **env},
+        cwd=tmp_path,  # not the checkout, which Python would find first
+    )
+    assert where.stdout.startswith(str(elsewhere)), where.stdout + where.stderr
+    result = run_in_new_interpreter("export", "--out", str(tmp_path / "again"), env=env, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    first = default_export[0]
     for name in FILES + ("manifest.json",):
-        assert sha256(first / name) == sha256(second / name), name
+        assert sha256(first / name) == sha256(tmp_path / "again" / name), name
+    manifest = (first / "manifest.json").read_text()
+    assert str(package.parent) not in manifest and str(elsewhere) not in manifest
 
 
 def test_px2_flavour_is_opset_7_ir_3_with_only_tensorrt_4_ops(px2_export):
@@ -269,8 +303,8 @@ def test_the_runner_refuses_a_graph_larger_than_n_max(pyg_exports):
         runner.step(random_frame(np.random.default_rng(0), 30))
 
 
-def test_jetpack_5_flavour_is_legacy_opset_17_for_both_models(tmp_path):
-    out = export(tmp_path, "--target", "xavier-nx")
+def test_jetpack_5_flavour_is_legacy_opset_17_for_both_models(legacy_exports):
+    out = legacy_exports[17]
     for name in ("sg2vec.onnx", "dpm.onnx"):
         model = onnx.load(str(out / name))
         onnx.checker.check_model(model, full_check=True)

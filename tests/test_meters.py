@@ -57,41 +57,56 @@ def test_parser_ignores_memory_counters_and_lines_without_rails():
 
 @pytest.fixture
 def fake_tegrastats(tegrastats_bin, tmp_path, monkeypatch):
-    """Puts the stand-in tegrastats on PATH; ``use(lines)`` sets what it prints."""
+    """Puts the stand-in tegrastats on PATH; ``use(lines, run_lines)`` sets what it
+    prints, and returns what starts the load: ``run_lines`` from then on."""
     monkeypatch.setenv("PATH", with_path(tegrastats_bin))
 
-    def use(lines: list[str]) -> Path:
-        path = tmp_path / "lines.txt"
-        path.write_text("\n".join(lines) + "\n")
-        monkeypatch.setenv("FAKE_TEGRASTATS_LINES", str(path))
-        return path
+    def use(lines: list[str], run_lines: list[str] | None = None):
+        for name, chosen in (("LINES", lines), ("RUN_LINES", run_lines or lines)):
+            path = tmp_path / f"{name.lower()}.txt"
+            path.write_text("\n".join(chosen) + "\n")
+            monkeypatch.setenv(f"FAKE_TEGRASTATS_{name}", str(path))
+        step = tmp_path / "step"
+        monkeypatch.setenv("FAKE_TEGRASTATS_STEP", str(step))
+        return step.touch
 
     return use
 
 
-def measure(meter, idle_s=0.6, run_s=0.6):
+def measure(meter, idle_s=0.6, run_s=0.6, step=None, gap_s=0.1):
+    """An idle and a run window with ``meter`` sampling; ``step()`` (a load starting)
+    where the idle window ends, ``gap_s`` before the run window starts, as a warm-up
+    sits between them in a profile."""
     meter.start()
     try:
         t0, m0 = time.time(), time.monotonic()
         time.sleep(idle_s)
         t1, m1 = time.time(), time.monotonic()
-        time.sleep(run_s)
+        if step:
+            step()
+            time.sleep(gap_s)
         t2, m2 = time.time(), time.monotonic()
+        time.sleep(run_s)
+        t3, m3 = time.time(), time.monotonic()
     finally:
         samples = meter.stop()
-    return samples, Window("idle", t0, t1, m0, m1), Window("run", t1, t2, m1, m2)
+    return samples, Window("idle", t0, t1, m0, m1), Window("run", t2, t3, m2, m3)
 
 
 def test_tegrastats_meter_counts_the_module_input_rail(fake_tegrastats):
-    line = real_lines("XAVIER_NX")[0]
-    fake_tegrastats([line])
+    lines = real_lines("XAVIER_NX")
+    step = fake_tegrastats([lines[0]], [lines[9]])  # 6.140 W (its average 5.510 is never used), then 13.671 W
     meter = TegrastatsMeter(interval_ms=20)
     assert meter.unavailable() is None
-    samples, idle, run = measure(meter)
+    samples, idle, run = measure(meter, step=step)
     assert meter.channels(samples) == ["VDD_IN"]
     result = window_energy(samples, run, meter.channels(samples), "tegrastats")
-    assert result.power_w == pytest.approx(6.140, rel=0.01)  # the instantaneous value, not the 5.510 average
-    assert result.samples >= 5
+    assert result.power_w == pytest.approx(13.671, rel=1e-9)
+    # The idle window's end reaches at most one 20 ms interval towards the first line after the step.
+    idle_w = window_energy(samples, idle, ["VDD_IN"], "tegrastats").power_w
+    assert 6.140 - 1e-9 <= idle_w <= 6.140 + 0.5 * (0.02 / idle.duration_s) * (13.671 - 6.140) + 1e-9
+    # One line per --interval (20 ms; a busy machine prints fewer, never more).
+    assert 0.5 * run.duration_s / 0.02 <= result.samples <= run.duration_s / 0.02 + 1
 
 
 def test_tegrastats_nano_uses_pom_5v_in(fake_tegrastats):
@@ -164,16 +179,21 @@ def make_rapl_tree(root: Path, max_range_uj: int) -> dict[str, Path]:
 def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
     max_range = 3_000_000  # 3 J: wraps every 0.3 s at 10 W, polled every 0.05 s
     files = make_rapl_tree(tmp_path, max_range)
-    rates_w = {"package-0": 10.0, "core": 6.0, "dram": 2.0, "psys": 25.0}
-    stop, start = threading.Event(), time.time()
+    idle_w = {"package-0": 4.0, "core": 2.0, "dram": 1.0, "psys": 15.0}
+    rates_w = {"package-0": 10.0, "core": 6.0, "dram": 2.0, "psys": 25.0}  # once the load starts
+    stop, loaded = threading.Event(), threading.Event()
+    energy_uj = dict.fromkeys(files, 0.0)
 
     def counters():
+        last = time.monotonic()
         while not stop.is_set():
-            elapsed = time.time() - start
+            now = time.monotonic()
             for name, path in files.items():  # replaced whole, as a sysfs read never sees half a value
+                energy_uj[name] += (now - last) * (rates_w if loaded.is_set() else idle_w)[name] * 1e6
                 staged = path.with_name("energy_uj.new")
-                staged.write_text(f"{int(elapsed * rates_w[name] * 1e6) % max_range}\n")
+                staged.write_text(f"{int(energy_uj[name]) % max_range}\n")
                 os.replace(staged, path)
+            last = now
             time.sleep(0.002)
 
     writer = threading.Thread(target=counters, daemon=True)
@@ -181,13 +201,16 @@ def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
     try:
         meter = RaplMeter(tmp_path, interval_s=0.05)
         assert meter.unavailable() is None
-        samples, idle, run = measure(meter, 1.0, 1.5)
+        samples, idle, run = measure(meter, 1.0, 1.5, step=loaded.set)
     finally:
         stop.set()
         writer.join()
     assert meter.channels(samples) == ["package-0"]
     assert window_energy(samples, run, ["package-0"], "rapl").power_w == pytest.approx(10.0, rel=0.03)
     assert window_energy(samples, run, ["psys"], "rapl").power_w == pytest.approx(25.0, rel=0.03)
+    # The idle window's end reaches at most one 0.05 s poll into the load.
+    idle_package = window_energy(samples, idle, ["package-0"], "rapl").power_w
+    assert 4.0 * 0.97 <= idle_package <= 4.0 + 0.05 * (10.0 - 4.0) + 0.12
     with_dram = RaplMeter(tmp_path, include_dram=True)
     assert with_dram.channels(samples) == ["package-0", "package-0/dram"]
     assert meter.describe(samples)["reported_separately"] == ["psys"]
@@ -376,7 +399,7 @@ def test_bad_logs(tmp_path, text, message):
     from sg2vec_edge.errors import MeterDataError
 
     with pytest.raises(MeterDataError, match=message):
-        CsvMeter(path).stop()
+        CsvMeter(path, grace_s=0.0).stop()  # nothing writes it: no need to wait
 
 
 def ptdaemon_rows(stamps: list[str], watts: float = 2.0) -> str:

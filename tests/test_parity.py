@@ -12,7 +12,7 @@ import onnx
 import pytest
 import torch
 from conftest import FEATURES, assert_user_error, export, public_reference, run_cli
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sg2vec_edge.exporters.onnx_export import export_onnx
@@ -240,8 +240,7 @@ def test_well_separated_scores_are_never_a_knife_edge(n, ratio, seed):
 def test_a_tie_at_the_boundary_is_a_knife_edge_unless_the_tied_rows_are_equal(n, ratio, seed, ulps):
     rng = np.random.default_rng(seed)
     k = int(np.ceil(np.float32(ratio) * np.float32(n)))
-    if k >= n:
-        return
+    assume(k < n)  # with every node kept there is no boundary
     order = rng.permutation(n)
     z64 = np.empty(n)
     z64[order] = (n - np.arange(n)) * 10.0  # descending by rank: k-th at 10 (n - k + 1)

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, assert_user_error, export, profile_cli, run_cli
+from conftest import REPO, WARM_UP, assert_user_error, export, profile_cli, run_cli
 
 DATA = Path(__file__).parent / "data" / "tegrastats"
 
@@ -97,22 +97,28 @@ def test_profiles_are_never_overwritten(artifacts, tmp_path):
     assert len(list(out.glob("*.json"))) == 2
 
 
+# Enough sg2vec warm-up queries (a few tenths of a second) that the run window starts
+# well after a power step made when the idle window ends.
+STEP_WARMUP = ("--warmup", "4000")
+INTERVAL_S = 0.05  # the stand-in's --tegrastats-interval
+
+
 @pytest.mark.parametrize(
-    "board,index,target,rail,counted,watts",
+    "board,idle_line,run_line,target,rail,counted,idle_w,run_w",
     [
-        ("XAVIER_NX", 0, "xavier-nx", None, "VDD_IN", 6.140),
-        ("XAVIER_NX", 1, "xavier-nx", None, "VDD_IN", 2.763),
-        ("NANO", 0, "nano", None, "POM_5V_IN", 0.920),
-        ("ORIN_NANO", 0, "orin-nano", None, "VDD_IN", 12.479),
-        ("TX1", 0, "px2", "VDD_IN", "VDD_IN", 2.532),
+        ("XAVIER_NX", 3, 9, "xavier-nx", None, "VDD_IN", 5.542, 13.671),
+        ("NANO", 0, 5, "nano", None, "POM_5V_IN", 0.920, 5.143),
+        ("ORIN_NANO", 1, 0, "orin-nano", None, "VDD_IN", 4.824, 12.479),
+        ("TX1", 0, 0, "px2", "VDD_IN", "VDD_IN", 2.532, 2.532),  # its one line with rails
     ],
 )
 def test_tegra_profiles_through_a_stand_in_tegrastats(
-    artifacts, tmp_path, tegrastats_bin, board, index, target, rail, counted, watts
+    artifacts, tmp_path, tegrastats_bin, board, idle_line, run_line, target, rail, counted, idle_w, run_w
 ):
-    out = tmp_path / "profiles"
+    """Real lines of each board: its idle ones until the idle window ends, then a load's:
+    each window must count the level that was there, on the target's rail."""
+    out, step = tmp_path / "profiles", tmp_path / "step"
     rails = ["--rail", rail] if rail else []
-    lines = str(lines_file(tmp_path, board, index))
     result = profile_cli(
         artifacts,
         out,
@@ -121,24 +127,28 @@ def test_tegra_profiles_through_a_stand_in_tegrastats(
         "--model",
         "sg2vec",
         "--tegrastats-interval",
-        "50",
+        str(round(INTERVAL_S * 1000)),
+        *STEP_WARMUP,
         *rails,
         bin_dir=tegrastats_bin,
-        FAKE_TEGRASTATS_LINES=lines,
+        at={WARM_UP: step.touch},
+        FAKE_TEGRASTATS_LINES=str(lines_file(tmp_path, board, idle_line)),
+        FAKE_TEGRASTATS_RUN_LINES=str(lines_file(tmp_path, board, run_line)),
+        FAKE_TEGRASTATS_STEP=str(step),
     )
     assert result.returncode == 0, result.stderr
     assert "meter tegrastats" in result.stdout
     assert "warning:" in result.stderr  # an aarch64 board profiled from this x86 host
     (profile,) = profiles_in(out)
     assert profile["target_matches_host"] is False
-    assert profile["power_w"]["run"] == pytest.approx(watts, rel=0.01)
-    assert profile["power_w"]["idle"] == pytest.approx(watts, rel=0.01)
-    assert profile["power_w"]["net"] == pytest.approx(0.0, abs=1e-9)  # constant load: no net power
-    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(
-        profile["power_w"]["run"] * profile["ait_ms"]["mean"]
-    )
-    assert profile["energy_per_frame_mj"]["net"] == pytest.approx(0.0, abs=1e-9)
-    assert profile["meter"]["samples"]["idle"] >= 5 and profile["meter"]["samples"]["run"] >= 5
+    power = profile["power_w"]
+    assert power["run"] == pytest.approx(run_w, rel=1e-9)
+    # The idle window's last stretch runs up to the first line after the step, at most
+    # one interval of its 1 s: the trapezoid over it counts at most half of the step.
+    assert idle_w - 1e-9 <= power["idle"] <= idle_w + 0.5 * INTERVAL_S * (run_w - idle_w) + 1e-9
+    assert power["net"] == pytest.approx(power["run"] - power["idle"], rel=1e-9)
+    ait = profile["ait_ms"]["mean"]
+    assert profile["energy_per_frame_mj"] == pytest.approx({"gross": run_w * ait, "net": power["net"] * ait})
     assert profile["meter"]["rails"] == [counted]  # the target's module-input rail, or the one named
 
 
@@ -184,31 +194,37 @@ def test_a_rail_that_does_not_exist(artifacts, tmp_path, tegrastats_bin):
 
 
 def test_a_live_external_meter_log(artifacts, tmp_path):
+    """An external meter logging at 20 Hz while the profile runs: 3 W until the idle
+    window ends, then 7.5 W; its wall-clock rows placed against the windows."""
     log = tmp_path / "meter.csv"
-    stop = threading.Event()
+    stop, loaded = threading.Event(), threading.Event()
 
-    def meter():  # an external meter logging 7.5 W at 20 Hz while the profile runs
+    def meter():
         with open(log, "w") as handle:
             handle.write("timestamp,power\n")
             while not stop.is_set():
-                handle.write(f"{time.time():.3f},7.5\n")
+                handle.write(f"{time.time():.3f},{7.5 if loaded.is_set() else 3.0}\n")
                 handle.flush()
-                time.sleep(0.05)
+                time.sleep(INTERVAL_S)
 
     writer = threading.Thread(target=meter)
     writer.start()
     try:
         out = tmp_path / "profiles"
-        result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}")
+        args = ("--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}", *STEP_WARMUP)
+        result = profile_cli(artifacts, out, *args, at={WARM_UP: loaded.set})
     finally:
         stop.set()
         writer.join()
     assert result.returncode == 0, result.stderr
     (profile,) = profiles_in(out)
     assert profile["meter"]["kind"] == "csv" and profile["meter"]["format"] == "generic"
-    assert profile["power_w"]["run"] == pytest.approx(7.5)
-    assert profile["power_w"]["net"] == pytest.approx(0.0, abs=1e-9)
-    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(7.5 * profile["ait_ms"]["mean"])
+    power = profile["power_w"]
+    assert power["run"] == pytest.approx(7.5, rel=1e-9)
+    # As for tegrastats: the idle window's last stretch may reach the first 7.5 W row.
+    # (Rows are stamped to the millisecond: their wall-clock placement is that exact.)
+    assert 3.0 - 1e-3 <= power["idle"] <= 3.0 + 0.5 * (INTERVAL_S + 0.01) * 4.5
+    assert profile["energy_per_frame_mj"]["gross"] == pytest.approx(7.5 * profile["ait_ms"]["mean"], rel=1e-9)
 
 
 def later_log(path: Path, windows: dict, power_w, clock_offset_s: float = 0.0) -> Path:
@@ -252,8 +268,9 @@ def test_bad_meter_logs_write_no_profile(artifacts, tmp_path, log_text, fragment
     log = tmp_path / "meter.csv"
     log.write_text(log_text)
     out = tmp_path / "profiles"
-    result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}")
-    assert_user_error(result, fragment)
+    # Nothing writes the log during the run: no need to wait for it to reach past the end.
+    args = ("--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}", "--csv-grace", "0")
+    assert_user_error(profile_cli(artifacts, out, *args), fragment)
     assert profiles_in(out) == []
 
 

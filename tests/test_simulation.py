@@ -30,6 +30,7 @@ def test_an_episode_is_the_same_for_the_same_seed(env):
         assert a == b
 
 
+@pytest.mark.slow
 def test_a_crash_ends_its_clip_at_the_frame_of_impact(env):
     crashed = next(c for seed in range(60) if (c := simulation.simulate_episode(env, seed, 1.0)) and c.label)
     assert crashed.impact_frame == len(crashed.frames) - 1
@@ -41,6 +42,7 @@ def test_a_crash_ends_its_clip_at_the_frame_of_impact(env):
     assert image.shape == (64, 64) and image.dtype == np.uint8 and (image == EGO).sum() >= 15
 
 
+@pytest.mark.slow
 def test_simulate_writes_a_deterministic_dataset_near_the_papers_balance(tmp_path):
     runs = []
     for name in ("a", "b"):

@@ -2,20 +2,33 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import pytest
 
+from sg2vec_edge.data import bundled
 from sg2vec_edge.errors import TargetError
 from sg2vec_edge.targets import known_targets, load_target
 
 GOOD = 'name = "{name}"\ndescription = "d"\narch = "aarch64"\n[onnx]\nexporter = "legacy"\nopset = 13\n'
 
+# The highest ONNX opset each TensorRT's ONNX parser takes, from onnx-tensorrt's release
+# branches and NVIDIA's release notes (4.x: opset 7 and IR 3; 10.3: 9 to 20).
+TENSORRT_OPSETS = {"4.x": 7, "7.1": 11, "8.0": 13, "8.2": 13, "8.4": 17, "8.5": 17, "8.6": 17, "10.3": 20}
+ONNX_RUNTIME_OPSET = 21  # ONNX Runtime 1.20, the oldest the package takes
+
 
 @pytest.mark.parametrize("name", known_targets())
-def test_every_shipped_target_loads(name):
+def test_every_shipped_target_asks_for_what_its_runtime_parses(name):
+    """Each board's flavour and ``check`` limit within what its oldest TensorRT (or ONNX
+    Runtime, for the host) parses; recorded by name and content, never by path."""
     target = load_target(name)
-    assert target.name == name
-    assert target.onnx.opset >= 7
-    assert target.as_dict()["onnx"]["opset"] == target.onnx.opset
+    oldest = target.tensorrt.split("-")[0] if target.tensorrt else None
+    parses = TENSORRT_OPSETS[oldest] if oldest else ONNX_RUNTIME_OPSET
+    assert target.onnx.opset <= target.onnx.highest_opset <= parses
+    recorded = target.as_dict()
+    content = (bundled("targets") / f"{name}.toml").read_bytes()
+    assert "path" not in recorded and recorded["sha256"] == hashlib.sha256(content).hexdigest()
 
 
 def test_shipped_flavours():

@@ -70,3 +70,31 @@ def test_warm_up_is_timed_apart_and_the_run_goes_on_from_its_last_index():
     measurement = single_stream(clock.query, 4, 0.0, first_index=len(warm), clock=clock)
     assert warm == (7, 8, 9) and measurement.latencies_ns == (10**6,) * 4
     assert clock.queries == [0, 1, 2, 3, 4, 5, 6]  # the clip's frames continue where the warm-up stopped
+
+
+def test_the_cpp_harness_defaults_are_the_profilers():
+    """One protocol whichever runtime times it: the harness's own defaults (used when it
+    runs on its own) are TimingSettings', which the command line's are too."""
+    import re
+
+    from sg2vec_edge.cli import build_parser
+    from sg2vec_edge.data import bundled
+    from sg2vec_edge.profiling.timing import TimingSettings
+
+    header = (bundled("cpp") / "harness.hpp").read_text()
+    found = dict(re.findall(r"\b(warmup|min_queries|threads|duration_s) = ([0-9.]+)", header))
+    defaults = TimingSettings()
+    assert {k: float(v) for k, v in found.items()} == {
+        "warmup": defaults.warmup_queries,
+        "min_queries": defaults.min_queries,
+        "threads": defaults.threads,
+        "duration_s": defaults.duration_s,
+    }
+    args = build_parser().parse_args(["profile", "--target", "host"])
+    assert (args.duration, args.idle, args.warmup, args.min_queries, args.threads) == (
+        defaults.duration_s,
+        defaults.idle_s,
+        defaults.warmup_queries,
+        defaults.min_queries,
+        defaults.threads,
+    )

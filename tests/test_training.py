@@ -11,11 +11,12 @@ import torch
 from conftest import assert_user_error, run_cli
 
 from sg2vec_edge.datasets.format import Clip, Dataset, write_dataset
+from sg2vec_edge.models import registry
 from sg2vec_edge.models.sg2vec import Sg2vec
 from sg2vec_edge.models.weights import load_checkpoint
 from sg2vec_edge.scenegraph.extraction import CAR, RoadObject, frame_graph
 from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
-from sg2vec_edge.training.protocol import Settings, _batch, _clip_tensors, sg2vec_log_probs, train
+from sg2vec_edge.training.protocol import Settings, _batch, _clip_tensors, optimizer_for, sg2vec_log_probs, train
 
 
 def approaching_clip(rng, collision: bool, frames: int = 12) -> list:
@@ -39,6 +40,7 @@ def separable(count: int = 24, seed: int = 0) -> Dataset:
     return Dataset(None, clips, SG_COLLISION.as_dict(), 15, {})
 
 
+@pytest.mark.slow
 def test_sg2vec_learns_a_separable_set_beyond_chance():
     _, metrics = train(
         separable(), Settings("sg2vec", folds=2, epochs=40, patience=40, batch=2, threads=1), progress=lambda _: None
@@ -66,6 +68,7 @@ def test_five_frames_mode_restarts_the_lstm_over_each_frames_last_five():
             torch.testing.assert_close(got[t], want[0])
 
 
+@pytest.mark.slow
 def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
     dataset = separable(12)
     write_dataset(tmp_path / "ds", dataset.clips, SG_COLLISION, 15, {"source": "test"})
@@ -82,7 +85,7 @@ def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
         "--threads 1 --out run"
     )
     assert metrics["dataset"]["folder"] == "ds" and str(tmp_path) not in json.dumps(metrics)
-    assert metrics["settings"]["learning_rate"] == 5e-5 and metrics["dataset"]["clips"] == 12
+    assert metrics["dataset"]["clips"] == 12
     assert len(metrics["folds"]) == 2 and metrics["final"]["best_epoch"] in (1, 2)
     weights = load_checkpoint(tmp_path / "run" / "sg2vec.pt", "sg2vec")
     assert weights.source["layout"].startswith("sg2vec-edge")
@@ -115,7 +118,21 @@ def test_dpm_training_runs_on_windows_and_tests_every_one(tmp_path):
         progress=lambda _: None,
     )
     assert metrics["pooled"]["frames"] == 8 * 3  # windows end on frames 4, 5, 6 of each clip
-    assert metrics["settings"]["learning_rate"] == 1e-4
+
+
+@pytest.mark.parametrize("model,paper", [("sg2vec", 5e-5), ("dpm", 1e-4)])
+def test_training_steps_at_the_papers_learning_rate(model, paper):
+    """Adam's first step moves every parameter by the learning rate itself, whatever
+    its gradient (m / sqrt(v) is the gradient's sign): one step of the optimizer that
+    training builds shows the rate it really uses, which must be the paper's."""
+    entry = registry.get(model)
+    module = entry.new(entry.config())
+    before = [p.detach().clone() for p in module.parameters()]
+    optimizer = optimizer_for(module, Settings(model))
+    sum((p * torch.linspace(0.5, 5, p.numel()).reshape(p.shape)).sum() for p in module.parameters()).backward()
+    optimizer.step()
+    moved = torch.cat([(p.detach() - b).abs().flatten() for p, b in zip(module.parameters(), before)])
+    assert moved.min().item() == pytest.approx(paper, rel=1e-3) and moved.max().item() == pytest.approx(paper, rel=1e-3)
 
 
 @pytest.mark.parametrize(

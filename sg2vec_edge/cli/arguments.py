@@ -77,7 +77,9 @@ def add_meter_options(parser: argparse.ArgumentParser) -> None:
         help="the log's layout: generic, ptdaemon, ptdaemon-dmy, monsoon, um25c, "
         "or a format .toml file (default: detected from the first line)",
     )
-    group.add_argument("--csv-offset", type=number(), default=defaults.csv_offset_s, help="seconds to add to the meter's clock")
+    group.add_argument(
+        "--csv-offset", type=number(), default=defaults.csv_offset_s, help="seconds to add to the meter's clock"
+    )
     group.add_argument("--csv-start", type=number(), help="Unix time of the log's start (Monsoon's ms-since-start)")
     group.add_argument(
         "--tegrastats-interval",
@@ -85,6 +87,8 @@ def add_meter_options(parser: argparse.ArgumentParser) -> None:
         default=defaults.tegrastats_interval_ms,
         help=f"ms (default {defaults.tegrastats_interval_ms})",
     )
+    # Where a test puts its sysfs trees, and how long it lets a bad log be waited for.
+    group.add_argument("--csv-grace", type=number(float, 0), default=defaults.csv_grace_s, help=argparse.SUPPRESS)
     group.add_argument("--rapl-root", default=defaults.rapl_root, help=argparse.SUPPRESS)
     group.add_argument("--rapl-dram", action="store_true", help="add the RAPL dram zones to the packages")
     group.add_argument("--ina3221-root", default=defaults.ina3221_root, help=argparse.SUPPRESS)
@@ -104,4 +108,5 @@ def meter_options(args, total_rails: tuple[str, ...] | None = None) -> MeterOpti
         csv_format=args.csv_format,
         csv_offset_s=args.csv_offset,
         csv_start_s=args.csv_start,
+        csv_grace_s=args.csv_grace,
     )

@@ -199,7 +199,9 @@ def _read_clip(folder: Path, entry, number: int, relations: int, features: int) 
     frames = _field(entry, "frames", int, where)
     impact = _field(entry, "impact_frame", (int, type(None)), where)
     if frames < 1 or (impact is not None and not (label == 1 and 0 <= impact < frames)):
-        raise DatasetError(f"{where}: needs frames >= 1, and an impact_frame only in a collision clip, within its frames")
+        raise DatasetError(
+            f"{where}: needs frames >= 1, and an impact_frame only in a collision clip, within its frames"
+        )
     file = folder / _field(entry, "file", str, where)
     if folder.resolve() not in file.resolve().parents:
         raise DatasetError(f"{where}: its file {entry['file']} lies outside the dataset folder")

@@ -130,7 +130,9 @@ def load_scene_graph_clips(path: str | Path) -> list[PublicClip]:
     data = _unpickle(path)
     clips = data[0] if isinstance(data, tuple) and len(data) == 2 else None
     if not isinstance(clips, list) or not all(isinstance(c, dict) and "sequence" in c for c in clips):
-        raise PublicDatasetError(f"{path} is not a scene-graph dataset: expected (clips, feature_list) with 'sequence' clips")
+        raise PublicDatasetError(
+            f"{path} is not a scene-graph dataset: expected (clips, feature_list) with 'sequence' clips"
+        )
     loaded = []
     for number, clip in enumerate(clips):
         where = f"{path}: clip {number}"

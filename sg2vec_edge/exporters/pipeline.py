@@ -148,7 +148,11 @@ def _embed_facts(
 
 
 def _export_model(
-    weights: Weights, request: ExportRequest, workdir: Path, torchscript: TorchScriptWriter, progress: Callable[[str], None]
+    weights: Weights,
+    request: ExportRequest,
+    workdir: Path,
+    torchscript: TorchScriptWriter,
+    progress: Callable[[str], None],
 ):
     """One model's checked files in ``workdir``: (its manifest facts, its artifact entries)."""
     module = weights.build()

@@ -162,8 +162,14 @@ class TorchScriptWriter:
         torch.save(weights.state_dict, state_path)
         config = weights.config.as_dict() if weights.config else None
         self._ask(
-            {"op": "script", "model": weights.model, "config": config, "state_dict": str(state_path),
-             "out": str(path), "extra_files": {}}
+            {
+                "op": "script",
+                "model": weights.model,
+                "config": config,
+                "state_dict": str(state_path),
+                "out": str(path),
+                "extra_files": {},
+            }
         )
 
     def save(self, model: str, path: Path, extra_files: dict[str, str]) -> None:

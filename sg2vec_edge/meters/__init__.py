@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 from ..errors import MeterError
 from .base import Meter, NullMeter
+from .csvlog import GRACE_S as CSV_GRACE_S
 from .csvlog import CsvMeter, load_format
 from .ina3221 import DEFAULT_ROOT as INA3221_ROOT
 from .ina3221 import Ina3221Meter
@@ -34,6 +35,7 @@ class MeterOptions:
     csv_format: str | None = None
     csv_offset_s: float = 0.0
     csv_start_s: float | None = None
+    csv_grace_s: float = CSV_GRACE_S
 
 
 # The meters a target file may list, by name, each built from the options. ``auto``
@@ -56,7 +58,7 @@ def build(name: str, options: MeterOptions) -> Meter:
         return NullMeter()
     if name.startswith("csv:"):
         fmt = load_format(options.csv_format) if options.csv_format else None
-        return CsvMeter(name[4:], fmt, options.csv_offset_s, options.csv_start_s)
+        return CsvMeter(name[4:], fmt, options.csv_offset_s, options.csv_start_s, options.csv_grace_s)
     if name not in METERS:
         raise MeterError(f"unknown meter '{name}': choose auto, none, {', '.join(METER_NAMES)} or csv:PATH")
     return METERS[name](options)

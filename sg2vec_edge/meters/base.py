@@ -3,7 +3,8 @@
 A meter says whether it can be used here (``unavailable()`` returns None, or the
 reason and what to do), ``start()``s a sampling session, and ``stop()``s it,
 returning raw :class:`~sg2vec_edge.meters.energy.Samples` stamped with the host's
-monotonic clock (an external log: its own wall clock). ``channels()`` picks which of the sampled channels count (rails, zones).
+monotonic clock (an external log: its own wall clock). ``channels()`` picks which of
+the sampled channels count (rails, zones).
 Joules are computed from samples by :mod:`sg2vec_edge.meters.energy`, never here.
 """
 

@@ -300,17 +300,28 @@ def parse_log(path: str | Path, fmt: CsvFormat, offset_s: float = 0.0, start_s: 
     return Samples(kind, np.array(times), {channel: np.array(values)}, clock="wall")
 
 
+# How long ``stop`` waits for a live meter's log to reach past the run's end: meters
+# write a little behind.
+GRACE_S = 3.0
+
+
 class CsvMeter(Meter):
     """Reads the log when the session stops, so the external meter may write it
-    live during the run, or the log may come afterwards (``sg2vec-edge energy``)."""
+    live during the run (waiting up to ``grace_s`` for it to reach past the end), or
+    the log may come afterwards (``sg2vec-edge energy``)."""
 
     name = "csv"
     covers = ("cpu", "gpu")  # whatever supply the external meter sits on: the whole board, as the paper measured
 
     def __init__(
-        self, path: str | Path, fmt: CsvFormat | None = None, offset_s: float = 0.0, start_s: float | None = None
+        self,
+        path: str | Path,
+        fmt: CsvFormat | None = None,
+        offset_s: float = 0.0,
+        start_s: float | None = None,
+        grace_s: float = GRACE_S,
     ):
-        self.path, self.fmt, self.offset_s, self.start_s = Path(path), fmt, offset_s, start_s
+        self.path, self.fmt, self.offset_s, self.start_s, self.grace_s = Path(path), fmt, offset_s, start_s, grace_s
 
     def unavailable(self) -> str | None:
         """Checked before the idle window: the log may not exist yet (a live meter
@@ -337,10 +348,9 @@ class CsvMeter(Meter):
         self.fmt = self.fmt or detect_format(self.path)
         return parse_log(self.path, self.fmt, self.offset_s, self.start_s)
 
-    def stop(self, grace_s: float = 3.0) -> Samples:
-        """The log once it reaches past now (a live meter writes a little behind),
-        or as it is after ``grace_s``."""
-        ended, deadline = time.time(), time.monotonic() + grace_s
+    def stop(self) -> Samples:
+        """The log once it reaches past now, or as it is after ``grace_s``."""
+        ended, deadline = time.time(), time.monotonic() + self.grace_s
         while True:
             try:
                 samples = self.read()

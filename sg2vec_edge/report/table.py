@@ -73,7 +73,9 @@ def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
         if profile.get("power_w"):
             row.power_w = profile["power_w"]["net"]
             row.energy_mj = profile["energy_per_frame_mj"]["net"]
-    ordered = sorted(rows.values(), key=lambda r: (r.source.startswith("measured"), r.source, registry.NAMES.index(r.model)))
+    ordered = sorted(
+        rows.values(), key=lambda r: (r.source.startswith("measured"), r.source, registry.NAMES.index(r.model))
+    )
     return ordered, notes
 
 

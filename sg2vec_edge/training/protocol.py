@@ -260,6 +260,13 @@ def _loss(predictions: list[ClipPredictions], weights: np.ndarray) -> float:
     return float((weights[labels] * nll).sum() / weights[labels].sum())
 
 
+def optimizer_for(model, settings: Settings):
+    """Adam at the model's learning rate (the paper's)."""
+    import torch
+
+    return torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+
+
 def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
     """Train on ``indices`` (a validation split of them chooses the epoch): the best
     model and what happened."""
@@ -277,7 +284,7 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     model = task.new_model()
-    optimizer = torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+    optimizer = optimizer_for(model, settings)
     best, best_loss, best_epoch, history = None, None, 0, []
     bar = tqdm(range(1, settings.epochs + 1), desc=describe, unit="epoch", leave=False)
     for epoch in bar:

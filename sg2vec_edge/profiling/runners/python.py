@@ -17,7 +17,9 @@ def open_runtime(path: Path, name: str, providers: tuple[str, ...], facts: dict,
     """The artifact at ``path`` in the Python runtime ``name``, as the timed run uses it."""
     names = ([i["name"] for i in facts["artifact"]["inputs"]], [o["name"] for o in facts["artifact"]["outputs"]])
     if name == "onnxruntime":
-        return OnnxRuntime(path, optimize=True, intra_op_threads=threads, providers=providers or ("CPUExecutionProvider",))
+        return OnnxRuntime(
+            path, optimize=True, intra_op_threads=threads, providers=providers or ("CPUExecutionProvider",)
+        )
     import torch  # only the torch runtimes need it: a board timing ONNX files has none
 
     torch.set_num_threads(threads)
