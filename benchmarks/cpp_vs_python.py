@@ -1,6 +1,6 @@
 """The C++ harness against the Python loop, for the same artifact and runtime, in one run.
 
-    python benchmarks/cpp_vs_python.py [--duration S] [--rounds N]
+    python benchmarks/cpp_vs_python.py [--duration S] [--rounds N] [--json FILE] [--docs PAGE] [--render JSON]
 
 For each model and each runtime pair (ONNX Runtime from Python vs the C++ harness
 on ONNX Runtime's C++ API; TorchScript from Python vs the harness on LibTorch), the
@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import statistics
+import sys
 import tempfile
+import time
 from pathlib import Path
 
+from docs_page import write_section
 from performance import ait
 
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
@@ -31,6 +33,7 @@ from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.targets import load_target
 
 PAIRS = (("onnxruntime", "cpp-onnxruntime"), ("torchscript", "cpp-libtorch"))
+TITLE = "The C++ harness against the Python loop"  # of its section of docs/benchmarks.md
 
 
 def main() -> None:
@@ -38,7 +41,19 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=3.0, help="run window per measurement, s")
     parser.add_argument("--rounds", type=int, default=3, help="Python/C++ alternations per pair")
     parser.add_argument("--json", type=Path, help="write the figures here")
+    parser.add_argument("--docs", type=Path, help="also write the figures into this page (docs/benchmarks.md)")
+    parser.add_argument("--render", type=Path, metavar="JSON", help="no measuring: the figures of this earlier run")
     args = parser.parse_args()
+    results = json.loads(args.render.read_text()) if args.render else measure(args)
+    if args.json and not args.render:
+        args.json.write_text(json.dumps(results, indent=1) + "\n")
+    print(render(results))
+    if args.docs:
+        write_section(args.docs, "cpp_vs_python.py", TITLE, results, render(results))
+        print(f"wrote {args.docs}")
+
+
+def measure(args) -> dict:
     timing = TimingSettings(duration_s=args.duration, idle_s=0.01, warmup_queries=100, min_queries=500)
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
@@ -64,16 +79,32 @@ def main() -> None:
                         "rounds_ms": means,
                     }
                 )
-    print(f"{host_metadata()['cpu']}, {platform.machine()}, 1 intra-op thread, median of {args.rounds} rounds")
-    print("| model | runtime | Python AIT (ms) | C++ AIT (ms) | Python / C++ | Python adds per query (us) |")
-    print("|---|---|---|---|---|---|")
-    for r in rows:
-        print(
+    return {
+        "command": " ".join(["python benchmarks/cpp_vs_python.py", *sys.argv[1:]]),
+        "date": time.strftime("%Y-%m-%d"),
+        "host": host_metadata(),
+        "rounds": args.rounds,
+        "timing": timing.as_dict(),
+        "rows": rows,
+    }
+
+
+def render(results: dict) -> str:
+    """The figures of a run as Markdown."""
+    lines = [
+        f"1 intra-op thread, sg2vec at the default N_max {DEFAULT_MAX_NODES}, untrained weights (the work is the "
+        f"same for any values); median of {results['rounds']} alternating rounds of "
+        f"{results['timing']['duration_s']:g} s each.",
+        "",
+        "| model | runtime | Python AIT (ms) | C++ AIT (ms) | Python / C++ | Python adds per query (us) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in results["rows"]:
+        lines.append(
             f"| {r['model']} | {r['python_runtime']} vs {r['cpp_runtime']} | {r['python_ait_ms']:.4f} | "
             f"{r['cpp_ait_ms']:.4f} | {r['python_over_cpp']:.2f} | {r['python_adds_us_per_query']:.1f} |"
         )
-    if args.json:
-        args.json.write_text(json.dumps({"host": host_metadata(), "timing": timing.as_dict(), "rows": rows}, indent=1))
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """How far the exported models are from their arithmetic floors, and what else costs time.
 
-    python benchmarks/performance.py [--json FILE] [--quick]
+    python benchmarks/performance.py [--json FILE] [--quick] [--data DIR] [--docs PAGE] [--render JSON]
 
 Everything is measured in this one run on this machine, one intra-op thread, batch
 size 1, each runtime through the profiler's own query, and every comparison is a ratio of times taken side by side: the candidates
@@ -30,8 +30,8 @@ so that a slow spell of a shared machine falls on all of them alike.
 6. Export time of both models for each ONNX flavour the targets use, and the peak
    resident memory of ``export`` and ``profile``.
 
-Prints a table and writes the figures as JSON. A benchmark, not a test: nothing is
-asserted. Needs the ``[test]`` extra (torch_geometric) and the ``[train]`` one (highway-env).
+Prints the tables and writes the figures as JSON; with ``--docs`` also into the
+benchmarks page. A benchmark, not a test: nothing is asserted. Needs the ``[test]`` extra (torch_geometric) and the ``[train]`` one (highway-env).
 """
 
 from __future__ import annotations
@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Callable
 
 import numpy as np
+from docs_page import write_section
 
 from sg2vec_edge.errors import UserError
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
@@ -68,6 +69,7 @@ from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, su
 from sg2vec_edge.targets import load_target
 
 REPO = Path(__file__).resolve().parents[1]
+TITLE = "Against the arithmetic floors"  # of its section of docs/benchmarks.md
 N_MAX_SWEEP = (16, 24, 32, 48, 64)
 # One target per ONNX flavour the shipped targets use: (exporter, opset).
 FLAVOURS = {
@@ -524,85 +526,88 @@ def ratio(times: dict, a: str, b: str) -> float:
     return statistics.median(x / y for x, y in zip(times[a]["rounds_ms"], times[b]["rounds_ms"]))
 
 
-def report(results: dict) -> None:
-    s, d = results["sg2vec"], results["dpm"]
+def render(results: dict) -> str:
+    """The figures of a run as Markdown: what ``main`` prints, and what ``--docs`` writes
+    into the benchmarks page."""
+    s, d, c = results["sg2vec"], results["dpm"], results["coverage"]
     st, dt = s["times"], d["times"]
-    print(
+    lines = [
         f"{results['host']['cpu']}, {results['host']['cpu_count']} cores; 1 intra-op thread, batch 1; "
-        f"median of {results['rounds']} interleaved rounds"
-    )
-    c = results["coverage"]
-    print(
-        f"\nsimulated frames: {c['frames']:,} of {c['clips']} clips, node counts "
+        f"median of {results['rounds']} interleaved rounds.",
+        "",
+        f"Simulated frames: {c['frames']:,} of {c['clips']} clips, node counts "
         f"{', '.join(f'{n}: {k:,}' for n, k in c['nodes'].items())}; 99.9% have at most {c['covering_99_9']} nodes, "
-        f"so N_max {c['suggested_n_max']} is suggested (the default is {c['default_n_max']})"
-    )
-    print(
-        f"\nsg2vec, N_max={DEFAULT_MAX_NODES}, {s['frames']} simulated frames: {sum(s['macs'].values()):,} "
-        f"multiply-accumulates ({', '.join(f'{k} {v:,}' for k, v in s['macs'].items())}); floor {s['floor']}"
-    )
-    print("| sg2vec | AIT (ms) | / floor | torch_geometric / this |")
-    print("|---|---|---|---|")
+        f"so N_max {c['suggested_n_max']} is suggested (the default is {c['default_n_max']}).",
+        "",
+        f"sg2vec, N_max={DEFAULT_MAX_NODES}, {s['frames']} simulated frames: {sum(s['macs'].values()):,} "
+        f"multiply-accumulates ({', '.join(f'{k} {v:,}' for k, v in s['macs'].items())}); floor {s['floor']}.",
+        "",
+        "| sg2vec | AIT (ms) | / floor | torch_geometric / this |",
+        "|---|---|---|---|",
+    ]
     for name in ("floor", "products only", "onnxruntime", "eager", "torchscript", "torch_geometric"):
-        print(
+        lines.append(
             f"| {name} | {st[name]['median_ms']:.4f} | {ratio(st, name, 'floor'):.2f} | "
             f"{ratio(st, 'torch_geometric', name):.2f} |"
         )
-    print(
-        f"(the export and torch_geometric agree on every frame's log-probabilities to "
-        f"{s['pyg_max_abs_log_prob_diff']:.2g})"
-    )
-    print(
-        f"\nDPM: {sum(d['macs'].values()):,} multiply-accumulates as the convolutions are written "
-        f"({d['macs_zero_state_skipped']:,} as the export computes them, none over the zero state); floor {d['floor']}"
-    )
-    print("| DPM | AIT (ms) | / floor | / floor, zero state skipped |")
-    print("|---|---|---|---|")
+    lines += [
+        "",
+        f"The export and torch_geometric agree on every frame's log-probabilities to "
+        f"{s['pyg_max_abs_log_prob_diff']:.2g}.",
+        "",
+        f"DPM: {sum(d['macs'].values()):,} multiply-accumulates as the convolutions are written "
+        f"({d['macs_zero_state_skipped']:,} as the export computes them, none over the zero state); floor {d['floor']}.",
+        "",
+        "| DPM | AIT (ms) | / floor | / floor, zero state skipped |",
+        "|---|---|---|---|",
+    ]
     for name in ("floor", "floor (zero state skipped)", "onnxruntime", "eager", "torchscript"):
-        print(
+        lines.append(
             f"| {name} | {dt[name]['median_ms']:.3f} | {ratio(dt, name, 'floor'):.2f} | "
             f"{ratio(dt, name, 'floor (zero state skipped)'):.2f} |"
         )
-    print("\n| runtime | DPM / sg2vec AIT |")
-    print("|---|---|")
+    lines += ["", "| runtime | DPM / sg2vec AIT |", "|---|---|"]
     for name in ("onnxruntime", "eager", "torchscript"):
-        print(f"| {name} | {dt[name]['median_ms'] / st[name]['median_ms']:.1f}x |")
-    print("(the paper: 5.5x on its PC, 9.4x on the PX 2)")
+        lines.append(f"| {name} | {dt[name]['median_ms'] / st[name]['median_ms']:.1f}x |")
+    lines += ["", "(The paper: 5.5x on its PC, 9.4x on the PX 2.)", ""]
     m = results["meter"]
     paired = [a / b for a, b in zip(m["rapl poller (0.1 s)"]["rounds_ms"], m["no meter"]["rounds_ms"])]
     quartiles = statistics.quantiles(paired, n=4)
-    print(
-        f"profiler AIT of sg2vec: {m['no meter']['median_ms']:.4f} ms with no meter, "
+    lines.append(
+        f"The profiler's AIT of sg2vec: {m['no meter']['median_ms']:.4f} ms with no meter, "
         f"{m['rapl poller (0.1 s)']['median_ms']:.4f} ms with RAPL's poller sampling: "
-        f"{100 * (ratio(m, 'rapl poller (0.1 s)', 'no meter') - 1):+.1f}% (median of {len(paired)} paired rounds; quartiles "
-        f"{100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading takes "
-        f"{m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s"
+        f"{100 * (ratio(m, 'rapl poller (0.1 s)', 'no meter') - 1):+.1f}% (median of {len(paired)} paired "
+        f"rounds; quartiles {100 * (quartiles[0] - 1):+.1f}% and {100 * (quartiles[2] - 1):+.1f}%); one reading "
+        f"takes {m['reading_us']:.1f} us, {100 * m['reading_share']:.3f}% of each 0.1 s."
     )
     for name, b in m["blocks"].items():
-        print(
-            f"the profiler's query in {len(b['ratios'])} pairs of {b['block_s']:g} s blocks, {name}: "
+        lines.append(
+            f"The profiler's query in {len(b['ratios'])} pairs of {b['block_s']:g} s blocks, {name}: "
             f"{100 * (b['median'] - 1):+.2f}% (median; 95% interval "
-            f"{100 * (b['interval_95'][0] - 1):+.2f}% to {100 * (b['interval_95'][1] - 1):+.2f}%)"
+            f"{100 * (b['interval_95'][0] - 1):+.2f}% to {100 * (b['interval_95'][1] - 1):+.2f}%)."
         )
     p, default = results["padding"]["times"], f"sg2vec N_max={DEFAULT_MAX_NODES}"
-    print(
-        f"\n| N_max | simulated frames held | sg2vec AIT (ms) | / floor | products only / floor | / N_max={DEFAULT_MAX_NODES} |"
-    )
-    print("|---|---|---|---|---|---|")
+    lines += [
+        "",
+        f"| N_max | simulated frames held | sg2vec AIT (ms) | / floor | products only / floor | / N_max={DEFAULT_MAX_NODES} |",
+        "|---|---|---|---|---|---|",
+    ]
     for n in N_MAX_SWEEP:
-        print(
+        lines.append(
             f"| {n} | {100 * c['share_held'][str(n)]:.2f}% | {p[f'sg2vec N_max={n}']['median_ms']:.4f} "
             f"| {ratio(p, f'sg2vec N_max={n}', f'floor N_max={n}'):.2f} "
-            f"| {ratio(p, f'products only N_max={n}', f'floor N_max={n}'):.2f} | {ratio(p, f'sg2vec N_max={n}', default):.2f} |"
+            f"| {ratio(p, f'products only N_max={n}', f'floor N_max={n}'):.2f} "
+            f"| {ratio(p, f'sg2vec N_max={n}', default):.2f} |"
         )
-    c = results["commands"]
-    print("\n| command | wall time (s) | peak memory (MiB) |")
-    print("|---|---|---|")
-    for target, value in c["export"].items():
-        print(
+    commands = results["commands"]
+    lines += ["", "| command | wall time (s) | peak memory (MiB) |", "|---|---|---|"]
+    for target, value in commands["export"].items():
+        lines.append(
             f"| export --target {target} ({FLAVOURS[target]}) | {value['wall_s']:.1f} | {value['peak_rss_mib']:.0f} |"
         )
-    print(f"| profile (both models, 2 s each) | {c['profile']['wall_s']:.1f} | {c['profile']['peak_rss_mib']:.0f} |")
+    profile = commands["profile"]
+    lines.append(f"| profile (both models, 2 s each) | {profile['wall_s']:.1f} | {profile['peak_rss_mib']:.0f} |")
+    return "\n".join(lines) + "\n"
 
 
 def main() -> None:
@@ -612,7 +617,24 @@ def main() -> None:
     parser.add_argument(
         "--data", type=Path, help=f"a dataset of sg2vec-edge simulate (default: {SIM_CLIPS} clips simulated here)"
     )
+    parser.add_argument("--docs", type=Path, help="also write the figures into this page (docs/benchmarks.md)")
+    parser.add_argument("--render", type=Path, metavar="JSON", help="no measuring: the figures of this earlier run")
     args = parser.parse_args()
+    if args.render:
+        results = json.loads(args.render.read_text())
+    else:
+        results = measure(args)
+        args.json.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
+    print(render(results))
+    if args.docs:
+        write_section(args.docs, "performance.py", TITLE, results, render(results))
+        print(f"wrote {args.docs}")
+    if not args.render:
+        print(f"wrote {args.json}")
+
+
+def measure(args) -> dict:
+    """Every group of the benchmark, measured now."""
     rounds = 3 if args.quick else 15
     import torch
 
@@ -627,6 +649,8 @@ def main() -> None:
         scratch = Path(scratch)
         folder = export(scratch / "default", ("sg2vec", "dpm"))
         results = {
+            "command": " ".join(["python benchmarks/performance.py", *sys.argv[1:]]),
+            "date": time.strftime("%Y-%m-%d"),
             "host": host_metadata(),
             "rounds": rounds,
             "coverage": coverage(clips),
@@ -638,9 +662,7 @@ def main() -> None:
             "padding": padding_group(scratch, clip, 50 if args.quick else 400, rounds),
             "commands": commands_group(scratch, {"host": FLAVOURS["host"]} if args.quick else FLAVOURS),
         }
-    report(results)
-    args.json.write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
-    print(f"\nwrote {args.json}")
+    return results
 
 
 if __name__ == "__main__":

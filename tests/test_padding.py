@@ -96,3 +96,14 @@ def test_n_max_is_suggested_from_the_node_count_that_covers_99_9_percent():
     counts = [5] * 600 + [6] * 300 + [7] * 98 + [12, 30]
     assert covering_nodes(counts) == 12
     assert suggested_max_nodes(counts) == 24
+
+
+def test_the_01_import_paths_still_work_for_this_release():
+    """The README of 0.1 documented ``sg2vec_edge.padding`` and ``sg2vec_edge.runner``."""
+    from sg2vec_edge import padding as old_padding
+    from sg2vec_edge import runner as old_runner
+    from sg2vec_edge.runtimes.clip_runner import ClipRunner
+    from sg2vec_edge.scenegraph import padding as new_padding
+
+    assert old_padding.scene_graph is new_padding.scene_graph and old_padding.pad_graph is new_padding.pad_graph
+    assert old_runner.ClipRunner is ClipRunner

@@ -39,6 +39,8 @@ def windows(images: np.ndarray, ends) -> np.ndarray:
 
 
 class GraphStream:
+    """sg2vec's queries: a stream of padded scene graphs, the LSTM state carried."""
+
     part = "graphs"  # what of a dataset clip it reads
     noun = "scene graphs"
     option = "--clip"  # how ``profile`` is given a recorded clip
@@ -115,6 +117,8 @@ class GraphStream:
 
 
 class FrameWindows:
+    """DPM's queries: windows of five frames, nothing carried."""
+
     part = "images"
     noun = "frames"
     option = "--frames"

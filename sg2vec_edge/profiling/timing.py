@@ -10,6 +10,8 @@ import time
 from dataclasses import dataclass
 from typing import Callable
 
+import numpy as np
+
 from ..meters.energy import Window
 
 
@@ -153,7 +155,7 @@ class TimedRun:
     window: Window
     facts: dict
     no_power: str = ""
-    outputs: object = None
+    outputs: np.ndarray | None = None
 
 
 def timed_window(name: str, action: Callable[[], object]) -> tuple[Window, object]:

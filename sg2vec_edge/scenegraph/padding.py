@@ -15,7 +15,7 @@ output.
 Default ``N_max = 16``, chosen from the simulated dataset (``suggested_max_nodes``):
 every graph has the 5-node skeleton (road, three relative lanes, ego) and the 25 ft
 radius keeps few road users beside it, so that 99.9% of the frames of ``simulate``
-have at most 7 nodes (README, "The exported interface"); 16 is the multiple of 8
+have at most 7 nodes (docs/benchmarks.md prints the counts); 16 is the multiple of 8
 that holds twice that. Dense aggregation costs O(R * N_max^2) per frame, so a larger
 N_max is a speed trade-off: choose it with ``--max-nodes`` at export.
 

@@ -1,7 +1,8 @@
 """What ``profile --runtime`` can time: one entry per name, with the artifact format it
-runs, the device it computes on and how the table labels it. The Python runtimes run
-in this process; the C++ harness (``cpp_harness``) and trtexec (``trtexec``) run as
-child processes that report their timed run."""
+runs, the device it computes on and how the table labels it, and the runner that times
+it. The Python runtimes run in this process (``python``); the C++ harness
+(``cpp_harness``) and trtexec (``trtexec``) run as child processes that report their
+timed run. Every runner has one shape, ``Runner``, and gives one result, ``TimedRun``."""
 
 from __future__ import annotations
 
