@@ -452,14 +452,19 @@ def _materialize(scratch: Path, files: dict) -> None:
             path.write_text(content)
 
 
+def _scratch(good_export: Path, folder: Path, files: dict) -> dict[str, str]:
+    """``folder`` holding a good export, a good profile and ``files``: its snapshot."""
+    shutil.copytree(good_export, folder / "export")
+    (folder / "good.json").write_text(json.dumps(measured_profile()))
+    _materialize(folder, files)
+    return snapshot(folder)
+
+
 @pytest.mark.parametrize("files,argv,message", [c[1:] for c in CASES], ids=[c[0] for c in CASES])
 def test_each_bad_input_exits_2_with_one_line_and_leaves_everything_as_it_was(
     good_export, tmp_path, files, argv, message
 ):
-    shutil.copytree(good_export, tmp_path / "export")
-    (tmp_path / "good.json").write_text(json.dumps(measured_profile()))
-    _materialize(tmp_path, files)
-    before = snapshot(tmp_path)
+    before = _scratch(good_export, tmp_path, files)
     result = run_cli(*argv, cwd=tmp_path)
     assert_user_error(result, message)
     assert "idle window" not in result.stdout  # refused before any measuring
@@ -488,10 +493,7 @@ CONTRACT = [
 
 @pytest.mark.parametrize("files,argv,message", [c[1:] for c in CONTRACT], ids=[c[0] for c in CONTRACT])
 def test_each_command_keeps_the_contract_in_a_new_interpreter(good_export, tmp_path, files, argv, message):
-    shutil.copytree(good_export, tmp_path / "export")
-    (tmp_path / "good.json").write_text(json.dumps(measured_profile()))
-    _materialize(tmp_path, files)
-    before = snapshot(tmp_path)
+    before = _scratch(good_export, tmp_path, files)
     result = run_in_new_interpreter(*argv, cwd=tmp_path)
     assert_user_error(result, message)
     assert result.stdout == ""

@@ -181,8 +181,7 @@ def test_profile_cpp_runtime_end_to_end(cache, default_export, tmp_path, runtime
     assert label in result.stdout
 
 
-def _replace_binary(root: Path, runtime: str, script: str) -> Path:
-    (binary,) = root.glob(f"harness/{runtime}-*/{cpp_harness.BINARIES[runtime]}")
+def _replace_binary(binary: Path, script: str) -> Path:
     saved = binary.with_suffix(".saved")
     shutil.copy2(binary, saved)
     binary.write_text(f"#!{sys.executable}\n{script}\n")
@@ -199,9 +198,9 @@ def _replace_binary(root: Path, runtime: str, script: str) -> Path:
     ],
 )
 def test_broken_harness_is_one_line(cache, default_export, tmp_path, script, message):
-    root, _ = cache
+    root, binaries = cache
     export, _ = default_export
-    saved = _replace_binary(root, "cpp-onnxruntime", script)
+    saved = _replace_binary(binaries["cpp-onnxruntime"], script)
     try:
         result = _profile_cpp(root, export, tmp_path / "out", "cpp-onnxruntime", "--model", "sg2vec")
     finally:

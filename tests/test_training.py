@@ -162,3 +162,23 @@ def test_evaluate_the_default_dpm_against_pytorch(default_export, tmp_path):
         run_cli("evaluate", str(default_export[0] / "sg2vec.onnx"), "--data", str(tmp_path / "ds")),
         "has no scene graphs for sg2vec",
     )
+
+
+def test_evaluate_finds_the_recorded_checkpoint_by_name_or_by_a_01_path(tmp_path, monkeypatch):
+    """Manifests name a checkpoint by file name and sha256; those of 0.1 by its path."""
+    import hashlib
+
+    from sg2vec_edge.training.evaluation import _checkpoint_file
+
+    artifact = tmp_path / "export" / "sg2vec.onnx"
+    artifact.parent.mkdir()
+    checkpoint = tmp_path / "runs" / "sg2vec.pt"
+    checkpoint.parent.mkdir()
+    checkpoint.write_bytes(b"weights")
+    digest = hashlib.sha256(b"weights").hexdigest()
+    monkeypatch.chdir(tmp_path)
+    assert _checkpoint_file({"path": str(checkpoint), "sha256": digest}, artifact) == checkpoint  # 0.1
+    assert _checkpoint_file({"file": "sg2vec.pt", "sha256": digest}, artifact) is None  # not beside, not here
+    monkeypatch.chdir(checkpoint.parent)
+    assert _checkpoint_file({"file": "sg2vec.pt", "sha256": digest}, artifact).resolve() == checkpoint
+    assert _checkpoint_file({"file": "sg2vec.pt", "sha256": "0" * 64}, artifact) is None  # changed since

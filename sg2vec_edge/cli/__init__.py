@@ -1,5 +1,5 @@
 """The ``sg2vec-edge`` command line, the only place that prints or exits: one module
-per command group (``export``: export, check; ``profile``: profile, energy, table;
+per command group (``export``; ``profile``: profile, table, energy; ``check``;
 ``data``: simulate, extract, convert; ``train``: train, evaluate), each with
 ``register(commands)``, which adds its commands, and ``run(args)``; ``arguments``
 holds what they share."""
@@ -9,10 +9,11 @@ from __future__ import annotations
 import sys
 
 from ..errors import UserError
-from . import data, export, profile, train
+from . import check, data, export, profile, train
 from .arguments import PROG, Parser
 
-GROUPS = (export, profile, data, train)
+# In the order --help lists the commands.
+GROUPS = (export, profile, check, data, train)
 # What export and the torch runtimes need beyond a board install (ONNX Runtime, NumPy, psutil).
 WORKSTATION_MODULES = ("torch", "onnx", "onnxscript")
 # What simulate, extract, train and evaluate need beyond it: the [train] extra.

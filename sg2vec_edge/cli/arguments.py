@@ -5,10 +5,10 @@ a bad argument in one line, and the option groups several commands share."""
 from __future__ import annotations
 
 import argparse
-import math
 
 from ..meters import MeterOptions
 from ..models import registry
+from ..util.typed import is_number
 
 PROG = "sg2vec-edge"
 
@@ -36,16 +36,19 @@ def number(
             value = kind(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"'{text}' is not a {noun}") from None
-        if not math.isfinite(value):
+        if not is_number(value):
             raise argparse.ArgumentTypeError(f"must be a finite number, not {text}")
         unit_ = f" {unit}" if unit else ""
         if why and high is not None and value > high:
             raise argparse.ArgumentTypeError(f"{text} is more than {high:g}{unit_}: {why}")
         if (low is not None and (value <= low if low_open else value < low)) or (high is not None and value > high):
+            lowest = f"more than {low:g}" if low_open else f"at least {low:g}"
             if high is None or why:
-                wanted = f"more than {low:g}" if low_open else f"at least {low:g}"
+                wanted = lowest
+            elif unit:  # a quantity: said in words
+                wanted = f"{lowest} and at most {high:g}"
             else:
-                wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}]" if low is not None else f"at most {high:g}"
+                wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}]"
             raise argparse.ArgumentTypeError(f"must be {wanted}{unit_}, got {text}")
         return value
 

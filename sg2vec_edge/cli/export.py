@@ -1,18 +1,16 @@
-"""``export`` (write checked TorchScript and ONNX artifacts and their manifest) and
-``check`` (will these ONNX files parse on a target's runtime?)."""
+"""``export``: write checked TorchScript and ONNX artifacts and their manifest."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from ..errors import UserError, first_line
-from ..exporters.check import check_model, summary
+from ..errors import UserError
 from ..exporters.parity import PYTORCH32
+from ..models import registry
 from ..models.config import Sg2vecConfig
 from ..models.weights import choose_weights
 from ..scenegraph.padding import DEFAULT_MAX_NODES
 from ..targets import Target, load_target
-from ..util.files import cannot
 from .arguments import add_models, chosen_models, number
 
 MAX_NODES_LIMIT = 512
@@ -24,7 +22,7 @@ def register(commands) -> None:
     export.add_argument(
         "--checkpoint",
         type=Path,
-        help="a state_dict (this project's or the public PyG layout); needs --model sg2vec or dpm",
+        help=f"a state_dict (this project's or the public PyG layout); needs --model {' or '.join(registry.NAMES)}",
     )
     export.add_argument(
         "--untrained",
@@ -55,23 +53,13 @@ def register(commands) -> None:
     export.add_argument("--out", type=Path, default=Path("export"), help="output folder (default export/)")
     export.set_defaults(run=run)
 
-    check = commands.add_parser(
-        "check", help="will these ONNX files parse on a target's runtime? one line per problem, exit 1 if any"
-    )
-    check.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
-    check.add_argument("files", nargs="+", type=Path, metavar="FILE.onnx")
-    check.set_defaults(run=run)
-
 
 def run(args) -> int:
-    return {"export": _export, "check": _check}[args.command](args)
-
-
-def _export(args) -> int:
     target = load_target(args.target)
     names = chosen_models(args.model)
     if args.checkpoint and len(names) > 1:
-        raise UserError("--checkpoint holds one model's weights: add --model sg2vec or --model dpm")
+        one = " or ".join(f"--model {name}" for name in registry.NAMES)
+        raise UserError(f"--checkpoint holds one model's weights: add {one}")
     if args.checkpoint and args.untrained:
         raise UserError("--untrained and --checkpoint exclude each other: give one of them")
     export_models(names, target, args.out, args.max_nodes, args.pooling_ratio, args.checkpoint, args.untrained)
@@ -133,27 +121,3 @@ def _parity_summary(parity: dict) -> str:
         f"parity with PyTorch float64 on {parity['cases']} inputs: closest to its bound is {name} in {runtime}, "
         f"|diff| {diff:.2e} (bound {entry['bound']:.2e}; PyTorch float32 {entry['max_abs_diff'][PYTORCH32]:.2e})"
     )
-
-
-def _check(args) -> int:
-    import onnx  # kept off a board install, which has ONNX Runtime but not onnx
-    from google.protobuf.message import DecodeError
-
-    target = load_target(args.target)
-    models = {}
-    for path in args.files:  # every file is read before any is reported on
-        try:
-            models[path] = onnx.load(str(path), load_external_data=False)
-        except OSError as exc:
-            raise cannot("read", path, exc) from exc
-        except (DecodeError, ValueError, RuntimeError) as exc:
-            raise UserError(f"{path} is not an ONNX file ({first_line(exc)}): give a .onnx model") from exc
-    failed = False
-    for path, model in models.items():
-        problems = check_model(model, target)
-        for problem in problems:
-            print(f"{path}: {problem}")
-        if not problems:
-            print(f"{path}: {summary(model, target)}")
-        failed = failed or bool(problems)
-    return 1 if failed else 0

@@ -1,6 +1,6 @@
 """``profile`` (measure AIT, size, power and energy per frame of the artifacts),
-``energy`` (fill power into a finished profile from a meter log) and ``table`` (the
-paper's hardware comparison table from profile files)."""
+``table`` (the paper's hardware comparison table from profile files) and ``energy``
+(fill power into a finished profile from a meter log)."""
 
 from __future__ import annotations
 
@@ -111,6 +111,12 @@ def register(commands) -> None:
     add_meter_options(profile)
     profile.set_defaults(run=run)
 
+    table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
+    table.add_argument("profiles", nargs="+", type=Path)
+    table.add_argument("--format", choices=FORMATS, default="markdown")
+    table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
+    table.set_defaults(run=run)
+
     energy = commands.add_parser("energy", help="fill power and energy into a finished profile from a meter log")
     energy.add_argument("profile", type=Path)
     energy.add_argument("--meter", required=True, help="csv:PATH, the external meter's log")
@@ -118,12 +124,6 @@ def register(commands) -> None:
     energy.add_argument("--out", type=Path, help="write the completed profile here instead of filling it in place")
     add_meter_options(energy)
     energy.set_defaults(run=run)
-
-    table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
-    table.add_argument("profiles", nargs="+", type=Path)
-    table.add_argument("--format", choices=FORMATS, default="markdown")
-    table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
-    table.set_defaults(run=run)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -161,7 +161,7 @@ def extract_dataset(detections: Path, folder: Path) -> list[Clip]:
     check_new_folder(folder)
     clips, fps = read_detections(detections)
     provenance = {
-        "source": f"sg2vec-edge extract {detections}",
+        "source": f"sg2vec-edge extract {detections.name}",  # by name: the record holds no path of the machine
         "scene_graphs": "sg2vec_edge.scenegraph.extraction rules, sg-collision-prediction vocabulary, 25 ft radius",
         "sg2vec_edge": {"version": __version__, "commit": source_commit()},
     }

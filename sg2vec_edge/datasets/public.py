@@ -225,7 +225,7 @@ def convert_dataset(scene_graphs: Path | None, frames: Path | None, folder: Path
     clips, vocabulary = convert(scene_graphs, frames)
     provenance = {
         "source": "converted from the public pickles",
-        "pickles": {str(p): file_sha256(p) for p in (scene_graphs, frames) if p is not None},
+        "pickles": {p.name: file_sha256(p) for p in (scene_graphs, frames) if p is not None},  # by name and content
     }
     write_dataset(folder, clips, vocabulary, None, provenance)
     return clips

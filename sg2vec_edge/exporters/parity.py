@@ -29,7 +29,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import first_line
-from ..runtimes.onnx_runtime import OnnxRuntime
+from ..runtimes.onnx_runtime import Arrays, OnnxRuntime
 from ..runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
 
 # How much worse than PyTorch float32's own rounding an artifact may be: other
@@ -42,8 +42,6 @@ FLOOR_ULPS = 16.0
 WEAK_RATIO = 100.0
 EPS32 = float(np.finfo(np.float32).eps)
 PYTORCH32 = "pytorch float32"
-
-Arrays = dict[str, np.ndarray]
 
 
 def noise_bound(fp32_error: float, scale: float) -> float:

@@ -91,8 +91,8 @@ class GraphStream:
     def feeds(self, facts: dict, source: list[SceneGraph]) -> list[Arrays]:
         return [self.feed(facts, graph) for graph in source]
 
-    def run_clip(self, run: Run, facts: dict, frames, mode: str = "full") -> np.ndarray:
-        """log-probabilities [T, 2], one row per frame."""
+    def run_clip(self, run: Run, facts: dict, frames, mode: str = "full") -> tuple[np.ndarray, Arrays]:
+        """log-probabilities [T, 2], one row per frame, and the state after the last."""
         frames = list(frames)
         if mode not in self.modes:
             raise UserError(f"unknown mode '{mode}': use {' or '.join(self.modes)}")
@@ -104,7 +104,7 @@ class GraphStream:
                     state = self.step(run, facts, earlier, state)[1]
             log_probs, state = self.step(run, facts, frame, state)
             rows.append(log_probs)
-        return np.stack(rows)
+        return np.stack(rows), state
 
     def step(self, run: Run, facts: dict, graph: SceneGraph, state: Arrays) -> tuple[np.ndarray, Arrays]:
         """One frame's log-probabilities [2] and the state after it."""
@@ -113,7 +113,7 @@ class GraphStream:
 
     def p_collision(self, run: Run, facts: dict, frames, mode: str) -> np.ndarray:
         """p(collision) of every frame of a clip, as deployed."""
-        return np.exp(self.run_clip(run, facts, frames, mode)[:, 1].astype(np.float64))
+        return np.exp(self.run_clip(run, facts, frames, mode)[0][:, 1].astype(np.float64))
 
 
 class FrameWindows:

@@ -59,8 +59,8 @@ class ModelEntry:
     # manifest key.
     reader_facts: dict[str, str]
     new: Callable[[object], object]  # config -> a freshly initialised torch module
-    make_spec: Callable[[object, int], ModelSpec]  # (config, N_max) -> the export spec
-    make_facts: Callable[[object, int], dict]  # (config, N_max) -> the manifest's model-specific facts
+    spec: Callable[[object, int], ModelSpec]  # (config, N_max) -> the export spec
+    facts: Callable[[object, int], dict]  # (config, N_max) -> the manifest's model-specific facts
     config_class: type | None = None
 
     def config(self, values: dict | None = None, **overrides):
@@ -75,12 +75,6 @@ class ModelEntry:
         module = self.new(self.config(config))
         module.load_state_dict(state_dict, strict=True)
         return module.eval()
-
-    def spec(self, config, max_nodes: int) -> ModelSpec:
-        return self.make_spec(config, max_nodes)
-
-    def facts(self, config, max_nodes: int) -> dict:
-        return self.make_facts(config, max_nodes)
 
 
 # ---- sg2vec ----------------------------------------------------------------------------
@@ -147,8 +141,8 @@ SG2VEC = ModelEntry(
     ),
     reader_facts={"n_max": "n_max", "num_relations": "R", "num_features": "F", "lstm_dim": "config.lstm_dim"},
     new=_new_sg2vec,
-    make_spec=_sg2vec_spec,
-    make_facts=_sg2vec_facts,
+    spec=_sg2vec_spec,
+    facts=_sg2vec_facts,
     config_class=Sg2vecConfig,
 )
 
@@ -193,8 +187,8 @@ DPM = ModelEntry(
     ),
     reader_facts={},
     new=_new_dpm,
-    make_spec=lambda config, max_nodes: dpm_spec(),
-    make_facts=_dpm_facts,
+    spec=lambda config, max_nodes: dpm_spec(),
+    facts=_dpm_facts,
 )
 
 

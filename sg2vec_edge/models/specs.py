@@ -87,8 +87,8 @@ def sg2vec_spec(
     num_features: int,
     num_relations: int,
     num_types: int,
-    lstm_dim: int = 20,
-    pooling_ratio: float = 0.25,
+    lstm_dim: int,
+    pooling_ratio: float,
 ) -> ModelSpec:
     def draw(rng: np.random.Generator, n: int) -> Case:
         graph = random_scene_graph(rng, n, num_features, num_relations, num_types)

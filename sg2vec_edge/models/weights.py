@@ -174,7 +174,7 @@ def _check_model(path: Path, state: dict, expected: dict, model: str) -> None:
         )
 
 
-def load_checkpoint(path: str | Path, model: str, pooling_ratio: float = Sg2vecConfig.pooling_ratio) -> Weights:
+def load_checkpoint(path: str | Path, model: str, pooling_ratio: float | None = None) -> Weights:
     """A checkpoint in this project's layout or the public code's, mapped by the
     model's ``CheckpointLayout``; the manifest records it by file name and sha256."""
     path = Path(path)
@@ -197,7 +197,8 @@ def load_checkpoint(path: str | Path, model: str, pooling_ratio: float = Sg2vecC
     _check_model(path, mapped, default, model)
     if not any(k.startswith(layout.trained) for k in mapped):
         raise CheckpointError(f"{path} {layout.bug}")
-    config = layout.config_from(mapped, path, pooling_ratio) if layout.config_from else None
+    ratio = Sg2vecConfig.pooling_ratio if pooling_ratio is None else pooling_ratio
+    config = layout.config_from(mapped, path, ratio) if layout.config_from else None
     _match(mapped, entry.new(config).state_dict() if config else default, path)
     source = {
         "kind": "checkpoint",
@@ -216,8 +217,7 @@ def choose_weights(
     model's default, the paper's; the bundled weights take only the ratio they were
     trained with."""
     if checkpoint:
-        ratio = Sg2vecConfig.pooling_ratio if pooling_ratio is None else pooling_ratio
-        return (load_checkpoint(checkpoint, models[0], ratio),)
+        return (load_checkpoint(checkpoint, models[0], pooling_ratio),)
     if untrained:
         overrides = {} if pooling_ratio is None else {"pooling_ratio": pooling_ratio}
         return tuple(default_weights(m, registry.get(m).config(**overrides)) for m in models)

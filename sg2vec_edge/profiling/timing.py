@@ -14,6 +14,9 @@ import numpy as np
 
 from ..meters.energy import Window
 
+# MLPerf Inference's 2019 (v0.5) SingleStream minimum of timed queries.
+MLPERF_MIN_QUERIES = 1024
+
 
 @dataclass(frozen=True)
 class TimingSettings:
@@ -23,7 +26,7 @@ class TimingSettings:
     duration_s: float = 10.0
     idle_s: float = 5.0
     warmup_queries: int = 100
-    min_queries: int = 1024  # MLPerf Inference v0.5 SingleStream
+    min_queries: int = MLPERF_MIN_QUERIES
     threads: int = 1  # intra-op threads: one query at batch 1 on one core, as on a small board
     cpus: tuple[int, ...] | None = None  # CPU affinity, if set
 
@@ -68,8 +71,10 @@ class Measurement:
         """Quality notes in the manner of torch.utils.benchmark."""
         notes = []
         stats = self.stats_ms()
-        if stats["n"] < 1024:
-            notes.append(f"only {stats['n']} timed queries (MLPerf's 2019 SingleStream minimum is 1024)")
+        if stats["n"] < MLPERF_MIN_QUERIES:
+            notes.append(
+                f"only {stats['n']} timed queries (MLPerf's 2019 SingleStream minimum is {MLPERF_MIN_QUERIES})"
+            )
         if stats["std"] > 0.5 * stats["mean"]:
             notes.append(
                 f"latency spread is large (std {stats['std']:.3g} ms vs mean {stats['mean']:.3g} ms): "

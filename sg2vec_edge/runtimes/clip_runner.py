@@ -27,7 +27,19 @@ class ClipRunner:
     def __init__(self, artifact: str | Path, module=None):
         self.facts = read_facts(artifact, SG2VEC.name)
         self.runtime = open_facts(artifact, self.facts, module)
+        self.n_max, self.num_relations, self.num_features = self.facts["n_max"], self.facts["R"], self.facts["F"]
+        self.state_dim = self.facts["config"]["lstm_dim"]
         self.reset()
+
+    @property
+    def h(self) -> np.ndarray:
+        """The LSTM's hidden state after the last frame run [1, 1, 20]."""
+        return self.state["h0"]
+
+    @property
+    def c(self) -> np.ndarray:
+        """The LSTM's cell state after the last frame run [1, 1, 20]."""
+        return self.state["c0"]
 
     def reset(self) -> None:
         self.state = SG2VEC.queries.start_state(self.facts)
@@ -39,5 +51,5 @@ class ClipRunner:
 
     def run_clip(self, frames: Iterable[SceneGraph], mode: str = "full") -> np.ndarray:
         """log-probabilities [T, 2], one row per frame."""
-        self.reset()
-        return SG2VEC.queries.run_clip(self.runtime.run, self.facts, frames, mode)
+        rows, self.state = SG2VEC.queries.run_clip(self.runtime.run, self.facts, frames, mode)
+        return rows

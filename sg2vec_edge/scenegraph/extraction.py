@@ -1,5 +1,5 @@
 """Scene graphs from object lists, by the extraction rules of the sg2vec paper, in
-the sg-collision-prediction vocabulary (``vocab.SG_COLLISION``: F = 8, R = 12).
+the sg-collision-prediction vocabulary (``vocabulary.SG_COLLISION``: F = 8, R = 12).
 
 Everything is in the ego frame, in feet: x ahead of the ego, y to its right, the ego
 at the origin heading along +x. A frame's graph is

@@ -18,7 +18,6 @@ import numpy as np
 
 from ..errors import GraphError, UserError
 from ..models import registry
-from ..models.config import Sg2vecConfig
 from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
 from ..util.files import file_sha256
@@ -55,19 +54,19 @@ def _usable(dataset, entry: registry.ModelEntry):
 def _checkpoint_file(source: dict, artifact: Path) -> Path | None:
     """The checkpoint a file was exported from, beside it or in the current folder,
     if one of that name still has the recorded sha256 (the manifest names it by file
-    name only, so that it holds no path of the machine that exported it)."""
-    for folder in (artifact.parent, Path.cwd()):
-        path = folder / source.get("file", "")
-        if source.get("file") and path.is_file() and file_sha256(path) == source.get("sha256"):
-            return path
-    return None
+    name only, so that it holds no path of the machine that exported it; an export of
+    0.1 recorded its path, which is tried first)."""
+    name = source.get("file") or Path(source.get("path", "")).name
+    candidates = [Path(source["path"])] if source.get("path") else []
+    candidates += [folder / name for folder in (artifact.parent, Path.cwd())] if name else []
+    return next((p for p in candidates if p.is_file() and file_sha256(p) == source.get("sha256")), None)
 
 
 def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
     """The weights a file was exported from, as the manifest records them."""
     model, source = facts["model"], facts["weights"]
     entry = registry.get(model)
-    ratio = facts.get("pooling_ratio", Sg2vecConfig.pooling_ratio)
+    ratio = facts.get("pooling_ratio")  # None: the model's default (a model without one takes none)
     if checkpoint is not None:
         return load_checkpoint(checkpoint, model, ratio)
     if source.get("kind") == "bundled":
@@ -83,7 +82,8 @@ def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
     path = _checkpoint_file(source, artifact)
     if path is None:
         raise UserError(
-            f"the file was exported from checkpoint {source.get('file')} (sha256 {str(source.get('sha256'))[:12]}...), "
+            f"the file was exported from checkpoint {source.get('file') or source.get('path')} "
+            f"(sha256 {str(source.get('sha256'))[:12]}...), "
             "which is neither beside it nor in this folder as it was: "
             "pass that checkpoint with --checkpoint, or --no-reference to skip the comparison with PyTorch"
         )

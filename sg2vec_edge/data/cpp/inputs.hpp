@@ -1,6 +1,6 @@
 // The harness's inputs: one text file, "sg2vec-edge inputs, version 1".
 //
-// sg2vec: scene graphs, padded here exactly as sg2vec_edge.padding does in Python:
+// sg2vec: scene graphs, padded here exactly as sg2vec_edge.scenegraph.padding does in Python:
 //   sg2vec-edge-inputs 1 sg2vec
 //   clip                    a clip starts: the LSTM state is reset to zeros
 //   graph N E               a frame of N nodes and E edges, then:
@@ -113,7 +113,7 @@ class LineReader {
 };
 
 // One frame's node list and edge list, padded to the model's N_max (the header's
-// job, as sg2vec_edge.padding.pad_graph is Python's); a graph that does not fit is refused.
+// job, as sg2vec_edge.scenegraph.padding.pad_graph is Python's); a graph that does not fit is refused.
 inline PaddedFrame read_graph(LineReader& reader, const std::vector<std::string>& words, const Dims& d,
                               bool clip_start) {
   if (words.size() != 3) reader.fail("expected 'graph NODES EDGES'");

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Callable
 
 from ...models import registry
+from ...runtimes.artifacts import tensor_names
 from ...runtimes.onnx_runtime import OnnxRuntime
 from ...runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
 from ..timing import TimedRun, TimingSettings, single_stream, timed_window, warm_up
@@ -15,7 +16,6 @@ from ..timing import TimedRun, TimingSettings, single_stream, timed_window, warm
 
 def open_runtime(path: Path, name: str, providers: tuple[str, ...], facts: dict, threads: int):
     """The artifact at ``path`` in the Python runtime ``name``, as the timed run uses it."""
-    names = ([i["name"] for i in facts["artifact"]["inputs"]], [o["name"] for o in facts["artifact"]["outputs"]])
     if name == "onnxruntime":
         return OnnxRuntime(
             path, optimize=True, intra_op_threads=threads, providers=providers or ("CPUExecutionProvider",)
@@ -27,7 +27,7 @@ def open_runtime(path: Path, name: str, providers: tuple[str, ...], facts: dict,
     if name == "eager":
         # The TorchScript file holds the exported weights; eager runs them in the Python model.
         module = registry.get(facts["model"]).build(facts.get("config"), dict(module.state_dict()))
-    return TorchModuleRuntime(module, *names)
+    return TorchModuleRuntime(module, *tensor_names(facts))
 
 
 def make_query(runtime, facts: dict, feeds: list) -> Callable[[int], object]:

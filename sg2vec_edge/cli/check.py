@@ -1,0 +1,43 @@
+"""``check``: will these ONNX files parse on a target's runtime? One line per problem."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import UserError, first_line
+from ..exporters.check import check_model, summary
+from ..targets import load_target
+from ..util.files import cannot
+
+
+def register(commands) -> None:
+    check = commands.add_parser(
+        "check", help="will these ONNX files parse on a target's runtime? one line per problem, exit 1 if any"
+    )
+    check.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
+    check.add_argument("files", nargs="+", type=Path, metavar="FILE.onnx")
+    check.set_defaults(run=run)
+
+
+def run(args) -> int:
+    import onnx  # kept off a board install, which has ONNX Runtime but not onnx
+    from google.protobuf.message import DecodeError
+
+    target = load_target(args.target)
+    models = {}
+    for path in args.files:  # every file is read before any is reported on
+        try:
+            models[path] = onnx.load(str(path), load_external_data=False)
+        except OSError as exc:
+            raise cannot("read", path, exc) from exc
+        except (DecodeError, ValueError, RuntimeError) as exc:
+            raise UserError(f"{path} is not an ONNX file ({first_line(exc)}): give a .onnx model") from exc
+    failed = False
+    for path, model in models.items():
+        problems = check_model(model, target)
+        for problem in problems:
+            print(f"{path}: {problem}")
+        if not problems:
+            print(f"{path}: {summary(model, target)}")
+        failed = failed or bool(problems)
+    return 1 if failed else 0
