@@ -23,7 +23,7 @@ from ..errors import ExportError, first_line
 from ..models import registry
 from ..models.specs import ModelSpec
 from ..models.weights import Weights
-from ..runtimes.artifacts import EXTRA_FILE, METADATA_KEY, artifact_names
+from ..runtimes.artifacts import EXTRA_FILE, METADATA_KEY, artifact_names, fact
 from ..runtimes.onnx_runtime import OnnxRuntime
 from ..runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
 from ..targets import Target
@@ -121,10 +121,7 @@ def _flat_facts(facts: dict) -> dict[str, str]:
     them without a JSON parser (ONNX metadata_props; TorchScript extra files)."""
     flat = {"model": facts["model"], "weights": facts["weights"]["kind"]}
     for key, dotted in registry.get(facts["model"]).reader_facts.items():
-        value = facts
-        for part in dotted.split("."):
-            value = value[part]
-        flat[key] = str(value)
+        flat[key] = str(fact(facts, dotted))
     return flat
 
 

@@ -8,6 +8,8 @@ Checkpoints are ``torch.save(state_dict)`` pickles, loaded with
 from __future__ import annotations
 
 import hashlib
+import io
+import json
 import pickle
 import warnings
 from dataclasses import dataclass, field
@@ -75,9 +77,6 @@ def training_summary(metrics: dict) -> dict:
 def bundled_weights(model: str) -> Weights:
     """The weights shipped in the package, trained by ``sg2vec-edge train`` on
     simulated highway-env clips; the manifest says how."""
-    import io
-    import json
-
     import torch
 
     checkpoint, metrics_file = _bundled_files(model)

@@ -54,8 +54,10 @@ def _names(value) -> bool:
     return isinstance(value, list) and all(isinstance(v, dict) and isinstance(v.get("name"), str) for v in value)
 
 
-def _dig(facts: dict, key: str):
-    for part in key.split("."):
+def fact(facts: dict, dotted: str):
+    """The value at ``dotted`` ("config.lstm_dim") in an artifact's nested facts; None
+    where a part of it is missing."""
+    for part in dotted.split("."):
         facts = facts.get(part) if isinstance(facts, dict) else None
     return facts
 
@@ -71,7 +73,7 @@ def _check_facts(path: Path, facts, model: str | None) -> dict:
     checks = [(k, _names) for k in ("artifact.inputs", "artifact.outputs")]
     checks += [(k, _whole) for k in registry.get(facts["model"]).reader_facts.values()]
     for key, valid in checks:
-        if not valid(_dig(facts, key)):
+        if not valid(fact(facts, key)):
             raise UserError(f"{path}: its metadata has no valid {key}: export it again with 'sg2vec-edge export'")
     return facts
 

@@ -12,14 +12,12 @@ import math
 import re
 import shutil
 import subprocess
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 from ...errors import TrtexecError, telling_line
-from ...meters.energy import Window
 from ...util.typed import is_number
-from ..timing import Measurement, RunAverages, TimedRun, TimingSettings
+from ..timing import Measurement, RunAverages, TimedRun, TimingSettings, timed_window
 
 DEFAULT_PATHS = ("/usr/src/tensorrt/bin/trtexec",)
 WARMUP_MS = 500
@@ -105,18 +103,16 @@ class Trtexec:
     load_engine: bool  # it can load a saved engine (TensorRT 5.1 and later)
     skip_inference: bool  # --skipInference (TensorRT 8.4 and later): a build that runs nothing
 
-    def _run(self, arguments: list[str], what: str) -> tuple[str, float, float, float]:
-        """(output, wall start, monotonic start, monotonic end) of a successful run."""
-        wall, start = time.time(), time.monotonic()
+    def _run(self, arguments: list[str], what: str) -> str:
+        """The output of a successful run."""
         try:
             done = subprocess.run([str(self.path), *arguments], capture_output=True, text=True)
         except OSError as exc:
             raise TrtexecError(f"cannot run {self.path}: {exc.strerror or exc}") from exc
-        end = time.monotonic()
         output = done.stdout + done.stderr
         if done.returncode != 0:
             raise TrtexecError(f"trtexec could not {what}: {failure(output)}")
-        return output, wall, start, end
+        return output
 
     def prepare(self, onnx: Path, facts: dict, inputs, timing: TimingSettings, folder: Path, progress):
         """Build the engine now (outside the windows); return the timed run. trtexec
@@ -145,9 +141,8 @@ class Trtexec:
             repeat = [f"--iterations={runs}", f"--avgRuns={RUNS_PER_AVERAGE}"]
 
         def timed() -> TimedRun:
-            output, wall, start, end = self._run([*model, *repeat], f"run {onnx}")
+            window, output = timed_window("run", lambda: self._run([*model, *repeat], f"run {onnx}"))
             ran["version"] = version_of(output)
-            window = Window("run", wall, wall + (end - start), start, end)
             if self.export_times:
                 latencies, computes = parse_times(_read(times), str(times))
                 measurement = Measurement(tuple(round(ms * 1e6) for ms in latencies))
