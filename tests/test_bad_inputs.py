@@ -311,6 +311,20 @@ CASES = [
         ["profile", "--target", "host", "--meter", "none", "--clip", "clip.pkl", "--clip-index", "3", *QUICK],
         "holds 1 clip:",
     ),
+    # flags of another runtime, and a runtime this machine lacks, refused before the
+    # missing artifacts are exported into --artifacts
+    (
+        "--fp16 without trtexec, artifacts missing",
+        {},
+        ["profile", "--target", "host", "--meter", "none", "--fp16", "--artifacts", "a", *QUICK],
+        "--fp16 builds a TensorRT engine in half precision: it needs --runtime trtexec",
+    ),
+    (
+        "trtexec that is not there, artifacts missing",
+        {},
+        ["profile", "--target", "host", "--runtime", "trtexec", "--trtexec", "gone", "--artifacts", "a", *QUICK],
+        "no trtexec gone",
+    ),
     # table: profiles that are not ones this tool wrote
     ("table: not JSON", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
     ("table: binary", {"p.json": bytes(range(256))}, ["table", "p.json"], "is not JSON"),

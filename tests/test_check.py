@@ -123,5 +123,11 @@ def test_files_that_are_not_onnx(tmp_path):
     bad = tmp_path / "bad.onnx"
     bad.write_bytes(b"\x00garbage")
     assert_user_error(run_cli("check", "--target", "px2", str(bad)), f"{bad} is not an ONNX file")
+    # onnx.load reads a .json or .txt name as protobuf's JSON or text format: a board runtime reads neither
+    for name, text in (("profile.json", '{"schema": "sg2vec-edge.profile/1"}'), ("notes.txt", "not a model")):
+        (tmp_path / name).write_text(text)
+        assert_user_error(
+            run_cli("check", "--target", "px2", str(tmp_path / name)), f"{tmp_path / name} is not an ONNX file"
+        )
     assert_user_error(run_cli("check", "--target", "px2", str(tmp_path / "none.onnx")), "cannot read")
     assert_user_error(run_cli("check", "--target", "nowhere", str(bad)), "unknown target 'nowhere'")

@@ -27,7 +27,9 @@ def run(args) -> int:
     models = {}
     for path in args.files:  # every file is read before any is reported on
         try:
-            models[path] = onnx.load(str(path), load_external_data=False)
+            # As protobuf whatever the name: onnx.load reads a .json or .txt one as protobuf's
+            # JSON or text format, which no board runtime reads.
+            models[path] = onnx.load(str(path), format="protobuf", load_external_data=False)
         except OSError as exc:
             raise cannot("read", path, exc) from exc
         except (DecodeError, ValueError, RuntimeError) as exc:

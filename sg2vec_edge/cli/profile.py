@@ -139,10 +139,6 @@ def _profile(args) -> int:
     meter, reason = choose(args.meter, target.power.meters, meter_options(args, target.power.total_rails), device)
     recorded = _recorded_clips(args)
     check_writable(args.out, "--out")
-    missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
-    if missing:
-        print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
-        export_models(tuple(missing), target, args.artifacts, DEFAULT_MAX_NODES)
     timing = TimingSettings(
         duration_s=args.duration,
         idle_s=args.idle,
@@ -152,9 +148,14 @@ def _profile(args) -> int:
         cpus=args.cpus,
     )
     check_windows(meter, timing)
+    # The runtime too, before the missing artifacts are exported: a refusal leaves nothing behind.
+    runner = prepare_runner(args.runtime, providers, args.trtexec, args.fp16, print)
+    missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
+    if missing:
+        print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
+        export_models(tuple(missing), target, args.artifacts, DEFAULT_MAX_NODES)
     for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
         read_facts(artifact_path(args.artifacts, name, args.runtime), name)
-    runner = prepare_runner(args.runtime, providers, args.trtexec, args.fp16, print)
     print(reason)
     written = []
     for name in names:
