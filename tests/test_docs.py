@@ -69,7 +69,10 @@ def _cheap(argv: list[str]) -> bool:
     args = sg2vec_edge(argv)
     if args[0] != "profile":
         return args[0] in CHEAP
-    parsed = build_parser().parse_args(args)
+    try:
+        parsed = build_parser().parse_args(args)
+    except SystemExit:  # a command the parser refuses: the test above fails on it, by name
+        return False
     return parsed.duration <= 2 and parsed.idle <= 2
 
 
