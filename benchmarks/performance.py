@@ -61,7 +61,7 @@ from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import RecordedClip, dataset_clips, model_inputs
 from sg2vec_edge.profiling.runners import prepare_runner
 from sg2vec_edge.profiling.runners.python import make_query, open_runtime
-from sg2vec_edge.profiling.session import artifact_path, profile_model
+from sg2vec_edge.profiling.session import artifact_path, prepare_model, profile_model
 from sg2vec_edge.profiling.timing import TimingSettings
 from sg2vec_edge.runtimes.artifacts import read_facts
 from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
@@ -392,9 +392,11 @@ def fake_powercap(root: Path) -> Path:
 def ait(folder: Path, model: str, runtime: str, timing: TimingSettings, meter=None) -> float:
     """Mean AIT of ``model`` in ``runtime``, measured by the profiler itself."""
     runner = prepare_runner(runtime, (), None, False, lambda message: None)
-    profile = profile_model(
-        model, runner, folder, load_target("host"), meter or NullMeter(), "benchmark", timing, lambda message: None
-    )
+    with tempfile.TemporaryDirectory(prefix="sg2vec-edge-inputs-") as scratch:
+        prepared = prepare_model(model, runner, folder, timing, Path(scratch), lambda message: None)
+        profile = profile_model(
+            prepared, load_target("host"), meter or NullMeter(), "benchmark", timing, lambda message: None
+        )
     return profile["ait_ms"]["mean"]
 
 

@@ -14,6 +14,7 @@ from pathlib import Path
 from .data import bundled
 from .errors import TargetError, first_line
 from .meters import METER_NAMES
+from .util.files import read_input
 from .util.tomlfile import TOMLDecodeError, parse_toml
 from .util.typed import read_table
 
@@ -127,10 +128,10 @@ def load_target(name_or_path: str) -> Target:
                 "or give the path of a target .toml file"
             )
     where = str(path)
+    content = read_input(path, "target file")
     try:
-        content = path.read_bytes()
         table = parse_toml(content)
-    except (OSError, UnicodeDecodeError, TOMLDecodeError) as exc:
+    except (UnicodeDecodeError, TOMLDecodeError) as exc:
         raise TargetError(f"cannot read target file {where}: {first_line(exc)}") from exc
     fields = read_table(table, Target, where, TargetError, given=("path", "sha256"))
     target = Target(**fields, path=where, sha256=hashlib.sha256(content).hexdigest())

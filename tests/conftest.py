@@ -203,7 +203,10 @@ def tegrastats_bin(tmp_path) -> Path:
     """A folder holding a stand-in ``tegrastats``: it prints the lines of the file named
     by $FAKE_TEGRASTATS_LINES (blank and # lines skipped), one per --interval ms, until
     it is stopped, as the real one does; once the file $FAKE_TEGRASTATS_STEP exists,
-    those of $FAKE_TEGRASTATS_RUN_LINES instead (a load that starts)."""
+    those of $FAKE_TEGRASTATS_RUN_LINES instead (a load that starts). With
+    $FAKE_TEGRASTATS_BUFFERED set it leaves its output to stdio's buffering (a pipe's
+    is a block, a terminal's a line), as a C program does; with no lines it prints
+    nothing."""
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir()
     script = bin_dir / "tegrastats"
@@ -213,11 +216,16 @@ interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
 def read(name):
     return [l.rstrip("\\n") for l in open(os.environ[name]) if l.strip() and not l.startswith("#")]
 lines, step = read("FAKE_TEGRASTATS_LINES"), os.environ.get("FAKE_TEGRASTATS_STEP")
+flush = not os.environ.get("FAKE_TEGRASTATS_BUFFERED")
+if not flush:  # as C stdio buffers, whatever PYTHONUNBUFFERED says: by line on a terminal, else 8 KiB
+    sys.stdout = os.fdopen(1, "w", buffering=1 if os.isatty(1) else 8192)
+while not lines:
+    time.sleep(1)
 i = 0
 while True:
     if step and os.path.exists(step):
         lines, step = read("FAKE_TEGRASTATS_RUN_LINES"), None
-    print(lines[i % len(lines)], flush=True)
+    print(lines[i % len(lines)], flush=flush)
     i += 1
     time.sleep(interval)
 """)

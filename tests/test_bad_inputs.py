@@ -29,15 +29,18 @@ from conftest import QUICK, REPO, assert_user_error, run_cli, run_in_new_interpr
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from sg2vec_edge.datasets.format import SCHEMA as DATASET_SCHEMA
 from sg2vec_edge.errors import UserError
 from sg2vec_edge.meters.csvlog import PRESETS, parse_log
 from sg2vec_edge.meters.energy import Window, window_energy
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.report.table import render
+from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
 from sg2vec_edge.targets import load_target
 from sg2vec_edge.util.tomlfile import read_toml
 
 T0 = 1_765_000_000.0
+LONG_NAME = "x" * 300  # past NAME_MAX (255) of every Linux filesystem
 
 
 def snapshot(root: Path) -> dict[str, str]:
@@ -45,7 +48,9 @@ def snapshot(root: Path) -> dict[str, str]:
     found = {}
     for path in sorted(root.rglob("*")):
         key = str(path.relative_to(root))
-        found[key] = "dir" if path.is_dir() else hashlib.sha256(path.read_bytes()).hexdigest()
+        found[key] = (
+            "dir" if path.is_dir() else "fifo" if path.is_fifo() else hashlib.sha256(path.read_bytes()).hexdigest()
+        )
     return found
 
 
@@ -98,6 +103,52 @@ def good_frame() -> dict:
         "edge_index": np.array([[4, 5], [0, 4]]),
         "edge_attr": np.array([11, 0]),
     }
+
+
+def dataset_folder(folder: str, clips: list[dict]) -> dict:
+    """The files of a dataset folder of ``clips`` (each the arrays of one clip, as the
+    format stores them), every other one a collision: name -> content."""
+    files, entries = {}, []
+    for number, arrays in enumerate(clips):
+        archive = io.BytesIO()
+        np.savez(archive, **arrays)
+        file = f"clips/{number:05d}.npz"
+        files[f"{folder}/{file}"] = archive.getvalue()
+        frames = len(arrays["images"] if "images" in arrays else arrays["node_counts"])
+        entries.append(
+            {"name": f"c{number}", "label": number % 2, "impact_frame": None, "frames": frames, "file": file,
+             "sha256": hashlib.sha256(archive.getvalue()).hexdigest()}
+        )  # fmt: skip
+    index = {"schema": DATASET_SCHEMA, "vocabulary": SG_COLLISION.as_dict(), "frame_size": 64, "fps": 15,
+             "provenance": {}, "clips": entries}  # fmt: skip
+    files[f"{folder}/dataset.json"] = json.dumps(index)
+    return files
+
+
+def dataset_files(folder: str, **arrays) -> dict:
+    """A dataset folder whose one clip, of one frame, holds ``arrays`` over good_frame's."""
+    frame = good_frame()
+    stored = {
+        "node_counts": np.array([6], np.int32),
+        "node_features": frame["node_features"],
+        "edge_counts": np.array([2], np.int32),
+        "edge_index": frame["edge_index"].astype(np.int64),
+        "edge_type": frame["edge_attr"].astype(np.int64),
+        **arrays,
+    }
+    return dataset_folder(folder, [stored])
+
+
+# A level camera 4 ft up, focal length 500 px, its horizon the row v = 240.
+PINHOLE = {
+    "image_points": [[20, 440], [620, 440], [395, 290], [245, 290]],
+    "ground_points": [[10, -6], [10, 6], [40, 6], [40, -6]],
+}
+
+
+def frames_dataset(folder: str, lengths: list[int]) -> dict:
+    """A dataset folder of blank frames-only clips of ``lengths`` frames."""
+    return dataset_folder(folder, [{"images": np.zeros((n, 64, 64), np.uint8)} for n in lengths])
 
 
 # Each case: (id, files to create in the scratch folder: name -> text or bytes, argv).
@@ -325,6 +376,128 @@ CASES = [
         ["profile", "--target", "host", "--runtime", "trtexec", "--trtexec", "gone", "--artifacts", "a", *QUICK],
         "no trtexec gone",
     ),
+    # paths the OS refuses: one line at the option, for every command that takes a path
+    *[
+        (
+            f"a name too long for {argv[0]} {option}",
+            {},
+            [*argv, option, LONG_NAME + "/x"],
+            f"argument {option}: cannot use",
+        )
+        for argv, option in (
+            (["export"], "--out"),
+            (["simulate", "--clips", "1"], "--out"),
+            (["train", "--model", "sg2vec", "--data", "ds"], "--out"),
+            (["evaluate", "export/sg2vec.onnx"], "--data"),
+            (["profile", "--target", "host", "--meter", "none"], "--clip"),
+            (["profile", "--target", "host", "--meter", "none"], "--out"),
+        )
+    ],
+    # files that are well-formed but hostile: nested past any parser, or a FIFO that would block a read
+    ("a profile nested 100,000 deep", {"p.json": "[" * 100_000}, ["table", "p.json"], "nests 100000 levels deep"),
+    ("a profile that is a FIFO", {"p.json": "FIFO"}, ["table", "p.json"], "p.json: it is not a regular file"),
+    (
+        "a target that is a FIFO",
+        {"t.toml": "FIFO"},
+        ["export", "--target", "t.toml", "--out", "new"],
+        "t.toml: it is not",
+    ),
+    (
+        "a checkpoint that is a FIFO",
+        {"c.pt": "FIFO"},
+        ["export", "--model", "dpm", "--checkpoint", "c.pt", "--out", "new"],
+        "c.pt is not a file",
+    ),
+    # children that would never return: more threads than CPUs, CPUs this process may not use
+    (
+        "--threads 100000",
+        {},
+        ["profile", "--target", "host", "--meter", "none", "--threads", "100000", *QUICK],
+        "100000 is more than",
+    ),
+    (
+        "--cpus -1",
+        {},
+        ["profile", "--target", "host", "--meter", "none", "--cpus", "-1", *QUICK],
+        "CPU -1 is not one this process may use",
+    ),
+    # facts that are trusted: an embedded manifest that disagrees with its graph, an old manifest that leads outside
+    (
+        "an ONNX file whose facts say n_max 8",
+        {"export/sg2vec.onnx": "FACTS n_max=8"},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
+        "its metadata says n_max is 8, its node_features tensor holds 16",
+    ),
+    (
+        "an ONNX file whose facts lack weights",
+        {"export/sg2vec.onnx": "FACTS weights=None"},
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
+        "its metadata has no valid weights",
+    ),
+    # checks that came after the work: a mistyped --artifacts, found before exporting anything into it
+    (
+        "a mistyped --artifacts",
+        {},
+        ["profile", "--target", "host", "--meter", "none", "--artifacts", "exprot", *QUICK],
+        "--artifacts exprot has no sg2vec.onnx, dpm.onnx: check the folder's name",
+    ),
+    # train and evaluate: clips the model cannot use, an --out that cannot be written,
+    # each refused before any work
+    (
+        "train: a clip too short for a DPM window",
+        frames_dataset("ds", [7] * 8 + [3]),
+        ["train", "--model", "dpm", "--data", "ds", "--folds", "2", "--epochs", "1", "--out", "run"],
+        "1 of its 9 clips cannot be used by DPM: 1 has fewer frames than the 5 of one DPM window (c8)",
+    ),
+    (
+        "evaluate: --out into a missing folder",
+        frames_dataset("ds", [7, 7]),
+        ["evaluate", "export/dpm.onnx", "--data", "ds", "--out", "missing/e.json"],
+        "no folder missing for missing/e.json",
+    ),
+    # table: what no format can escape (a line break splits any row) is refused
+    (
+        "table: a CPU name of two lines",
+        {"p.json": json.dumps(measured_profile(host={"cpu": "CPU | X #1\n$5 {a} ~b ^c"}))},
+        ["table", "p.json", "--format", "latex"],
+        "host.cpu must be one line of text",
+    ),
+    # datasets: a clip array of another dtype, a relation past the vocabulary, a box above the
+    # horizon, a video FFmpeg cannot read
+    (
+        "dataset node_counts of float64",
+        dataset_files("ds", node_counts=np.array([6.0])),
+        ["train", "--model", "sg2vec", "--data", "ds", "--out", "run"],
+        "00000.npz (clip c0): node_counts must hold integers, not float64",
+    ),
+    (
+        "convert a relation id past the vocabulary",
+        {"sg.pkl": scene_graph_pickle([{"sequence": [{**good_frame(), "edge_attr": np.array([50, 0])}], "label": 1}])},
+        ["convert", "--scene-graphs", "sg.pkl", "--out", "new"],
+        "sg.pkl: clip 0 frame 0: relation id 50 is outside the sg-collision-prediction vocabulary's 0..11",
+    ),
+    (
+        "extract a box above the horizon",
+        {
+            "d.json": json.dumps(
+                {
+                    "calibration": PINHOLE,
+                    "clips": [{"label": 0, "frames": [[{"type": "car", "box": [300, 60, 340, 100]}]]}],
+                }
+            )
+        },
+        ["extract", "d.json", "--out", "new"],
+        "d.json: clip 0 frame 0 object 0: the bottom centre of its box, (320, 100) px, is on or above the calibration's",
+    ),
+    (
+        "extract a text file named .mp4",
+        {
+            "clip.mp4": "not a video\n",
+            "d.json": json.dumps({"clips": [{"label": 0, "video": "clip.mp4", "frames": [[]]}]}),
+        },
+        ["extract", "d.json", "--out", "new"],
+        "OpenCV could not decode any frame of clip.mp4 ([mov,mp4,m4a,3gp,3g2,mj2] moov atom not found)",
+    ),
     # table: profiles that are not ones this tool wrote
     ("table: not JSON", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
     ("table: binary", {"p.json": bytes(range(256))}, ["table", "p.json"], "is not JSON"),
@@ -452,11 +625,34 @@ def good_export(default_export) -> Path:
     return default_export[0]
 
 
+def _with_facts(path: Path, change: str) -> None:
+    """The ONNX file at ``path`` with one of its embedded facts changed: ``key=value``
+    (a JSON value; None removes the key)."""
+    import onnx
+
+    from sg2vec_edge.runtimes.artifacts import METADATA_KEY
+
+    key, _, value = change.partition("=")
+    model = onnx.load(str(path))
+    entry = next(p for p in model.metadata_props if p.key == METADATA_KEY)
+    facts = json.loads(entry.value)
+    if value == "None":
+        facts.pop(key)
+    else:
+        facts[key] = json.loads(value)
+    entry.value = json.dumps(facts)
+    onnx.save(model, str(path))
+
+
 def _materialize(scratch: Path, files: dict) -> None:
     for name, content in files.items():
         path = scratch / name
         path.parent.mkdir(parents=True, exist_ok=True)
-        if content == "TRUNCATE":
+        if content == "FIFO":
+            os.mkfifo(path)
+        elif isinstance(content, str) and content.startswith("FACTS "):
+            _with_facts(path, content[6:])
+        elif content == "TRUNCATE":
             path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
         elif isinstance(content, str) and content.startswith("COPY "):
             shutil.copyfile(scratch / content[5:], path)
@@ -781,3 +977,26 @@ def test_energy_into_a_read_only_folder_leaves_the_profile_as_it_was(tmp_path):
         result = run_cli("energy", str(mountpoint / "p.json"), "--meter", f"csv:{tmp_path / 'log.csv'}", cwd=tmp_path)
         assert_user_error(result, str(mountpoint), "Read-only file system")
         assert snapshot(mountpoint) == before
+
+
+# --- found by reading the code ------------------------------------------------------------------------
+
+
+def test_a_new_file_gets_the_umask_without_the_process_umask_being_swapped(tmp_path, monkeypatch):
+    """os.umask can only swap the mask: between the two calls, a thread creating a
+    file would get mode 0o666."""
+    from sg2vec_edge.util.files import staged
+
+    mask = int(next(line for line in open("/proc/self/status") if line.startswith("Umask:")).split()[1], 8)
+    monkeypatch.setattr(os, "umask", lambda value: pytest.fail("the process umask was swapped"))
+    path = Path(staged(tmp_path, "x", ".t-"))
+    assert path.stat().st_mode & 0o777 == 0o666 & ~mask
+
+
+def test_a_file_is_hashed_in_chunks_not_read_whole(tmp_path, monkeypatch):
+    from sg2vec_edge.util.files import HASH_CHUNK, file_sha256
+
+    data = os.urandom(3 * HASH_CHUNK + 17)
+    (tmp_path / "big.pkl").write_bytes(data)
+    monkeypatch.setattr(Path, "read_bytes", lambda self: pytest.fail("read whole into memory"))
+    assert file_sha256(tmp_path / "big.pkl") == hashlib.sha256(data).hexdigest()

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import stat
 import subprocess
@@ -17,6 +18,7 @@ import pytest
 from conftest import assert_user_error, profile_cli, run_cli
 
 from sg2vec_edge.models import registry
+from sg2vec_edge.profiling import timing
 from sg2vec_edge.profiling.runners import cpp_harness
 from sg2vec_edge.profiling.timing import TimingSettings
 from sg2vec_edge.runtimes.clip_runner import ClipRunner
@@ -195,9 +197,12 @@ def _replace_binary(binary: Path, script: str) -> Path:
         ("import os, signal; os.kill(os.getpid(), signal.SIGSEGV)", "was killed by SIGSEGV"),
         ("print('hello')", "printed 'hello', not its JSON"),
         ("import sys; print('harness_onnxruntime: out of memory', file=sys.stderr); sys.exit(1)", "out of memory"),
+        ("import sys; sys.stdout.buffer.write(b'\\xff\\xfe{')", "printed '\ufffd\ufffd{', not its JSON"),
+        ("import time; time.sleep(1000)", "harness_onnxruntime did not finish within 11 s (10 times --duration 1 s"),
     ],
 )
-def test_broken_harness_is_one_line(cache, default_export, tmp_path, script, message):
+def test_broken_harness_is_one_line(cache, default_export, tmp_path, monkeypatch, script, message):
+    monkeypatch.setattr(timing, "CHILD_STARTUP_S", 1)  # a harness that hangs: stopped 11 s in, not 220 s
     root, binaries = cache
     export, _ = default_export
     saved = _replace_binary(binaries["cpp-onnxruntime"], script)
@@ -253,3 +258,19 @@ def test_parse_refuses_a_window_outside_the_child(tmp_path):
         cpp_harness.parse(json.dumps({**good, "latencies_ns": [5, -1]}), tmp_path / "h", 1, 2, (1.0, 4.0))
     with pytest.raises(cpp_harness.HarnessError, match="1 rows of finite numbers"):
         cpp_harness.parse(json.dumps({**good, "outputs": [[float("nan"), 1]]}), tmp_path / "h", 1, 2, (1.0, 4.0))
+
+
+def test_a_harness_that_does_not_compile_is_one_line_with_cmake_s_output_in_a_log(
+    cache, default_export, tmp_path, monkeypatch
+):
+    root, _ = cache
+    broken = tmp_path / "cpp"
+    shutil.copytree(cpp_harness.sources(), broken)
+    (broken / "inputs.hpp").write_text((broken / "inputs.hpp").read_text() + "\n#error a header broken on purpose\n")
+    monkeypatch.setattr(cpp_harness, "sources", lambda: broken)
+    result = _profile_cpp(root, default_export[0], tmp_path / "out", "cpp-onnxruntime", "--model", "sg2vec")
+    assert_user_error(
+        result, "building the C++ harness for cpp-onnxruntime failed (cmake's output is in", "broken on purpose"
+    )
+    log = Path(re.search(r"cmake's output is in (\S+)\)", result.stderr).group(1))
+    assert "Building CXX object" in log.read_text() and "#error a header broken on purpose" in log.read_text()

@@ -1,15 +1,22 @@
 """The extraction rules (``sg2vec_edge.scenegraph.extraction``, after the sg2vec paper
-and its public code), case by case, on hand-drawn scenes."""
+and its public code), case by case, on hand-drawn scenes; and ``extract``'s inputs:
+the camera calibration's geometry and the videos, refused in one line where they
+cannot give what they should."""
 
 from __future__ import annotations
 
+import json
 import math
+import os
 
 import numpy as np
 import pytest
+from conftest import assert_user_error, run_cli, run_in_new_interpreter
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from sg2vec_edge.datasets.detections import homography, to_ground
-from sg2vec_edge.errors import UserError
+from sg2vec_edge.errors import DetectionsError, UserError
 from sg2vec_edge.scenegraph.extraction import RoadObject, distance, frame_graph
 
 CAR, PED, LANE, ROAD = 0, 3, 4, 7
@@ -139,7 +146,7 @@ def test_the_birds_eye_projection_inverts_a_known_homography():
     calibration = {"image_points": image_of(ground).tolist(), "ground_points": ground.tolist()}
     transform = homography(calibration, "test")
     ((u, v),) = image_of(np.array([[35.0, 2.5]]))
-    x, y = to_ground(transform, [u - 40, v - 30, u + 40, v])  # a box whose bottom centre stands on that point
+    x, y = to_ground(transform, [u - 40, v - 30, u + 40, v], "test")  # a box whose bottom centre stands on that point
     assert (x, y) == (pytest.approx(35.0, abs=1e-3), pytest.approx(2.5, abs=1e-3))
 
 
@@ -147,3 +154,137 @@ def test_a_calibration_with_three_points_on_a_line_is_refused():
     calibration = {"image_points": [[0, 0], [1, 1], [2, 2], [0, 5]], "ground_points": [[0, 0], [1, 0], [1, 1], [0, 1]]}
     with pytest.raises(UserError, match="on one line"):
         homography(calibration, "cam")
+
+
+# --- the calibration's geometry -------------------------------------------------------------------
+
+
+def pinhole(height_ft=4.0, focal_px=500.0, cx=320.0, cy=240.0):
+    """A calibration from a level pinhole camera ``height_ft`` above the ego's origin,
+    looking ahead: a ground point (x, y) is seen at u = cx + f y / x, v = cy + f h / x,
+    so its horizon is the row v = cy; and that mapping, for the expected answers."""
+
+    def image_of(x, y):
+        return [cx + focal_px * y / x, cy + focal_px * height_ft / x]
+
+    ground = [[10.0, -6.0], [10.0, 6.0], [40.0, 6.0], [40.0, -6.0]]
+    calibration = {"image_points": [image_of(x, y) for x, y in ground], "ground_points": ground}
+    return calibration, lambda u, v: (focal_px * height_ft / (v - cy), height_ft * (u - cx) / (v - cy))
+
+
+@pytest.mark.parametrize("v", [240.0, 239.5, 100.0, 0.0])
+def test_a_box_standing_on_or_above_the_horizon_is_refused(v):
+    calibration, _ = pinhole()
+    transform = homography(calibration, "cam")
+    with pytest.raises(
+        DetectionsError, match=r"d\.json: clip 0 frame 3 object 1: the bottom centre of its box, \(320, "
+    ):
+        to_ground(transform, [300, v - 40, 340, v], "d.json: clip 0 frame 3 object 1")
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    height=st.floats(2.0, 10.0),
+    focal=st.floats(200.0, 2000.0),
+    cy=st.floats(100.0, 600.0),
+    u=st.floats(-500.0, 1500.0),
+    below=st.floats(-700.0, 700.0),
+)
+def test_a_box_is_where_the_camera_sees_it_on_the_ground_or_refused(height, focal, cy, u, below):
+    calibration, ground_of = pinhole(height, focal, 320.0, cy)
+    transform = homography(calibration, "cam")
+    v = cy + below
+    try:
+        x, y = to_ground(transform, [u - 10, v - 20, u + 10, v], "cam")
+    except DetectionsError as exc:
+        assert "\n" not in str(exc)
+        assert below <= 1e-3 * cy, below  # only on or above the horizon, or within a hair of it
+        return
+    assert below > 0  # never a point from above the horizon
+    want_x, want_y = ground_of(u, v)
+    if want_x > 1000:  # far past the 25 ft radius, where a hundredth of a pixel is feet: it is ahead, far
+        assert x > 500
+        return
+    assert x == pytest.approx(want_x, rel=1e-3, abs=1e-3) and y == pytest.approx(want_y, rel=1e-3, abs=1e-3)
+
+
+NEARLY_DEGENERATE = {
+    "image points within 1e-3 px of a line": (
+        {"image_points": [[0, 0], [100, 0.001], [200, 0], [300, 0.001]]},
+        "three of the four image_points lie on one line, or nearly",
+    ),
+    "ground points within 1e-4 ft of a line": (
+        {"ground_points": [[10, -6], [20, -6.0001], [30, -6], [40, -6.0001]]},
+        "three of the four ground_points lie on one line, or nearly",
+    ),
+    "two image points within 1e-3 px": (
+        {"image_points": [[20, 440], [620, 440], [395, 290], [395.001, 290]]},
+        "three of the four image_points lie on one line, or nearly",
+    ),
+    "ground points in another order": (
+        {"ground_points": [[10, -6], [10, 6], [40, -6], [40, 6]]},
+        "its image_points and ground_points are not in the same order",
+    ),
+}
+
+
+@pytest.mark.parametrize("change, message", NEARLY_DEGENERATE.values(), ids=NEARLY_DEGENERATE.keys())
+def test_an_ill_conditioned_calibration_is_refused_by_its_rule(change, message):
+    calibration, _ = pinhole()
+    with pytest.raises(DetectionsError, match=message) as caught:
+        homography({**calibration, **change}, "cam")
+    assert "\n" not in str(caught.value)
+
+
+def test_extract_refuses_a_box_above_the_horizon_naming_clip_frame_and_object(tmp_path):
+    calibration, _ = pinhole()
+    sky = {"type": "car", "box": [300, 60, 340, 100]}  # seen 140 px above the horizon: 14.3 ft behind, mirrored
+    frames = [[], [{"type": "car", "x": 12.0, "y": 0.0}, sky]]
+    (tmp_path / "d.json").write_text(
+        json.dumps({"calibration": calibration, "clips": [{"label": 0, "frames": frames}]})
+    )
+    result = run_cli("extract", "d.json", "--out", "ds", cwd=tmp_path)
+    assert_user_error(
+        result, "d.json: clip 0 frame 1 object 1: the bottom centre of its box, (320, 100) px, is on or above"
+    )
+    assert not (tmp_path / "ds").exists()
+
+
+# --- videos: OpenCV's and FFmpeg's own words stay off the user's stderr --------------------------------
+
+
+def _truncated_mp4(path):
+    import cv2
+
+    whole = path.with_name("whole.mp4")
+    writer = cv2.VideoWriter(str(whole), cv2.VideoWriter_fourcc(*"mp4v"), 10, (160, 120))
+    for t in range(8):
+        writer.write(np.full((120, 160, 3), 20 * t, np.uint8))
+    writer.release()
+    data = whole.read_bytes()
+    whole.unlink()
+    path.write_bytes(data[: len(data) // 2])
+
+
+VIDEOS = {
+    "a text file named .mp4": lambda path: path.write_text("these are not the frames you are looking for\n"),
+    "a truncated mp4": _truncated_mp4,
+}
+
+
+@pytest.mark.parametrize("make", VIDEOS.values(), ids=VIDEOS.keys())
+def test_a_video_opencv_cannot_decode_is_one_line_in_a_new_interpreter(tmp_path, make):
+    make(tmp_path / "clip.mp4")
+    clip = {"name": "c", "label": 0, "video": "clip.mp4", "frames": [[]] * 8}
+    (tmp_path / "d.json").write_text(json.dumps({"clips": [clip]}))
+    result = run_in_new_interpreter("extract", "d.json", "--out", "ds", cwd=tmp_path)
+    assert_user_error(result, "OpenCV could not decode any frame of clip.mp4 (", "moov atom not found")
+    assert "0x" not in result.stderr  # FFmpeg's object address, which tells a user nothing
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["clip.mp4", "d.json"]
+
+
+def test_a_fifo_named_as_the_video_is_refused_without_blocking(tmp_path):
+    os.mkfifo(tmp_path / "clip.mp4")
+    (tmp_path / "d.json").write_text(json.dumps({"clips": [{"label": 0, "video": "clip.mp4", "frames": [[]]}]}))
+    result = run_cli("extract", "d.json", "--out", "ds", cwd=tmp_path)
+    assert_user_error(result, "video clip.mp4 is not a file (a folder, FIFO or device)")

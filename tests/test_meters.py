@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from conftest import with_path
 
-from sg2vec_edge.errors import MeterError, RailError, UserError
+from sg2vec_edge.errors import MeterDataError, MeterError, RailError, UserError
 from sg2vec_edge.meters import MeterOptions, choose
 from sg2vec_edge.meters.csvlog import PRESETS, CsvMeter, detect_format, parse_log
 from sg2vec_edge.meters.energy import Samples, Window, window_energy
@@ -109,6 +109,27 @@ def test_tegrastats_meter_counts_the_module_input_rail(fake_tegrastats):
     assert 0.5 * run.duration_s / 0.02 <= result.samples <= run.duration_s / 0.02 + 1
 
 
+def test_tegrastats_lines_are_stamped_as_made_even_where_its_stdio_buffers(fake_tegrastats, monkeypatch):
+    monkeypatch.setenv("FAKE_TEGRASTATS_BUFFERED", "1")  # into a pipe, its 20 ms lines would come 8 KiB at a time
+    lines = real_lines("XAVIER_NX")
+    fake_tegrastats([lines[0]])
+    meter = TegrastatsMeter(interval_ms=20)
+    samples, _, run = measure(meter)
+    gaps = np.diff(samples.times_s)
+    assert len(samples.times_s) >= 0.5 * 1.3 / 0.02 and np.median(gaps) > 0.01, gaps
+
+
+def test_a_tegrastats_that_prints_nothing_or_no_rails_fails_before_any_window(fake_tegrastats):
+    fake_tegrastats([])
+    started = time.monotonic()
+    with pytest.raises(MeterDataError, match="'tegrastats' printed nothing in 5.1 s: check that it runs on this board"):
+        TegrastatsMeter(interval_ms=20).start()
+    assert time.monotonic() - started < 8
+    fake_tegrastats(real_lines("NANO")[-1:])  # a board that prints no rails: as a user who is not root sees it
+    with pytest.raises(MeterDataError, match="tegrastats prints no power rails .* run the profile as root"):
+        TegrastatsMeter(interval_ms=20).start()
+
+
 def test_tegrastats_nano_uses_pom_5v_in(fake_tegrastats):
     fake_tegrastats(real_lines("NANO")[:1])
     meter = TegrastatsMeter(interval_ms=20)
@@ -143,17 +164,6 @@ def test_a_board_without_a_module_input_rail_needs_rail(fake_tegrastats):
     samples, _, _ = measure(meter, 0.2, 0.2)
     assert "NC" not in samples.channels
     assert meter.channels(samples) == ["VDD_GPU_SOC", "VDD_CPU_CV"]
-
-
-def test_tegrastats_without_rails_asks_for_root(fake_tegrastats):
-    fake_tegrastats(real_lines("NANO")[-1:])
-    from sg2vec_edge.errors import MeterDataError
-
-    meter = TegrastatsMeter(interval_ms=20)
-    meter.start()
-    time.sleep(0.1)
-    with pytest.raises(MeterDataError, match="only to root"):
-        meter.stop()
 
 
 def test_no_tegrastats_on_path(monkeypatch, tmp_path):
@@ -282,9 +292,14 @@ class FakeNvml:
 
     def __init__(self, has_energy_counter: bool):
         self.has_energy_counter, self.start = has_energy_counter, time.time()
+        self.inits = 0  # NVML counts its initialisations: each needs its shutdown
 
     def nvmlInit(self):
-        pass
+        self.inits += 1
+
+    def nvmlShutdown(self):
+        assert self.inits > 0, "NVML_ERROR_UNINITIALIZED"
+        self.inits -= 1
 
     def nvmlDeviceGetHandleByIndex(self, index):
         return index
@@ -300,9 +315,11 @@ class FakeNvml:
 
 @pytest.mark.parametrize("has_counter", [True, False])
 def test_nvml_energy_counter_or_polled_power(has_counter):
-    meter = NvmlMeter(nvml=FakeNvml(has_counter), interval_s=0.02)
-    assert meter.unavailable() is None
+    nvml = FakeNvml(has_counter)
+    meter = NvmlMeter(nvml=nvml, interval_s=0.02)
+    assert meter.unavailable() is None and nvml.inits == 0
     samples, _, run = measure(meter, 0.3, 0.5)
+    assert nvml.inits == 0  # left as it was found
     assert samples.kind == ("counter" if has_counter else "power")
     assert window_energy(samples, run, ["gpu"], "nvml").power_w == pytest.approx(50.0, rel=0.05)
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import os
 import signal
 import subprocess
 import sys
@@ -295,8 +297,11 @@ def test_bad_profile_arguments(artifacts, tmp_path, args, fragment):
     assert profiles_in(out) == []
 
 
-def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp_path):
+def test_ctrl_c_in_the_last_model_writes_no_profile_and_nothing_partial(artifacts, tmp_path):
+    """A run writes all its profiles or none: Ctrl-C in DPM's run leaves no sg2vec one."""
     out = tmp_path / "profiles"
+    (out).mkdir()
+    (out / "earlier.json").write_text("{}")  # an earlier run's file: left as it was
     process = subprocess.Popen(
         [
             sys.executable,
@@ -330,22 +335,21 @@ def test_ctrl_c_keeps_earlier_profiles_and_writes_nothing_partial(artifacts, tmp
         # installs no KeyboardInterrupt handler: give the child the default, as a terminal would.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
-    deadline = time.time() + 120
-    while time.time() < deadline and not list(out.glob("sg2vec-*.json")):
-        time.sleep(0.05)
-    time.sleep(0.5)  # into the DPM run
+    for line in process.stdout:  # sg2vec measured, then DPM's idle window: Ctrl-C there
+        if line.startswith("dpm: idle window"):
+            break
+    time.sleep(0.3)
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130, stderr
     assert "Traceback" not in stderr
-    assert [p.name.split("-")[0] for p in out.glob("*.json")] == ["sg2vec"]
-    assert json.loads(next(out.glob("*.json")).read_text())["model"] == "sg2vec"
-    assert not list(out.glob(".profile-*"))
+    assert sorted(p.name for p in out.iterdir()) == ["earlier.json"]
+    assert (out / "earlier.json").read_text() == "{}"
 
 
 def test_profile_exports_first_when_artifacts_are_missing(tmp_path):
     artifacts, out = tmp_path / "export", tmp_path / "profiles"
-    result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", "none")
+    result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", "none", "--export-missing")
     assert result.returncode == 0, result.stderr
     assert "exporting them first" in result.stdout
     assert (artifacts / "sg2vec.onnx").is_file() and len(profiles_in(out)) == 1
@@ -480,3 +484,112 @@ def test_an_n_max_below_the_synthetic_skeleton_is_one_line_and_no_profile(tmp_pa
     result = profile_cli(artifacts, out, "--target", "host", "--model", "sg2vec", "--meter", "none")
     assert_user_error(result, "N_max=4 node slots, fewer than the 5 nodes", "--clip", "--max-nodes 5 or more")
     assert profiles_in(out) == []
+
+
+# --- the timing's quality warnings (pyperf's checks), on latencies known by hand ----------
+
+
+def ms(value: float, count: int) -> list[int]:
+    """``count`` queries of ``value`` ms, in ns as the timing loop records them."""
+    return [round(value * 1e6)] * count
+
+
+@pytest.mark.parametrize(
+    "latencies_ns, expected",
+    [
+        (ms(1.0, 1024), []),  # no spread at all
+        # Half at 0.95, half at 1.05: std 0.05 ms, 5% of the mean 1 ms, and no query 50% away.
+        (ms(0.95, 512) + ms(1.05, 512), []),
+        # Half at 0.85, half at 1.15: std 0.15 ms, 15% of the mean; the quartiles 0.85 and
+        # 1.15 keep every query within 0.4 .. 1.6 ms.
+        (
+            ms(0.85, 512) + ms(1.15, 512),
+            ["latency spread is large: std 0.15 ms is 15% of the mean 1 ms (10% or more): the machine may be busy"],
+        ),
+        # One query of 1.6 ms among 1,023 of 1 ms: the mean is 1 + 0.6 / 1024 = 1.000586 ms,
+        # std 0.6 * sqrt(1023) / 1024 = 0.0187 ms (2%); the slowest is 59.9% above the mean,
+        # and with both quartiles at 1 ms it is the one outlier.
+        (
+            ms(1.0, 1023) + ms(1.6, 1),
+            [
+                "the slowest query took 1.6 ms, 60% above the mean 1 ms (50% or more away)",
+                "1 of 1024 queries (0.1%) are outliers, outside 1 to 1 ms "
+                "(the quartiles 1 and 1 ms, 1.5 interquartile ranges out)",
+            ],
+        ),
+        # One of 0.4 ms: the mean is 1 - 0.6 / 1024 = 0.999414 ms, the fastest 60.0% below it.
+        (
+            ms(1.0, 1023) + ms(0.4, 1),
+            [
+                "the fastest query took 0.4 ms, 60% below the mean 0.999 ms (50% or more away)",
+                "1 of 1024 queries (0.1%) are outliers, outside 1 to 1 ms "
+                "(the quartiles 1 and 1 ms, 1.5 interquartile ranges out)",
+            ],
+        ),
+        # 400 of 1 ms, 610 of 1.2 ms, 14 of 2 ms: Q1 (rank 255.75) is 1 ms and Q3 (rank
+        # 767.25) 1.2 ms, so the bounds are 1 - 0.3 and 1.2 + 0.3 ms and the 14 slow ones
+        # are outliers; the mean is 1160 / 1024 = 1.1328 ms, the mean square 1334.4 / 1024,
+        # so std = sqrt(1.303125 - 1.1328125^2) = 0.1409 ms (12.4%); the slowest is 76.6% above.
+        (
+            ms(1.0, 400) + ms(1.2, 610) + ms(2.0, 14),
+            [
+                "latency spread is large: std 0.141 ms is 12% of the mean 1.13 ms (10% or more): "
+                "the machine may be busy",
+                "the slowest query took 2 ms, 77% above the mean 1.13 ms (50% or more away)",
+                "14 of 1024 queries (1.4%) are outliers, outside 0.7 to 1.5 ms "
+                "(the quartiles 1 and 1.2 ms, 1.5 interquartile ranges out)",
+            ],
+        ),
+        (ms(1.0, 10), ["only 10 timed queries (MLPerf's 2019 SingleStream minimum is 1024)"]),
+    ],
+    ids=["steady", "5% spread", "15% spread", "one slow query", "one fast query", "all three", "too few"],
+)
+def test_timing_warnings_follow_pyperfs_checks(latencies_ns, expected):
+    from sg2vec_edge.profiling.timing import Measurement
+
+    assert Measurement(tuple(latencies_ns)).warnings() == expected
+
+
+def test_on_a_filesystem_without_hard_links_profiles_are_still_written_whole(artifacts, tmp_path, monkeypatch):
+    """vfat and exFAT (a board's SD card) refuse link() with EPERM: the name is then
+    taken by an exclusive create and the staged file renamed onto it."""
+    linked = []
+
+    def no_links(source, destination, *args, **kwargs):
+        linked.append(destination)
+        raise PermissionError(errno.EPERM, "Operation not permitted", str(destination))
+
+    monkeypatch.setattr(os, "link", no_links)
+    out = tmp_path / "profiles"
+    (out).mkdir()
+    taken = out / "sg2vec-onnxruntime-host-20000101T000000Z.json"  # no run is stamped so: stays as it is
+    taken.write_text("{}")
+    result = profile_cli(artifacts, out, "--target", "host", "--meter", "none")
+    assert result.returncode == 0, result.stderr
+    assert linked and [p["model"] for p in profiles_in(out) if p] == ["dpm", "sg2vec"]
+    assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == [] and taken.read_text() == "{}"
+
+
+def test_a_failure_placing_the_second_profile_takes_back_the_first(artifacts, tmp_path, monkeypatch):
+    real_link, calls = os.link, []
+
+    def second_fails(source, destination, *args, **kwargs):
+        calls.append(destination)
+        if len(calls) == 2:
+            raise OSError(errno.EIO, "Input/output error", str(destination))
+        return real_link(source, destination, *args, **kwargs)
+
+    monkeypatch.setattr(os, "link", second_fails)
+    out = tmp_path / "profiles"
+    result = profile_cli(artifacts, out, "--target", "host", "--meter", "none")
+    assert_user_error(result, "cannot write", "Input/output error")
+    assert len(calls) == 2 and not out.exists()  # the folder it made, taken back with the first profile
+
+
+def test_cpus_pin_the_run_and_are_put_back_after_it(artifacts, tmp_path):
+    before = os.sched_getaffinity(0)
+    result = profile_cli(artifacts, tmp_path / "out", "--target", "host", "--model", "sg2vec", "--meter", "none",
+                         "--cpus", str(min(before)))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert profiles_in(tmp_path / "out")[0]["timing"]["cpu_affinity"] == [min(before)]
+    assert os.sched_getaffinity(0) == before

@@ -101,3 +101,80 @@ def test_bad_profiles(tmp_path, content, fragment):
     path.write_text(content)
     assert_user_error(run_cli("table", str(path)), fragment)
     assert_user_error(run_cli("table", str(tmp_path / "missing.json")), "cannot read profile")
+
+
+# A CPU name (one line, as profiles hold) with every character LaTeX or Markdown reads.
+AWKWARD_CPU = r"CPU | X #1 $5 {a} ~b ^c \d 50% a_b & <e> *f* `g` [h]"
+LATEX_WORDS = {
+    "textbackslash": "\\",
+    "textasciitilde": "~",
+    "textasciicircum": "^",
+    "textless": "<",
+    "textgreater": ">",
+    "textbar": "|",
+}
+
+
+def latex_cells(line: str) -> list[str]:
+    """A tabular row's cells as LaTeX prints them; an unescaped special character fails."""
+    assert line.endswith(" \\\\"), line
+    cells, text, i, line = [], "", 0, line[: -len(" \\\\")]
+    while i < len(line):
+        char = line[i]
+        if char == "\\" and line[i + 1].isalpha():
+            end = i + 1
+            while end < len(line) and line[end].isalpha():
+                end += 1
+            word = line[i + 1 : end]
+            assert word in LATEX_WORDS and line[end : end + 2] == "{}", (word, line)
+            text, i = text + LATEX_WORDS[word], end + 2
+        elif char == "\\":
+            assert line[i + 1] in "{}#$%&_", line[i:]
+            text, i = text + line[i + 1], i + 2
+        elif char == "&":
+            cells, text, i = cells + [text.strip()], "", i + 1
+        else:
+            assert char not in "#$%^_~{}|<>", (char, line)
+            text, i = text + char, i + 1
+    return cells + [text.strip()]
+
+
+def markdown_cells(line: str) -> list[str]:
+    """A GitHub table row's cells as shown: a backslash escapes, a bare pipe ends a cell."""
+    assert line.startswith("| ") and line.endswith(" |"), line
+    cells, text, i, line = [], "", 0, line[2:-2]
+    while i < len(line):
+        if line[i] == "\\":
+            text, i = text + line[i + 1], i + 2
+        elif line[i] == "|":
+            cells, text, i = cells + [text.strip()], "", i + 1
+        else:
+            assert line[i] not in "`*_~[]<&$", (line[i], line)  # would mark the text up
+            text, i = text + line[i], i + 1
+    return cells + [text.strip()]
+
+
+def csv_cells(text: str) -> list[list[str]]:
+    import csv
+    import io
+
+    return [row for row in csv.reader(io.StringIO(text)) if row and not row[0].startswith("#")]
+
+
+@pytest.mark.parametrize("fmt", ["markdown", "latex", "csv"])
+def test_every_cell_is_escaped_so_an_awkward_cpu_name_keeps_the_columns(tmp_path, fmt):
+    path = tmp_path / "p.json"
+    path.write_text(json.dumps(measured("sg2vec", "host", 0.2, 308, cpu=AWKWARD_CPU)))
+    result = run_cli("table", str(path), "--format", fmt, "--no-reference")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    if fmt == "markdown":
+        rows = [markdown_cells(line) for line in lines[:1] + lines[2:3]]
+    elif fmt == "latex":
+        rows = [latex_cells(line) for line in (lines[2], lines[4])]  # the header and the row, between rules
+    else:
+        rows = csv_cells(result.stdout)
+    header, (row,) = rows[0], rows[1:]
+    assert header[-3:] == ["Size (KB)", "Power (W)", "Energy/frame (mJ)"] and len(row) == len(header) == 6
+    assert row[:2] == ["sg2vec", f"measured: {AWKWARD_CPU}, ONNX Runtime from Python, 1 thread(s)"]
+    assert row[2:] == ["0.2000", "308", "-", "-"]

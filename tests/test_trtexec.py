@@ -5,22 +5,29 @@ through a stand-in trtexec on PATH that replays them."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import statistics
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
-from conftest import assert_user_error, profile_cli
+from conftest import QUICK, assert_user_error, profile_cli, with_path
 
 from sg2vec_edge.errors import TrtexecError
-from sg2vec_edge.profiling.runners.trtexec import failure, parse_averages, parse_times, version_of
+from sg2vec_edge.profiling import timing
+from sg2vec_edge.profiling.runners import trtexec
+from sg2vec_edge.profiling.runners.trtexec import failure, parse_averages, parse_times, timed_span, version_of
 
 DATA = Path(__file__).parent / "data" / "trtexec"
+RUN_MS = 60_000.0  # the run the recorded outputs came from: long enough for any of their records
 
 
 def test_export_times_of_two_runs():
     for name, first in (("trt8-mobilenet-qat.times.json", 0.459041), ("trt8-resnet-a100-fp16.times.json", 0.873472)):
-        latencies, computes = parse_times((DATA / name).read_text(), name)
+        latencies, computes = parse_times((DATA / name).read_text(), name, RUN_MS)
         assert len(latencies) == 40 and latencies[0] == first
         # both were recorded with --noDataTransfers: h2d = d2h = 0, so latency is compute
         assert latencies == computes
@@ -28,28 +35,67 @@ def test_export_times_of_two_runs():
 
 def test_export_times_refuses_what_is_no_timing():
     with pytest.raises(TrtexecError, match="not trtexec's --exportTimes JSON"):
-        parse_times("[{", "t.json")
+        parse_times("[{", "t.json", RUN_MS)
     with pytest.raises(TrtexecError, match="without finite latencyMs"):
-        parse_times('[{"latencyMs": NaN, "computeMs": 1}]', "t.json")
+        parse_times('[{"latencyMs": NaN, "computeMs": 1}]', "t.json", RUN_MS)
     with pytest.raises(TrtexecError, match="not positive"):
-        parse_times('[{"latencyMs": 0, "computeMs": 0}]', "t.json")
+        parse_times('[{"latencyMs": 0, "computeMs": 0}]', "t.json", RUN_MS)
     with pytest.raises(TrtexecError, match="holds no timed query"):
-        parse_times("[]", "t.json")
+        parse_times("[]", "t.json", RUN_MS)
 
 
 def test_averages_of_tensorrt_5_7_and_8_6():
-    assert parse_averages((DATA / "trt5-retinanet-xavier.log").read_text()) == ((55.3944,), 10, "host walltime")
-    averages, count, kind = parse_averages((DATA / "trt7-mmaction2.log").read_text())
+    assert parse_averages((DATA / "trt5-retinanet-xavier.log").read_text(), RUN_MS) == ((55.3944,), 10, "host walltime")
+    averages, count, kind = parse_averages((DATA / "trt7-mmaction2.log").read_text(), RUN_MS)
     assert (len(averages), count, kind) == (9, 10, "host latency") and averages[0] == 3.76644
-    averages, count, kind = parse_averages((DATA / "trt86-rtdetr.log").read_text())
+    averages, count, kind = parse_averages((DATA / "trt86-rtdetr.log").read_text(), RUN_MS)
     assert (len(averages), count, kind) == (11, 10, "host latency") and averages[-1] == 5.02892
     with pytest.raises(TrtexecError, match="no per-run averages"):
-        parse_averages((DATA / "trt86-parse-failure.log").read_text())
+        parse_averages((DATA / "trt86-parse-failure.log").read_text(), RUN_MS)
 
 
 def test_versions_from_banners():
     banners = (DATA / "banners.txt").read_text().splitlines()
     assert [version_of(b) for b in banners] == ["8.2.0", "8.2.1", "10.2.0", "10.13.3", None]
+    one_digit = banners[1].replace("v8201", "v8")
+    with pytest.raises(
+        TrtexecError, match=r"gives TensorRT's version as 8, .*RUNNING TensorRT.trtexec \[TensorRT v8\]"
+    ):
+        version_of(f"[I] === Model Options ===\n{one_digit}")
+
+
+def test_a_latency_longer_than_the_run_that_timed_it_is_refused_with_its_record_or_line():
+    with pytest.raises(TrtexecError, match=r"longer than the 3000 ms run that timed it: \{'latencyMs': 1e\+308"):
+        parse_times('[{"latencyMs": 0.5, "computeMs": 0.4}, {"latencyMs": 1e308, "computeMs": 1}]', "t.json", 3000.0)
+    line = "[I] Average on 10 runs - GPU latency: 4.46604 ms - Host latency: 1e308 ms (enqueue 2.06006 ms)"
+    with pytest.raises(TrtexecError, match=r"within its 3000 ms run: '\[I\] Average on 10 runs"):
+        parse_averages(line, 3000.0)
+
+
+# printProlog's two lines (NVIDIA/TensorRT samples/common/sampleReporting.cpp), which
+# TensorRT 7 and later print as the timed run ends; values from a TensorRT 8.2 run.
+PROLOG = ["[I] Warmup completed 6 queries over 200 ms", "[I] Timing trace has 126 queries over 3.0734 s"]
+
+
+def test_the_timed_span_comes_from_what_trtexec_printed_as_it_ran():
+    lines = [
+        (100.5, "[I] Starting inference"),
+        (104.0, PROLOG[0]),
+        (104.0, PROLOG[1]),
+        (104.1, "[I] === Trace details ==="),
+    ]
+    span, how = timed_span(lines, 100.0, 104.3)
+    assert span == pytest.approx((104.0 - 3.0734, 104.0)) and "timing trace" in how
+    # TensorRT 5 prints each average of 10 runs as it completes: the first began 10 runs earlier.
+    trt5 = (DATA / "trt5-retinanet-xavier.log").read_text().splitlines()[1]
+    span, how = timed_span([(101.0, trt5), (101.6, trt5)], 100.0, 102.0)
+    assert span == pytest.approx((101.0 - 0.553944, 101.6)) and "per-run averages" in how
+    # Nothing to go by, or a span that does not fit in the process: the whole process, said so.
+    assert timed_span([(100.2, "[I] Starting inference")], 100.0, 101.0) == (
+        (100.0, 101.0),
+        ("the whole trtexec process: it printed no timing trace"),
+    )
+    assert timed_span([(101.0, PROLOG[1])], 100.0, 101.5)[0] == (100.0, 101.5)
 
 
 def test_failure_line_says_why():
@@ -58,23 +104,37 @@ def test_failure_line_says_why():
 
 
 STAND_IN = """#!{python}
-# A stand-in trtexec: replays the recorded outputs in $TRTEXEC_FIXTURE.
-import os, pathlib, shutil, sys
+# A stand-in trtexec: replays the recorded outputs in $TRTEXEC_FIXTURE, line by line;
+# after a "Starting inference" line it sleeps for run.sleep s, as a timed run takes
+# time; with a file "hang-build" or "hang-run" there it starts a child and waits for
+# ever in that step, its pid and the child's written to "pids". A build fails with
+# build.log for an --onnx path holding the text of "refuse" (any, without it).
+import os, pathlib, shutil, subprocess, sys, time
 fixture = pathlib.Path(os.environ["TRTEXEC_FIXTURE"])
 arguments = sys.argv[1:]
 with open(fixture / "calls", "a") as calls:
     calls.write(" ".join(arguments) + "\\n")
 if "--help" in arguments:
-    print((fixture / "help.txt").read_text())
+    sys.stdout.buffer.write((fixture / "help.txt").read_bytes())
     sys.exit(0)
 options = dict(a[2:].split("=", 1) for a in arguments if "=" in a)
-if "saveEngine" in options:
-    if (fixture / "build.log").exists():
+step = "build" if "saveEngine" in options else "run"
+if (fixture / f"hang-{{step}}").exists():
+    child = subprocess.Popen(["sleep", "1000"])
+    (fixture / "pids").write_text(f"{{os.getpid()}} {{child.pid}}")
+    child.wait()
+refused = (fixture / "refuse").read_text() if (fixture / "refuse").exists() else ""
+if step == "build":
+    if (fixture / "build.log").exists() and refused in options["onnx"]:
         print((fixture / "build.log").read_text())
         sys.exit(1)
     pathlib.Path(options["saveEngine"]).write_bytes(b"engine")
     sys.exit(0)
-print((fixture / "run.log").read_text())
+for line in (fixture / "run.log").read_bytes().splitlines():  # bytes: as a program writes them
+    sys.stdout.buffer.write(line + b"\\n")
+    sys.stdout.flush()
+    if b"Starting inference" in line and (fixture / "run.sleep").exists():
+        time.sleep(float((fixture / "run.sleep").read_text()))
 if "exportTimes" in options:
     shutil.copy(fixture / "times.json", options["exportTimes"])
 """
@@ -144,6 +204,75 @@ def test_profile_with_export_times(stand_in, default_export, tmp_path):
     assert "TensorRT (trtexec) FP16" in result.stdout
 
 
+def test_the_run_window_is_the_timed_queries_not_the_engine_load_and_warm_up(stand_in, default_export, tmp_path):
+    banner = (DATA / "banners.txt").read_text().splitlines()[1]
+    run_log = "\n".join([banner, "[I] Starting inference", PROLOG[0], "[I] Timing trace has 40 queries over 0.5 s"])
+    replay = {"help.txt": "trt86-help-options.txt", "run.log": run_log, "times.json": "trt8-mobilenet-qat.times.json"}
+    replay["run.sleep"] = "1.0"  # a 200 ms warm-up, then 0.5 s of timed queries, and some slack
+    result = _profile(stand_in, default_export, tmp_path / "out", replay)
+    profile = _written(result, tmp_path / "out")
+    window = profile["windows"]["run"]
+    assert window["duration_s"] == pytest.approx(0.5, abs=1e-6)
+    assert "timing trace" in profile["trtexec"]["window"]
+    assert not [w for w in profile["warnings"] if "no power" in w]
+    # Without the prolog, the window is the whole process, and its power is refused with the reason.
+    replay["run.log"] = f"{banner}\n[I] Starting inference"
+    result = _profile(stand_in, default_export, tmp_path / "out2", replay)
+    profile = _written(result, tmp_path / "out2")
+    assert profile["windows"]["run"]["duration_s"] > 1.0
+    assert [w for w in profile["warnings"] if w.startswith("trtexec did not say when its timed queries ran")]
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie of another parent
+
+
+@pytest.mark.parametrize("step", ["build", "run"])
+def test_a_trtexec_that_hangs_is_stopped_with_its_children_at_its_limit(
+    stand_in, default_export, tmp_path, monkeypatch, step
+):
+    monkeypatch.setattr(trtexec, "BUILD_LIMIT_S", 2)
+    monkeypatch.setattr(timing, "CHILD_STARTUP_S", 1)  # 10 x --duration 1 + 1 s
+    replay = {"help.txt": "trt86-help-options.txt", "run.log": "[I] Starting inference", f"hang-{step}": ""}
+    started = time.monotonic()
+    result = _profile(stand_in, default_export, tmp_path / "out", replay)
+    limit = "2 s (the most an engine build" if step == "build" else "11 s (10 times --duration 1 s, plus 1 s"
+    assert_user_error(result, f"trtexec did not finish within {limit}")
+    assert time.monotonic() - started < 40
+    assert all(_gone(int(pid)) for pid in (stand_in[1] / "pids").read_text().split())
+    assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_stops_trtexec_and_its_children(stand_in, default_export, tmp_path):
+    bin_dir, fixture = stand_in
+    for name, text in {"help.txt": (DATA / "trt86-help-options.txt").read_text(), "hang-run": ""}.items():
+        (fixture / name).write_text(text)
+    command = [sys.executable, "-m", "sg2vec_edge", "profile", "--artifacts", str(default_export[0]), "--out"]
+    command += [str(tmp_path / "out"), "--target", "host", "--runtime", "trtexec", "--meter", "none", *QUICK]
+    environment = {**os.environ, "PATH": with_path(bin_dir), "TRTEXEC_FIXTURE": str(fixture)}
+    process = subprocess.Popen(
+        command,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=environment,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # as a terminal gives it, not a background job
+    )
+    deadline = time.monotonic() + 120
+    while not (fixture / "pids").exists() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    pids = [int(p) for p in (fixture / "pids").read_text().split()]
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=60)
+    assert process.returncode == 130 and "Traceback" not in stderr, stderr
+    assert all(_gone(pid) for pid in pids)
+    assert not (tmp_path / "out").exists()
+
+
 def test_profile_with_tensorrt_5_averages(stand_in, default_export, tmp_path):
     replay = {"help.txt": "trt51-help.txt", "run.log": "trt5-retinanet-xavier.log"}
     result = _profile(stand_in, default_export, tmp_path / "out", replay)
@@ -161,6 +290,29 @@ def test_model_that_does_not_parse_is_one_line(stand_in, default_export, tmp_pat
     result = _profile(stand_in, default_export, tmp_path / "out", replay)
     assert_user_error(result, "trtexec could not build an engine from", "Assertion failed: creator")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_model_trtexec_refuses_stops_the_run_before_any_model_is_measured(stand_in, default_export, tmp_path):
+    replay = {"help.txt": "trt86-help-options.txt", "build.log": "trt86-parse-failure.log", "refuse": "dpm.onnx"}
+    replay["run.log"] = "[I] Starting inference"
+    result = _profile(stand_in, default_export, tmp_path / "out", replay, "--model", "all")
+    assert_user_error(result, "trtexec could not build an engine from", "dpm.onnx")
+    assert "idle window" not in result.stdout and not (tmp_path / "out").exists()
+    assert [c.split()[0] for c in _calls(stand_in)[1:]] == [
+        "--onnx=" + str(default_export[0] / n) for n in ("sg2vec.onnx", "dpm.onnx")
+    ]
+
+
+def test_output_that_is_not_utf8_is_read_not_a_traceback(stand_in, default_export, tmp_path):
+    bin_dir, fixture = stand_in
+    (fixture / "help.txt").write_bytes((DATA / "trt86-help-options.txt").read_bytes() + b"\n\xff\xfe caf\xe9\n")
+    (fixture / "run.log").write_bytes(b"[I] Starting inference\n\xc3\x28 \xff\n")
+    (fixture / "times.json").write_text((DATA / "trt8-mobilenet-qat.times.json").read_text())
+    result = _profile(stand_in, default_export, tmp_path / "out", {})
+    assert _written(result, tmp_path / "out")["ait_ms"]["n"] == 40
+    (fixture / "times.json").write_bytes(b"[\xff\xfe]")
+    result = _profile(stand_in, default_export, tmp_path / "out2", {})
+    assert_user_error(result, "is not trtexec's --exportTimes JSON")
 
 
 def test_missing_trtexec_and_misused_options(default_export, tmp_path):

@@ -5,9 +5,13 @@ a bad argument in one line, and the option groups several commands share."""
 from __future__ import annotations
 
 import argparse
+import os
+from pathlib import Path
 
+from ..errors import UserError
 from ..meters import MeterOptions
 from ..models import registry
+from ..util.files import path_kind
 from ..util.typed import is_number
 
 PROG = "sg2vec-edge"
@@ -55,11 +59,42 @@ def number(
     return parse
 
 
+def usable_cpus() -> list[int]:
+    """The CPUs this process may run on (its affinity, which a container or taskset narrows)."""
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+
+
 def cpu_list(text: str) -> tuple[int, ...]:
     try:
-        return tuple(int(part) for part in text.split(","))
+        cpus = tuple(int(part) for part in text.split(","))
     except ValueError:
         raise argparse.ArgumentTypeError(f"'{text}' is not a comma-separated list of CPU numbers") from None
+    usable = usable_cpus()
+    outside = [c for c in cpus if c not in usable]
+    if outside:
+        raise argparse.ArgumentTypeError(
+            f"CPU {outside[0]} is not one this process may use ({', '.join(map(str, usable))})"
+        )
+    return cpus
+
+
+def threads(text: str) -> int:
+    """A thread count from 1 to the CPUs this process may use: more only contend for
+    them (and 100,000 threads would never start)."""
+    return number(int, 1, len(usable_cpus()), why="more threads than the CPUs this process may use only contend")(text)
+
+
+def given_path(text: str) -> Path:
+    """A path the OS can look at (not too long, no loop of links, no NUL); whether it
+    must exist is for the command to say."""
+    given = Path(text)
+    try:
+        path_kind(given)
+        for parent in given.parents:
+            path_kind(parent)
+    except UserError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return given
 
 
 def add_models(parser: argparse.ArgumentParser, all_too: bool = True, **options) -> None:

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 from ..errors import UserError, first_line
 from ..exporters.check import check_model, summary
 from ..targets import load_target
 from ..util.files import cannot
+from .arguments import given_path
 
 
 def register(commands) -> None:
@@ -15,7 +14,7 @@ def register(commands) -> None:
         "check", help="will these ONNX files parse on a target's runtime? one line per problem, exit 1 if any"
     )
     check.add_argument("--target", required=True, help="a shipped target's name or a target .toml path")
-    check.add_argument("files", nargs="+", type=Path, metavar="FILE.onnx")
+    check.add_argument("files", nargs="+", type=given_path, metavar="FILE.onnx")
     check.set_defaults(run=run)
 
 
@@ -36,7 +35,7 @@ def run(args) -> int:
             raise UserError(f"{path} is not an ONNX file ({first_line(exc)}): give a .onnx model") from exc
     failed = False
     for path, model in models.items():
-        problems = check_model(model, target)
+        problems = check_model(model, target, path)
         for problem in problems:
             print(f"{path}: {problem}")
         if not problems:

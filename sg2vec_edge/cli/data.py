@@ -9,7 +9,7 @@ from ..datasets.detections import extract_dataset
 from ..datasets.public import convert_dataset
 from ..datasets.simulation import DEFAULT_RISKY, simulate_dataset
 from ..scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, fitting_max_nodes
-from .arguments import number
+from .arguments import given_path, number
 
 
 def register(commands) -> None:
@@ -23,20 +23,20 @@ def register(commands) -> None:
         help=f"share of episodes whose ego waits for a too-small gap (default {DEFAULT_RISKY}: about 1 collision "
         "clip in 8)",
     )
-    simulate.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    simulate.add_argument("--out", type=given_path, required=True, help="the new dataset folder")
     simulate.set_defaults(run=run)
 
     extract = commands.add_parser("extract", help="a dataset from your own detections (camera boxes or positions)")
     extract.add_argument(
-        "detections", type=Path, metavar="DETECTIONS.json", help="see sg2vec_edge/datasets/detections.py"
+        "detections", type=given_path, metavar="DETECTIONS.json", help="see sg2vec_edge/datasets/detections.py"
     )
-    extract.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    extract.add_argument("--out", type=given_path, required=True, help="the new dataset folder")
     extract.set_defaults(run=run)
 
     convert = commands.add_parser("convert", help="a dataset from the public sg2vec / DPM pickles")
-    convert.add_argument("--scene-graphs", type=Path, help="an sg-collision-prediction scene-graph pickle")
-    convert.add_argument("--frames", type=Path, help="a DPM pickle of the same clips")
-    convert.add_argument("--out", type=Path, required=True, help="the new dataset folder")
+    convert.add_argument("--scene-graphs", type=given_path, help="an sg-collision-prediction scene-graph pickle")
+    convert.add_argument("--frames", type=given_path, help="a DPM pickle of the same clips")
+    convert.add_argument("--out", type=given_path, required=True, help="the new dataset folder")
     convert.set_defaults(run=run)
 
 

@@ -11,7 +11,7 @@ from ..models.config import Sg2vecConfig
 from ..models.weights import choose_weights
 from ..scenegraph.padding import DEFAULT_MAX_NODES
 from ..targets import Target, load_target
-from .arguments import add_models, chosen_models, number
+from .arguments import add_models, chosen_models, given_path, number
 
 MAX_NODES_LIMIT = 512
 
@@ -21,7 +21,7 @@ def register(commands) -> None:
     add_models(export)
     export.add_argument(
         "--checkpoint",
-        type=Path,
+        type=given_path,
         help=f"a state_dict (this project's or the public PyG layout); needs --model {' or '.join(registry.NAMES)}",
     )
     export.add_argument(
@@ -50,7 +50,7 @@ def register(commands) -> None:
     export.add_argument(
         "--target", default="host", help="a shipped target's name or a target .toml path (default host)"
     )
-    export.add_argument("--out", type=Path, default=Path("export"), help="output folder (default export/)")
+    export.add_argument("--out", type=given_path, default=Path("export"), help="output folder (default export/)")
     export.set_defaults(run=run)
 
 

@@ -5,7 +5,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
+import tempfile
 from pathlib import Path
 
 from ..data import bundled
@@ -15,17 +17,27 @@ from ..meters.energy import Window
 from ..models import registry
 from ..profiling.inputs import recorded_clip
 from ..profiling.runners import RUNTIMES, prepare_runner, runtime_device
-from ..profiling.session import artifact_path, check_windows, power_figures, profile_model
-from ..profiling.store import load_profile, run_windows, write_profile, write_updated
+from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
+from ..profiling.store import load_profile, run_windows, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
 from ..report.table import FORMATS, render
-from ..runtimes.artifacts import read_facts
 from ..runtimes.onnx_runtime import provider_names
 from ..scenegraph.padding import DEFAULT_MAX_NODES
 from ..targets import load_target
-from ..util.files import check_writable
-from .arguments import add_meter_options, add_models, chosen_models, cpu_list, meter_options, number
+from ..util.files import check_writable, path_kind
+from .arguments import (
+    add_meter_options,
+    add_models,
+    chosen_models,
+    cpu_list,
+    given_path,
+    meter_options,
+    number,
+    threads,
+)
 from .export import export_models
+
+DEFAULT_ARTIFACTS = "export"
 
 
 def register(commands) -> None:
@@ -46,7 +58,9 @@ def register(commands) -> None:
         help="ONNX Runtime's execution providers in order, e.g. tensorrt,cuda,cpu (default cpu); "
         "one this install lacks is an error",
     )
-    profile.add_argument("--trtexec", type=Path, help="the trtexec program (default: on PATH or /usr/src/tensorrt/bin)")
+    profile.add_argument(
+        "--trtexec", type=given_path, help="the trtexec program (default: on PATH or /usr/src/tensorrt/bin)"
+    )
     profile.add_argument("--fp16", action="store_true", help="trtexec: build the engine with FP16 kernels allowed")
     profile.add_argument(
         "--meter",
@@ -82,18 +96,18 @@ def register(commands) -> None:
         help=f"timed queries at least (default {timing.min_queries}, MLPerf's SingleStream minimum)",
     )
     profile.add_argument(
-        "--threads", type=number(int, 1), default=timing.threads, help=f"intra-op threads (default {timing.threads})"
+        "--threads", type=threads, default=timing.threads, help=f"intra-op threads (default {timing.threads})"
     )
     profile.add_argument("--cpus", type=cpu_list, help="pin to these CPUs, e.g. 0 or 2,3")
     profile.add_argument(
         "--clip",
-        type=Path,
+        type=given_path,
         help="a scene-graph dataset pickle (sg-collision-prediction format) or a dataset folder "
         "(simulate, extract, convert) whose clip sg2vec is timed on (default: a synthetic clip)",
     )
     profile.add_argument(
         "--frames",
-        type=Path,
+        type=given_path,
         help="a DPM dataset pickle or a dataset folder whose clip's windows DPM is timed on (default: synthetic frames)",
     )
     profile.add_argument(
@@ -101,27 +115,33 @@ def register(commands) -> None:
     )
     profile.add_argument(
         "--artifacts",
-        type=Path,
-        default=Path("export"),
-        help="folder of the exported artifacts (default export/; exported first if missing)",
+        type=given_path,
+        help=f"folder of the exported artifacts (default {DEFAULT_ARTIFACTS}/, where missing ones are exported first)",
     )
     profile.add_argument(
-        "--out", type=Path, default=Path("profiles"), help="folder for profile files (default profiles/)"
+        "--export-missing",
+        action="store_true",
+        help="export the default weights into --artifacts where its artifacts are missing",
+    )
+    profile.add_argument(
+        "--out", type=given_path, default=Path("profiles"), help="folder for profile files (default profiles/)"
     )
     add_meter_options(profile)
     profile.set_defaults(run=run)
 
     table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
-    table.add_argument("profiles", nargs="+", type=Path)
+    table.add_argument("profiles", nargs="+", type=given_path)
     table.add_argument("--format", choices=FORMATS, default="markdown")
     table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
     table.set_defaults(run=run)
 
     energy = commands.add_parser("energy", help="fill power and energy into a finished profile from a meter log")
-    energy.add_argument("profile", type=Path)
+    energy.add_argument("profile", type=given_path)
     energy.add_argument("--meter", required=True, help="csv:PATH, the external meter's log")
     energy.add_argument("--rail", action="append", default=[])
-    energy.add_argument("--out", type=Path, help="write the completed profile here instead of filling it in place")
+    energy.add_argument(
+        "--out", type=given_path, help="write the completed profile here instead of filling it in place"
+    )
     add_meter_options(energy)
     energy.set_defaults(run=run)
 
@@ -150,31 +170,40 @@ def _profile(args) -> int:
     check_windows(meter, timing)
     # The runtime too, before the missing artifacts are exported: a refusal leaves nothing behind.
     runner = prepare_runner(args.runtime, providers, args.trtexec, args.fp16, print)
-    missing = [n for n in names if not artifact_path(args.artifacts, n, args.runtime).is_file()]
-    if missing:
-        print(f"no {', '.join(missing)} artifacts in {args.artifacts}: exporting them first for target {target.name}")
-        export_models(tuple(missing), target, args.artifacts, DEFAULT_MAX_NODES)
-    for name in names:  # a damaged or swapped file fails now, not after the models before it were measured
-        read_facts(artifact_path(args.artifacts, name, args.runtime), name)
-    print(reason)
-    written = []
-    for name in names:
-        profile = profile_model(
-            name,
-            runner,
-            args.artifacts,
-            target,
-            meter,
-            reason,
-            timing,
-            lambda message: print(message, flush=True),
-            recorded.get(name),
+    artifacts = args.artifacts or Path(DEFAULT_ARTIFACTS)
+    missing = [n for n in names if path_kind(artifact_path(artifacts, n, args.runtime)) != "file"]
+    if missing and args.artifacts is not None and not args.export_missing:
+        files = ", ".join(artifact_path(artifacts, n, args.runtime).name for n in missing)
+        raise UserError(
+            f"--artifacts {artifacts} has no {files}: check the folder's name, export there with "
+            f"'sg2vec-edge export --out {artifacts}', or give --export-missing to export the default weights there now"
         )
-        path = write_profile(profile, args.out)
-        written.append(path)
+    if missing:
+        print(f"no {', '.join(missing)} artifacts in {artifacts}: exporting them first for target {target.name}")
+        export_models(tuple(missing), target, artifacts, DEFAULT_MAX_NODES)
+    progress = lambda message: print(message, flush=True)  # noqa: E731
+    with contextlib.ExitStack() as stack, pinned(timing.cpus):
+        # Every model's artifact, inputs and runtime (an engine built) first: a bad one
+        # fails before the first is measured.
+        prepared = [
+            prepare_model(
+                name,
+                runner,
+                artifacts,
+                timing,
+                Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="sg2vec-edge-inputs-"))),
+                progress,
+                recorded.get(name),
+            )
+            for name in names
+        ]
+        print(reason)
+        profiles = [profile_model(p, target, meter, reason, timing, progress) for p in prepared]
+    written = write_profiles(profiles, args.out)  # all or none
+    for profile, path in zip(profiles, written):
         print(f"{_profile_summary(profile)} -> {path}")
         for warning in profile["warnings"]:
-            print(f"warning: {name}: {warning}", file=sys.stderr, flush=True)
+            print(f"warning: {profile['model']}: {warning}", file=sys.stderr, flush=True)
     print()
     print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
     return 0

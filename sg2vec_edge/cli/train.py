@@ -5,15 +5,17 @@ with PyTorch)."""
 from __future__ import annotations
 
 import json
-from pathlib import Path
+import sys
 
 from ..datasets.format import read_dataset
 from ..errors import UserError
 from ..models import registry
 from ..training.evaluation import evaluate
-from ..training.protocol import Settings, format_metrics, write_run
-from ..util.files import write_atomic
-from .arguments import add_models, number
+from ..training.protocol import Settings, first_names, format_metrics, run_files, write_run
+from ..util.files import check_writable, write_atomic
+from .arguments import add_models, given_path, number, threads
+
+SKIP_HELP = "use only the clips the model can use (that have its inputs, long enough), recording the others"
 
 # Every model's modes: sg2vec's LSTM history (full, 5-frames); the others take full only.
 MODES = tuple(dict.fromkeys(mode for entry in registry.MODELS for mode in entry.queries.modes))
@@ -22,7 +24,7 @@ MODES = tuple(dict.fromkeys(mode for entry in registry.MODELS for mode in entry.
 def register(commands) -> None:
     train = commands.add_parser("train", help="cross-validate and train sg2vec or DPM on a dataset folder")
     add_models(train, all_too=False, required=True)
-    train.add_argument("--data", type=Path, required=True, help="a dataset folder (simulate, extract or convert)")
+    train.add_argument("--data", type=given_path, required=True, help="a dataset folder (simulate, extract or convert)")
     train.add_argument("--mode", choices=MODES, default="full", help="sg2vec's LSTM history (default full)")
     train.add_argument("--folds", type=number(int, 2), default=5, help="stratified folds over clips (default 5)")
     train.add_argument("--seed", type=number(int, 0), default=0)
@@ -34,20 +36,28 @@ def register(commands) -> None:
     train.add_argument(
         "--windows-per-clip", type=number(int, 1), default=3, help="DPM windows drawn per clip per epoch"
     )
-    threads = ", ".join(f"{m.name} {m.training.threads}" for m in registry.MODELS)
-    train.add_argument("--threads", type=number(int, 1), help=f"torch threads (default {threads})")
-    train.add_argument("--out", type=Path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
+    default_threads = ", ".join(f"{m.name} {m.training.threads}" for m in registry.MODELS)
+    train.add_argument("--threads", type=threads, help=f"torch threads (default {default_threads})")
+    train.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    train.add_argument("--out", type=given_path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
     train.set_defaults(run=run)
 
     evaluate_ = commands.add_parser(
         "evaluate", help="the paper's metrics of an exported file on a dataset, and its agreement with PyTorch"
     )
-    evaluate_.add_argument("artifact", type=Path, metavar="ARTIFACT", help="an exported .onnx or .torchscript.pt file")
-    evaluate_.add_argument("--data", type=Path, required=True, help="a dataset folder (simulate, extract or convert)")
+    evaluate_.add_argument(
+        "artifact", type=given_path, metavar="ARTIFACT", help="an exported .onnx or .torchscript.pt file"
+    )
+    evaluate_.add_argument(
+        "--data", type=given_path, required=True, help="a dataset folder (simulate, extract or convert)"
+    )
     evaluate_.add_argument("--mode", choices=MODES, default="full", help="sg2vec's LSTM history")
-    evaluate_.add_argument("--checkpoint", type=Path, help="the weights to compare with, if not the ones recorded")
+    evaluate_.add_argument(
+        "--checkpoint", type=given_path, help="the weights to compare with, if not the ones recorded"
+    )
     evaluate_.add_argument("--no-reference", action="store_true", help="skip the comparison with PyTorch")
-    evaluate_.add_argument("--out", type=Path, help="also write the result as JSON to this file")
+    evaluate_.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    evaluate_.add_argument("--out", type=given_path, help="also write the result as JSON to this file")
     evaluate_.set_defaults(run=run)
 
 
@@ -60,11 +70,21 @@ def _has_modes(model: str) -> bool:
     return len(registry.get(model).queries.modes) > 1
 
 
+def _said(result: dict, record) -> None:
+    """Say which clips a run left out (all listed in ``record``, where it has one),
+    and the libraries' warnings it recorded."""
+    skipped = result["skipped_clips"]
+    if skipped:
+        names = first_names([c["name"] for c in skipped])
+        where = f": listed under skipped_clips in {record}" if record else ""
+        count = f"{len(skipped)} clip" + ("s" if len(skipped) > 1 else "")
+        print(f"skipped {count} the model cannot use ({names}){where}")
+    for warning in result["warnings"]:
+        print(f"warning: {warning}", file=sys.stderr)
+
+
 def _train(args) -> int:
-    checkpoint, metrics_file = args.out / f"{args.model}.pt", args.out / f"{args.model}-metrics.json"
-    for path in (checkpoint, metrics_file):
-        if path.exists():
-            raise UserError(f"{path} already exists: choose another --out, or remove it first")
+    checkpoint, metrics_file = run_files(args.out, args.model)
     dataset = read_dataset(args.data)
     settings = Settings(
         model=args.model,
@@ -75,10 +95,12 @@ def _train(args) -> int:
         patience=args.patience,
         windows_per_clip=args.windows_per_clip,
         threads=args.threads,
+        skip_unusable=args.skip_unusable,
     )
     metrics = write_run(dataset, settings, args.out, progress=print)
     name = f"{args.model} ({args.mode})" if _has_modes(args.model) else args.model
     print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
+    _said(metrics, metrics_file)
     print(f"wrote {checkpoint} and {metrics_file} in {metrics['seconds']['total']:.0f} s")
     return 0
 
@@ -86,9 +108,14 @@ def _train(args) -> int:
 def _evaluate(args) -> int:
     if not args.artifact.is_file():
         raise UserError(f"{args.artifact} does not exist: export it first with sg2vec-edge export")
-    if args.out is not None and args.out.exists():
-        raise UserError(f"--out {args.out} already exists: choose another file")
-    result = evaluate(args.artifact, read_dataset(args.data), args.mode, args.checkpoint, not args.no_reference)
+    if args.out is not None:
+        if args.out.exists():
+            raise UserError(f"--out {args.out} already exists: choose another file")
+        if not args.out.parent.is_dir():
+            raise UserError(f"no folder {args.out.parent} for {args.out}: create it or choose another --out")
+        check_writable(args.out.parent, "--out")
+    dataset = read_dataset(args.data)
+    result = evaluate(args.artifact, dataset, args.mode, args.checkpoint, not args.no_reference, args.skip_unusable)
     mode = f", {result['mode']}" if _has_modes(result["model"]) else ""
     print(
         f"{result['model']} ({args.artifact.name}{mode}) on {result['clips']} clips: {format_metrics(result['metrics'])}"
@@ -99,6 +126,7 @@ def _evaluate(args) -> int:
             f"decisions agree with PyTorch on {agreement['decisions_agree']:.2%} of {agreement['frames']} frames "
             f"(largest |diff| in p(collision) {agreement['max_abs_diff_p_collision']:.2e})"
         )
+    _said(result, args.out)
     if args.out is not None:
         write_atomic(args.out, json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.out}")

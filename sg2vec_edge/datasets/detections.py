@@ -26,23 +26,40 @@ may carry ``lane``, its lane index relative to the ego's. ``label`` is 1 for a
 collision clip, 0 for a safe one; ``impact_frame`` and ``video`` are optional
 (``video`` relative to the JSON file; it must have one frame per entry of
 ``frames``).
+
+These rules keep the transform to what it can tell. A calibration is refused where its
+points are nearly degenerate, since a pixel's error would then move a ground point
+without bound: of the four triangles that three of its image points (or of its
+ground points) make, the thinnest must have an area of at least ``MIN_THINNEST`` =
+1e-3 times the points' mean squared distance from their centroid (a square has 1);
+and the two sets must go round their quadrilaterals in one order. A box whose bottom
+centre is on or above the calibration's horizon (the image line where the transform's
+projective denominator w = H[2] . [u, v, 1] is 0; it is positive at the calibration's
+own points) stands on no point of the ground: it is refused where w is at most
+``HORIZON_EPS`` = 1e-6 of the size of its terms, instead of landing on the ego, as
+OpenCV's (0, 0) for w = 0 would, or behind it.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
-from ..errors import DetectionsError
+from ..errors import DetectionsError, UserError
 from ..scenegraph.extraction import RoadObject, frame_graph, object_type
 from ..scenegraph.vocabulary import SG_COLLISION
+from ..util.files import read_json
 from ..util.typed import finite_number
 from ..util.versions import source_commit
 from .format import Clip, check_new_folder, write_dataset
 from .frames import from_video
+
+MIN_THINNEST = 1e-3  # the calibration's shape rule (module docstring)
+HORIZON_EPS = 1e-6  # how near w may come to 0, as a share of its terms' size
 
 
 def _number(value, where: str) -> float:
@@ -55,8 +72,22 @@ def _points(value, where: str) -> np.ndarray:
     return np.array([[_number(c, where) for c in p] for p in value], np.float32)
 
 
+def _thinness(points: np.ndarray) -> float:
+    """The area of the thinnest triangle three of four points make, over their mean
+    squared distance from their centroid: 1 for a square, 0 with three on a line."""
+    points = points.astype(np.float64)
+    spread = ((points - points.mean(axis=0)) ** 2).sum(axis=1).mean()
+    areas = []
+    for a, b, c in itertools.combinations(points, 3):
+        (x1, y1), (x2, y2) = b - a, c - a
+        areas.append(abs(x1 * y2 - y1 * x2) / 2)
+    return min(areas) / spread if spread > 0 else 0.0
+
+
 def homography(calibration, where: str) -> np.ndarray:
-    """The image-to-ground perspective transform of a calibration entry."""
+    """The image-to-ground perspective transform of a calibration entry, signed so
+    that its projective denominator w is positive at the calibration's own points
+    (below the horizon, where the ground is seen)."""
     import cv2
 
     if not isinstance(calibration, dict):
@@ -64,23 +95,35 @@ def homography(calibration, where: str) -> np.ndarray:
     image = _points(calibration.get("image_points"), f"{where}: image_points")
     ground = _points(calibration.get("ground_points"), f"{where}: ground_points")
     for name, points in (("image_points", image), ("ground_points", ground)):
-        for a, b, c in ((0, 1, 2), (0, 1, 3), (0, 2, 3), (1, 2, 3)):
-            (x1, y1), (x2, y2) = points[b] - points[a], points[c] - points[a]
-            if abs(x1 * y2 - y1 * x2) < 1e-6:
-                raise DetectionsError(
-                    f"{where}: three of the four {name} lie on one line: choose four in general position"
-                )
-    return cv2.getPerspectiveTransform(image, ground)
+        thinness = _thinness(points)
+        if thinness < MIN_THINNEST:
+            raise DetectionsError(
+                f"{where}: three of the four {name} lie on one line, or nearly: the thinnest triangle three of them "
+                f"make has an area of {thinness:.1e} times their mean squared distance from their centroid, below the "
+                f"{MIN_THINNEST:g} a calibration needs (a square has 1): choose four points in general position"
+            )
+    transform = cv2.getPerspectiveTransform(image, ground)
+    w = transform[2] @ np.c_[image, np.ones(4)].T
+    if not ((w > 0).all() or (w < 0).all()):
+        raise DetectionsError(
+            f"{where}: its image_points and ground_points are not in the same order around their quadrilaterals "
+            "(the horizon they give passes between the points): list them in corresponding order"
+        )
+    return transform * np.sign(w[0])
 
 
-def to_ground(transform: np.ndarray, box: list[float]) -> tuple[float, float]:
-    """A box's bottom centre on the ground: (x ahead, y right), feet."""
-    import cv2
-
+def to_ground(transform: np.ndarray, box: list[float], where: str) -> tuple[float, float]:
+    """A box's bottom centre on the ground: (x ahead, y right), feet; refused on or
+    above the horizon (the module's docstring says why)."""
     u1, v1, u2, v2 = box
-    point = np.array([[[(u1 + u2) / 2, max(v1, v2)]]], np.float64)
-    x, y = cv2.perspectiveTransform(point, transform)[0, 0]
-    return float(x), float(y)
+    point = np.array([(u1 + u2) / 2, max(v1, v2), 1.0])
+    x, y, w = transform @ point
+    if w <= HORIZON_EPS * (np.abs(transform[2]) @ np.abs(point)):
+        raise DetectionsError(
+            f"{where}: the bottom centre of its box, ({point[0]:g}, {point[1]:g}) px, is on or above the "
+            "calibration's horizon, where no ground is seen: check the box, or the calibration's image_points"
+        )
+    return float(x / w), float(y / w)
 
 
 def _object(entry, transform, where: str) -> RoadObject:
@@ -94,7 +137,7 @@ def _object(entry, transform, where: str) -> RoadObject:
         box = [_number(v, f"{where}: box") for v in box]
         if transform is None:
             raise DetectionsError(f"{where} has a box but no calibration applies: add one to the file or the clip")
-        x, y = to_ground(transform, box)
+        x, y = to_ground(transform, box, where)
         return RoadObject(kind, x, y)
     if "x" not in entry or "y" not in entry:
         raise DetectionsError(f"{where} needs a box, or x and y (feet)")
@@ -141,11 +184,9 @@ def _clip(entry, number: int, base: Path, transform, source: Path) -> Clip:
 def read_detections(path: Path) -> tuple[list[Clip], float | None]:
     """The clips of a detections file, and its ``fps`` (optional)."""
     try:
-        data = json.loads(path.read_text())
-    except OSError as exc:
-        raise DetectionsError(f"cannot read {path}: {exc.strerror or exc}") from exc
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DetectionsError(f"{path} is not JSON: {exc}") from exc
+        data = read_json(path, "detections file")
+    except UserError as exc:
+        raise DetectionsError(str(exc)) from exc
     if not isinstance(data, dict) or not isinstance(data.get("clips"), list) or not data["clips"]:
         raise DetectionsError(f"{path} must be an object with a non-empty 'clips' list")
     fps = data.get("fps")

@@ -34,15 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import DatasetError, GraphError, first_line
+from ..errors import DatasetError, GraphError, UserError, first_line
 from ..models.config import DPM_SIZE
 from ..scenegraph.padding import SceneGraph, scene_graph
 from ..scenegraph.vocabulary import Vocabulary
-from ..util.files import check_writable, create_folder, file_sha256, remove_empty
+from ..util.files import check_writable, create_folder, file_sha256, path_kind, read_input, read_json, remove_empty
 from ..util.typed import is_number
 
 SCHEMA = "sg2vec-edge.dataset/1"
 INDEX = "dataset.json"
+REMAKE = "make the dataset again with sg2vec-edge simulate, extract or convert"
+_GRAPH_ARRAYS = ("node_counts", "node_features", "edge_counts", "edge_index", "edge_type")
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,14 @@ def write_dataset(folder: Path, clips: list[Clip], vocabulary: Vocabulary, fps: 
         raise
 
 
+def _as_dataset_error(read, *args):
+    """``read(*args)``, one of the file helpers, with its one-line error as a DatasetError."""
+    try:
+        return read(*args)
+    except UserError as exc:
+        raise DatasetError(str(exc)) from exc
+
+
 def _field(entry: dict, key: str, kinds, where: str):
     value = entry.get(key)
     if not isinstance(value, kinds) or isinstance(value, bool):
@@ -144,36 +154,63 @@ def kinds_name(kinds) -> str:
     return " or ".join({int: "an integer", str: "a string", type(None): "null"}.get(k, k.__name__) for k in kinds)
 
 
-def _graphs(arrays, where: str, frames: int) -> list[SceneGraph] | None:
-    keys = ("node_counts", "node_features", "edge_counts", "edge_index", "edge_type")
-    if not any(k in arrays for k in keys):
+def _graphs(arrays, where: str, frames: int, features: int, relations: int) -> list[SceneGraph] | None:
+    """A clip's scene graphs, each array checked for its dtype kind, shape and ids
+    exactly as the format gives them: a float count or id, a complex feature, an edge
+    past its frame's nodes or a relation past the vocabulary is refused, never cast."""
+    if not any(k in arrays for k in _GRAPH_ARRAYS):
         return None
-    missing = [k for k in keys if k not in arrays]
+    missing = [k for k in _GRAPH_ARRAYS if k not in arrays]
     if missing:
         raise DatasetError(f"{where} lacks {', '.join(missing)}")
+    for key in _GRAPH_ARRAYS:
+        kinds, wanted = ("f", "real floating-point numbers") if key == "node_features" else ("iu", "integers")
+        if arrays[key].dtype.kind not in kinds:
+            raise DatasetError(f"{where}: {key} must hold {wanted}, not {arrays[key].dtype}: {REMAKE}")
     nodes, edges = arrays["node_counts"], arrays["edge_counts"]
     x, edge_index, edge_type = arrays["node_features"], arrays["edge_index"], arrays["edge_type"]
-    if nodes.shape != (frames,) or edges.shape != (frames,) or (nodes < 1).any() or (edges < 0).any():
-        raise DatasetError(f"{where}: node_counts and edge_counts must hold {frames} counts (nodes >= 1)")
+    if x.ndim != 2 or x.shape[1] != features:
+        raise DatasetError(
+            f"{where}: node_features is {list(x.shape)}, not [sum n, {features}] as the dataset's vocabulary has "
+            f"F={features} node features"
+        )
+    if edge_index.ndim != 2 or edge_index.shape[0] != 2 or edge_type.shape != edge_index.shape[1:]:
+        raise DatasetError(
+            f"{where}: edge_index is {list(edge_index.shape)} and edge_type {list(edge_type.shape)}, not [2, E] and [E]"
+        )
+    # Each count is bounded by the whole before the sums are taken, which then cannot wrap (a uint64 sum could).
     if (
-        x.ndim != 2
-        or x.shape[0] != nodes.sum()
-        or edge_index.shape != (2, edges.sum())
-        or edge_type.shape != (edges.sum(),)
+        nodes.shape != (frames,)
+        or edges.shape != (frames,)
+        or (nodes < 1).any()
+        or (edges < 0).any()
+        or (nodes > len(x)).any()
+        or (edges > len(edge_type)).any()
+        or nodes.sum() != len(x)
+        or edges.sum() != len(edge_type)
     ):
-        raise DatasetError(f"{where}: the arrays' shapes do not match node_counts and edge_counts")
+        raise DatasetError(
+            f"{where}: node_counts and edge_counts must hold {frames} counts (nodes >= 1) that add up to the "
+            f"{len(x)} rows of node_features and the {len(edge_type)} edges"
+        )
+    nodes, edges = nodes.astype(np.int64), edges.astype(np.int64)  # bounded above, so exact; slices need int64
     graphs, node_at, edge_at = [], np.concatenate([[0], np.cumsum(nodes)]), np.concatenate([[0], np.cumsum(edges)])
     for t in range(frames):
         try:
-            graphs.append(
-                scene_graph(
-                    x[node_at[t] : node_at[t + 1]],
-                    edge_index[:, edge_at[t] : edge_at[t + 1]],
-                    edge_type[edge_at[t] : edge_at[t + 1]],
-                )
+            graph = scene_graph(
+                x[node_at[t] : node_at[t + 1]],
+                edge_index[:, edge_at[t] : edge_at[t + 1]],
+                edge_type[edge_at[t] : edge_at[t + 1]],
             )
         except GraphError as exc:
             raise DatasetError(f"{where} frame {t}: {exc}") from None
+        outside = graph.edge_type[(graph.edge_type < 0) | (graph.edge_type >= relations)]
+        if outside.size:
+            raise DatasetError(
+                f"{where} frame {t}: relation id {outside[0]} does not fit the dataset's vocabulary "
+                f"(R={relations}: ids 0..{relations - 1})"
+            )
+        graphs.append(graph)
     return graphs
 
 
@@ -188,7 +225,20 @@ def _images(arrays, where: str, frames: int) -> np.ndarray | None:
     return images
 
 
-def _read_clip(folder: Path, entry, number: int, relations: int, features: int) -> Clip:
+@dataclass(frozen=True)
+class _Entry:
+    """A clip's entry in the index, checked, before its file is read."""
+
+    number: int
+    name: str
+    label: int
+    impact_frame: int | None
+    frames: int
+    file: Path
+    sha256: str
+
+
+def _entry(folder: Path, entry, number: int) -> _Entry:
     where = f"{folder / INDEX}: clip {number}"
     if not isinstance(entry, dict):
         raise DatasetError(f"{where} must be an object")
@@ -205,62 +255,84 @@ def _read_clip(folder: Path, entry, number: int, relations: int, features: int) 
     file = folder / _field(entry, "file", str, where)
     if folder.resolve() not in file.resolve().parents:
         raise DatasetError(f"{where}: its file {entry['file']} lies outside the dataset folder")
-    digest = _field(entry, "sha256", str, where)
-    try:
-        data = file.read_bytes()
-    except OSError as exc:
-        raise DatasetError(f"cannot read {file}: {exc.strerror or exc}") from exc
+    return _Entry(number, name, label, impact, frames, file, _field(entry, "sha256", str, where))
+
+
+def _unique(entries: list[_Entry], index_path: Path) -> None:
+    """Refuse two entries of one name or one file: one clip twice could put it in both
+    the training and the test clips of a cross-validation fold."""
+    names, files = {}, {}
+    for entry in entries:
+        for seen, key, what in (
+            (names, entry.name, f"named {entry.name!r}"),
+            (files, entry.file.resolve(), f"stored in {entry.file}"),
+        ):
+            first = seen.setdefault(key, entry)
+            if first is not entry:
+                raise DatasetError(
+                    f"{index_path}: clips {first.number} and {entry.number} are both {what}: each clip needs its own "
+                    f"name and file ({REMAKE})"
+                )
+
+
+def _read_clip(entry: _Entry, relations: int, features: int) -> Clip:
+    file = entry.file
+    data = _as_dataset_error(read_input, file, "clip archive")
     # The index pins each clip's bytes, so that the index's own hash (which a training
     # run records) stands for the whole dataset.
-    if hashlib.sha256(data).hexdigest() != digest.lower():
-        raise DatasetError(
-            f"{file} is damaged or was changed (its sha256 is not the one {INDEX} gives): "
-            "make the dataset again with sg2vec-edge simulate, extract or convert"
-        )
+    if hashlib.sha256(data).hexdigest() != entry.sha256.lower():
+        raise DatasetError(f"{file} is damaged or was changed (its sha256 is not the one {INDEX} gives): {REMAKE}")
     try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+        archive = np.load(io.BytesIO(data), allow_pickle=False)
+        if not isinstance(archive, np.lib.npyio.NpzFile):  # np.load gives a lone .npy's array itself
+            raise DatasetError(f"{file} is one NumPy array (.npy), not an archive of a clip's arrays (.npz): {REMAKE}")
+        with archive:  # arrays are read here, lazily, so a damaged member is met here
             arrays = {key: archive[key] for key in archive.files}
     except ValueError as exc:
-        raise DatasetError(f"{file} is not a NumPy archive of plain arrays: {exc}") from exc
+        raise DatasetError(f"{file} is not a NumPy archive of plain arrays: {first_line(exc)}") from exc
     except (EOFError, zipfile.BadZipFile, zlib.error) as exc:  # truncated, emptied or bit-flipped
-        raise DatasetError(
-            f"{file} is damaged ({first_line(exc)}): make the dataset again with sg2vec-edge simulate, extract or convert"
-        ) from exc
-    where = str(file)
-    graphs, images = _graphs(arrays, where, frames), _images(arrays, where, frames)
+        raise DatasetError(f"{file} is damaged ({first_line(exc)}): {REMAKE}") from exc
+    unknown = sorted(set(arrays) - set(_GRAPH_ARRAYS) - {"images"})
+    if unknown:
+        raise DatasetError(f"{file} holds {', '.join(unknown)}, which is no array of the format: {REMAKE}")
+    where = f"{file} (clip {entry.name})"
+    graphs = _graphs(arrays, where, entry.frames, features, relations)
+    images = _images(arrays, where, entry.frames)
     if graphs is None and images is None:
         raise DatasetError(f"{where} holds neither scene graphs nor frames")
-    for t, graph in enumerate(graphs or ()):
-        if graph.node_features.shape[1] != features or (graph.edge_type >= relations).any():
-            raise DatasetError(f"{where} frame {t} does not fit the dataset's vocabulary (F={features}, R={relations})")
-    return Clip(name, label, impact, graphs, images)
+    return Clip(entry.name, entry.label, entry.impact_frame, graphs, images)
 
 
 def read_dataset(folder: str | Path) -> Dataset:
     folder = Path(folder)
     index_path = folder / INDEX
-    if not index_path.is_file():
+    if _as_dataset_error(path_kind, index_path) == "missing":
         raise DatasetError(
             f"{folder} is not a dataset: it has no {INDEX} (make one with sg2vec-edge simulate, extract or convert)"
         )
-    try:
-        index = json.loads(index_path.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise DatasetError(f"cannot read {index_path}: {exc}") from exc
+    index = _as_dataset_error(read_json, index_path, "dataset index")
     if not isinstance(index, dict) or index.get("schema") != SCHEMA:
         raise DatasetError(f"{index_path} is not a {SCHEMA} index")
     vocabulary = index.get("vocabulary")
     if not isinstance(vocabulary, dict) or not all(
-        isinstance(vocabulary.get(k), list) for k in ("relations", "node_types", "extra_features")
+        isinstance(vocabulary.get(k), list) and all(isinstance(v, str) for v in vocabulary[k])
+        for k in ("relations", "node_types", "extra_features")
     ):
-        raise DatasetError(f"{index_path}: 'vocabulary' must give relations, node_types and extra_features")
+        raise DatasetError(f"{index_path}: 'vocabulary' must give relations, node_types and extra_features (names)")
+    relations = len(vocabulary["relations"])
+    features = len(vocabulary["node_types"]) + len(vocabulary["extra_features"])
+    if relations < 1 or features < 1:
+        raise DatasetError(
+            f"{index_path}: its vocabulary has R={relations} relations and F={features} node features; a scene "
+            f"graph needs at least one of each: {REMAKE}"
+        )
     fps = index.get("fps")
     if fps is not None and not (is_number(fps) and fps > 0):
         raise DatasetError(f"{index_path}: 'fps' must be a positive number or null")
     entries = index.get("clips")
     if not isinstance(entries, list) or not entries:
         raise DatasetError(f"{index_path}: 'clips' must be a non-empty list")
-    relations = len(vocabulary["relations"])
-    features = len(vocabulary["node_types"]) + len(vocabulary["extra_features"])
-    clips = [_read_clip(folder, entry, number, relations, features) for number, entry in enumerate(entries)]
+    entries = [_entry(folder, entry, number) for number, entry in enumerate(entries)]
+    _unique(entries, index_path)
+    clips = [_read_clip(entry, relations, features) for entry in entries]
     return Dataset(folder, clips, vocabulary, fps, index.get("provenance") or {})

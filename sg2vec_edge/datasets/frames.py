@@ -11,18 +11,24 @@ positions, headings and sizes), so both models see the same events.
 from __future__ import annotations
 
 import math
+import os
+import re
+import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import DetectionsError, telling_line
 from ..models.config import DPM_SIZE
+from ..util.files import cannot, path_kind
 
 FT_PER_PX = 2.0
 EGO_ROW = 44  # pixels from the top: 88 ft ahead are in view, 40 ft behind
 GRASS, ROAD, MARK, CAR, EGO = 40, 100, 220, 180, 255
 DASH_FT, PERIOD_FT = 10.0, 40.0
 _SHIFT = 4  # OpenCV's fixed-point bits: sub-pixel polygon corners, drawn without anti-aliasing
+_ADDRESS = re.compile(r" @ 0x[0-9a-fA-F]+")
 
 
 def _pixels(x_ft: np.ndarray, y_ft: np.ndarray) -> np.ndarray:
@@ -58,24 +64,60 @@ def render(frame) -> np.ndarray:
     return image
 
 
-def from_video(path: Path) -> np.ndarray:
-    """Every frame of a video file as uint8 [T, 64, 64]: OpenCV decodes it, makes it
-    grayscale and resizes it (area interpolation), as the public DPM code did."""
+def _quietly(call):
+    """``call()`` with the process's stderr (fd 2) caught in an unnamed temporary file:
+    native code writes there past Python (FFmpeg's and OpenCV's complaints about a
+    file), and a user must see only the one line of an error. Its result, and the
+    text caught."""
+    try:
+        log = tempfile.TemporaryFile()
+    except OSError as exc:
+        raise cannot("write into", Path(tempfile.gettempdir()), exc, "set TMPDIR to a writable folder") from exc
+    with log:
+        sys.stderr.flush()
+        saved = os.dup(2)
+        os.dup2(log.fileno(), 2)
+        try:
+            result = call()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        log.seek(0)
+        return result, log.read().decode("utf-8", "replace")
+
+
+def _decode(path: Path) -> list[np.ndarray]:
     import cv2
 
-    if not path.is_file():
-        raise UserError(f"video {path} does not exist")
     capture = cv2.VideoCapture(str(path))
     frames = []
     try:
         while True:
             ok, image = capture.read()
             if not ok:
-                break
+                return frames
             gray = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY) if image.ndim == 3 else image
             frames.append(cv2.resize(gray, (DPM_SIZE, DPM_SIZE), interpolation=cv2.INTER_AREA))
     finally:
         capture.release()
+
+
+def from_video(path: Path) -> np.ndarray:
+    """Every frame of a video file as uint8 [T, 64, 64]: OpenCV decodes it, makes it
+    grayscale and resizes it (area interpolation), as the public DPM code did. What
+    FFmpeg says of a file it cannot read goes into the error, not onto stderr."""
+    kind = path_kind(path)
+    if kind != "file":
+        raise DetectionsError(
+            f"video {path} does not exist"
+            if kind == "missing"
+            else f"video {path} is not a file (a folder, FIFO or device)"
+        )
+    frames, said = _quietly(lambda: _decode(path))
     if not frames:
-        raise UserError(f"OpenCV could not decode any frame of {path}: give a video file OpenCV can read (mp4, avi)")
+        # FFmpeg names its demuxer with the object's address ("[mov,mp4 @ 0x5594...]"), which tells a user nothing.
+        reason = _ADDRESS.sub("", telling_line(said)) if said.strip() else "no decoder said why"
+        raise DetectionsError(
+            f"OpenCV could not decode any frame of {path} ({reason}): give a video file OpenCV can read (mp4, avi)"
+        )
     return np.stack(frames)

@@ -5,7 +5,8 @@ feature_list)``; each clip a dict with ``sequence`` (frames in time order), ``la
 and ``folder_name``; each frame ``node_features`` [n, F], ``edge_index`` [2, E] (row
 0 = source), ``edge_attr`` [E] (relation ids) as torch tensors, and ``node_order``,
 a dict keyed by objects of the generator's own classes. The DPM pickles hold a list
-of ``(windows [n-4, 5, 64, 64] float64, labels, folder_name)``.
+of ``(windows [n-4, 5, 64, 64] float64, labels, folder_name)``: the stride-1 windows
+of a clip's n frames, raw 0-255 pixels, with one label per window (the clip's).
 
 A pickle can run code, so these are read by an unpickler that allows only what the
 formats need: torch tensors (their storages through ``torch.load(weights_only=True)``),
@@ -28,7 +29,7 @@ from ..errors import DatasetError, GraphError, PublicDatasetError, UserError
 from ..models.config import DPM_FRAMES, DPM_SIZE
 from ..scenegraph.padding import scene_graph
 from ..scenegraph.vocabulary import SG_COLLISION, Vocabulary, vocabulary_for
-from ..util.files import file_sha256
+from ..util.files import file_sha256, path_kind
 from .format import Clip, check_new_folder, write_dataset
 
 WINDOW = (DPM_FRAMES, DPM_SIZE, DPM_SIZE)
@@ -96,6 +97,12 @@ class _Unpickler(pickle.Unpickler):
 
 
 def _unpickle(path: Path):
+    # Streamed, not read whole through read_input (a DPM pickle can be several GB), so
+    # what would block the open (a FIFO) is refused by its kind first.
+    if path_kind(path) == "other":
+        raise PublicDatasetError(
+            f"cannot read {path}: it is not a regular file (a FIFO or device): give a dataset pickle"
+        )
     try:
         with open(path, "rb") as handle:
             return _Unpickler(handle, path).load()
@@ -157,7 +164,8 @@ def load_scene_graph_clips(path: str | Path) -> list[PublicClip]:
 
 
 def load_dpm_clips(path: str | Path) -> list[PublicClip]:
-    """Clips whose ``frames`` are the DPM windows [n-4, 5, 64, 64] (float32)."""
+    """Clips whose ``frames`` are the DPM windows [n-4, 5, 64, 64] (float64, which
+    holds every pixel value of the pickle exactly, for ``convert`` to check)."""
     path = Path(path)
     data = _unpickle(path)
     if not isinstance(data, list) or not all(isinstance(c, (tuple, list)) and len(c) == 3 for c in data):
@@ -166,7 +174,7 @@ def load_dpm_clips(path: str | Path) -> list[PublicClip]:
     for windows, labels, folder in data:
         where = f"{path}: clip {folder}"
         try:
-            windows = np.asarray(windows, dtype=np.float32)
+            windows = np.asarray(windows, dtype=np.float64)
         except (TypeError, ValueError) as exc:
             raise PublicDatasetError(f"{where}: the windows must be a numeric array ({exc})") from None
         if windows.ndim != 4 or windows.shape[0] == 0 or windows.shape[1:] != WINDOW:
@@ -175,28 +183,88 @@ def load_dpm_clips(path: str | Path) -> list[PublicClip]:
             )
         if not np.isfinite(windows).all():
             raise PublicDatasetError(f"{where}: the windows hold NaN or infinite pixels")
-        given = [_label(v, where) for v in np.asarray(labels).reshape(-1)]
+        given = sorted({_label(v, where) for v in np.asarray(labels).reshape(-1)})
+        if len(given) > 1:
+            raise PublicDatasetError(
+                f"{where}: its windows are labelled both 0 and 1: a clip is safe (0) or a collision (1) as a whole"
+            )
         clips.append(PublicClip(given[0] if given else -1, str(folder), windows))
     if not clips:
         raise PublicDatasetError(f"{path} holds no clips")
     return clips
 
 
+def _by_folder(clips: list[PublicClip], path: Path) -> dict[str, PublicClip]:
+    """The clips of a pickle by folder name, the key that joins the two pickles; two
+    of one name are refused, not one of them dropped."""
+    named: dict[str, tuple[int, PublicClip]] = {}
+    for number, clip in enumerate(clips):
+        first, _ = named.setdefault(clip.folder, (number, clip))
+        if first != number:
+            raise PublicDatasetError(
+                f"{path}: clips {first} and {number} are both of folder {clip.folder!r}: a dataset names each clip "
+                "once (give each its own folder_name)"
+            )
+    return {folder: clip for folder, (_, clip) in named.items()}
+
+
+def _vocabulary(graphs: dict[str, PublicClip], path: Path) -> Vocabulary:
+    """The vocabulary of the scene graphs: the one their F identifies, which every
+    frame of every clip must fit (one F, relation ids within its R)."""
+    first = next(iter(graphs.values()))
+    features = first.frames[0].node_features.shape[1]
+    vocabulary = vocabulary_for(features, len(SG_COLLISION.relations))
+    if vocabulary is None:
+        raise DatasetError(f"{path}: no known vocabulary has F={features} node features")
+    relations = len(vocabulary.relations)
+    for name, clip in graphs.items():
+        for t, graph in enumerate(clip.frames):
+            where = f"{path}: clip {name} frame {t}"
+            if graph.node_features.shape[1] != features:
+                raise PublicDatasetError(
+                    f"{where} has F={graph.node_features.shape[1]} node features, but clip {first.folder} has "
+                    f"F={features}: every clip of a dataset has the same vocabulary"
+                )
+            outside = graph.edge_type[(graph.edge_type < 0) | (graph.edge_type >= relations)]
+            if outside.size:
+                raise PublicDatasetError(
+                    f"{where}: relation id {outside[0]} is outside the {vocabulary.name} vocabulary's "
+                    f"0..{relations - 1}"
+                )
+    return vocabulary
+
+
+def _frames_of_windows(windows: np.ndarray, where: str) -> np.ndarray:
+    """The frames behind a clip's stride-1 DPM windows [n, 5, 64, 64] of raw 0-255
+    pixels, as uint8 [n + 4, 64, 64]: window k + 1 is window k one frame on. Windows
+    that are not exactly that are refused; nothing is clipped, rounded or rebuilt."""
+    raw = "convert expects raw 0-255 frames, as the public DPM code stores them"
+    bad = windows[(windows < 0) | (windows > 255) | (windows != np.round(windows))]
+    if bad.size:
+        raise PublicDatasetError(f"{where}: its windows hold the pixel {bad[0]:g}, not a whole number 0-255: {raw}")
+    if windows.max() <= 1:
+        raise PublicDatasetError(f"{where}: its windows' pixels are all 0 or 1, as if normalised to [0, 1]: {raw}")
+    shifted = np.flatnonzero((windows[1:, :-1] != windows[:-1, 1:]).any(axis=(1, 2, 3)))
+    if shifted.size:
+        k = int(shifted[0])
+        raise PublicDatasetError(
+            f"{where}: the first {DPM_FRAMES - 1} frames of window {k + 1} are not the last {DPM_FRAMES - 1} of "
+            f"window {k}: convert rebuilds a clip's frames from its stride-1 windows, in order"
+        )
+    return np.concatenate([windows[0], windows[1:, -1]]).astype(np.uint8)
+
+
 def convert(scene_graphs: Path | None, frames: Path | None) -> tuple[list[Clip], Vocabulary]:
     """This project's clips from the public datasets' pickles: the scene graphs of an
     sg-collision-prediction pickle, the frames of a DPM pickle (rebuilt from its
     stride-1 windows), or both matched by clip folder name; with the vocabulary the
-    graphs' F and R identify."""
-    graphs = {c.folder: c for c in load_scene_graph_clips(scene_graphs)} if scene_graphs else {}
-    images = {c.folder: c for c in load_dpm_clips(frames)} if frames else {}
+    graphs' F and R identify. What the dataset reader would refuse, or what would be
+    changed on the way, is refused here, naming the clip."""
+    graphs = _by_folder(load_scene_graph_clips(scene_graphs), scene_graphs) if scene_graphs else {}
+    images = _by_folder(load_dpm_clips(frames), frames) if frames else {}
     if graphs and images and not set(graphs) & set(images):
         raise DatasetError(f"{scene_graphs} and {frames} share no clip folder name: are they of one dataset?")
-    vocabulary = SG_COLLISION
-    if graphs:
-        features = next(iter(graphs.values())).frames[0].node_features.shape[1]
-        vocabulary = vocabulary_for(features, len(SG_COLLISION.relations))
-        if vocabulary is None:
-            raise DatasetError(f"{scene_graphs}: no known vocabulary has F={features} node features")
+    vocabulary = _vocabulary(graphs, scene_graphs) if graphs else SG_COLLISION
     clips = []
     for name in sorted(set(graphs) | set(images)):
         g, w = graphs.get(name), images.get(name)
@@ -207,7 +275,7 @@ def convert(scene_graphs: Path | None, frames: Path | None) -> tuple[list[Clip],
             raise DatasetError(f"clip {name} is labelled {g.label} in {scene_graphs} but {w.label} in {frames}")
         stack = None
         if w is not None:
-            stack = np.concatenate([w.frames[0], w.frames[1:, -1]]).round().clip(0, 255).astype(np.uint8)
+            stack = _frames_of_windows(w.frames, f"{frames}: clip {name}")
             if g is not None and len(stack) != len(g.frames):
                 raise DatasetError(
                     f"clip {name}: {len(g.frames)} scene graphs but {len(stack)} frames behind its DPM windows"

@@ -9,6 +9,7 @@ from __future__ import annotations
 import re
 from collections import Counter
 
+from ..errors import first_line
 from ..targets import Target
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -169,8 +170,26 @@ def _topk_problems(model, target: Target) -> list[str]:
     return problems
 
 
-def check_model(model, target: Target) -> list[str]:
-    """Every reason ``model`` (an onnx.ModelProto) would not load on ``target`` (empty: none)."""
+def _checker_problems(model, path) -> list[str]:
+    """ONNX's own checker, with its full check (strict type and shape inference): a
+    node without its inputs or a tensor of no type fails it, and the other checks
+    assume a model that passes. Given the file's ``path``, external data is looked
+    for beside it."""
+    import onnx
+
+    try:
+        onnx.checker.check_model(str(path) if path else model, full_check=True)
+    except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as exc:
+        return [f"the ONNX checker refuses it: {first_line(exc)}"]
+    return []
+
+
+def check_model(model, target: Target, path=None) -> list[str]:
+    """Every reason ``model`` (an onnx.ModelProto, read from ``path`` if it was) would
+    not load on ``target`` (empty: none)."""
+    refused = _checker_problems(model, path)
+    if refused:
+        return refused
     return (
         _opset_problems(model, target)
         + _op_problems(model, target)

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import ExportError, first_line
+from ..errors import ExportError, UserError, first_line
 from ..models import registry
 from ..models.specs import ModelSpec
 from ..models.weights import Weights
@@ -27,7 +27,7 @@ from ..runtimes.artifacts import EXTRA_FILE, METADATA_KEY, artifact_names, fact
 from ..runtimes.onnx_runtime import OnnxRuntime
 from ..runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
 from ..targets import Target
-from ..util.files import cannot, check_writable, create_folder, file_sha256, remove_empty
+from ..util.files import cannot, check_writable, create_folder, file_sha256, path_kind, read_json, remove_empty
 from ..util.versions import library_versions
 from .check import default_opset
 from .onnx_export import check_onnx, embed_metadata, export_onnx
@@ -174,20 +174,33 @@ def _export_model(
     return facts, artifacts
 
 
+def _own_file(out_dir: Path, name) -> bool:
+    """Whether ``name`` (from an old manifest) is a plain file name of a file in ``out_dir``,
+    never a path that leads out of it."""
+    return (
+        isinstance(name, str)
+        and name == Path(name).name
+        and name not in ("", ".", "..")
+        and path_kind(out_dir / name) == "file"
+    )
+
+
 def _previous_entries(out_dir: Path, replaced: set[str]) -> tuple[dict, list]:
     """Entries of an earlier manifest for models not re-exported now, kept while their
     files are still the ones it describes."""
     try:
-        old = json.loads((out_dir / MANIFEST).read_text())
-    except (OSError, ValueError):
+        old = read_json(out_dir / MANIFEST)
+    except UserError:  # none, or not one this tool wrote: nothing of it is kept
         return {}, []
-    if not isinstance(old, dict) or old.get("schema") != MANIFEST_SCHEMA:
+    if not isinstance(old, dict) or old.get("schema") != MANIFEST_SCHEMA or not isinstance(old.get("artifacts"), list):
         return {}, []
     artifacts = [
         a
-        for a in old.get("artifacts", [])
-        if a.get("model") not in replaced
-        and (out_dir / a["file"]).is_file()
+        for a in old["artifacts"]
+        if isinstance(a, dict)
+        and a.get("model") in registry.NAMES
+        and a["model"] not in replaced
+        and _own_file(out_dir, a.get("file"))
         and file_sha256(out_dir / a["file"]) == a.get("sha256")
     ]
     kept = {a["model"] for a in artifacts}

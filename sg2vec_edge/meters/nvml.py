@@ -36,27 +36,39 @@ class NvmlMeter(Meter):
             return "NVML bindings are not installed: pip install nvidia-ml-py (discrete NVIDIA GPUs only)"
         try:
             nvml.nvmlInit()
-            nvml.nvmlDeviceGetHandleByIndex(self.index)
         except Exception as exc:  # noqa: BLE001 - NVMLError and friends: a reason, not a crash
             return f"NVML cannot open GPU {self.index} ({exc}): no NVIDIA driver or GPU here"
+        try:  # every nvmlInit has its nvmlShutdown: NVML counts them
+            nvml.nvmlDeviceGetHandleByIndex(self.index)
+        except Exception as exc:  # noqa: BLE001 - as above
+            return f"NVML cannot open GPU {self.index} ({exc}): no NVIDIA driver or GPU here"
+        finally:
+            nvml.nvmlShutdown()
         return None
 
     def start(self) -> None:
         nvml = self._lib()
         nvml.nvmlInit()
-        handle = nvml.nvmlDeviceGetHandleByIndex(self.index)
         try:
-            nvml.nvmlDeviceGetTotalEnergyConsumption(handle)
-            self.mode = "energy counter"
-            read = lambda: {"gpu": nvml.nvmlDeviceGetTotalEnergyConsumption(handle)}  # noqa: E731 - mJ
-        except Exception:  # noqa: BLE001 - not supported before Volta
-            self.mode = "power"
-            read = lambda: {"gpu": nvml.nvmlDeviceGetPowerUsage(handle) / 1000.0}  # noqa: E731 - mW -> W
-        self._poller = Poller(read, self.interval_s, self.name)
-        self._poller.start()
+            handle = nvml.nvmlDeviceGetHandleByIndex(self.index)
+            try:
+                nvml.nvmlDeviceGetTotalEnergyConsumption(handle)
+                self.mode = "energy counter"
+                read = lambda: {"gpu": nvml.nvmlDeviceGetTotalEnergyConsumption(handle)}  # noqa: E731 - mJ
+            except Exception:  # noqa: BLE001 - not supported before Volta
+                self.mode = "power"
+                read = lambda: {"gpu": nvml.nvmlDeviceGetPowerUsage(handle) / 1000.0}  # noqa: E731 - mW -> W
+            self._poller = Poller(read, self.interval_s, self.name)
+            self._poller.start()
+        except BaseException:
+            nvml.nvmlShutdown()
+            raise
 
     def stop(self) -> Samples:
-        times, channels = self._poller.stop()
+        try:
+            times, channels = self._poller.stop()
+        finally:
+            self._lib().nvmlShutdown()
         if self.mode == "power":
             return Samples("power", times, channels)
         return Samples("counter", times, channels, counter_scale_j=1e-3, counter_range={"gpu": float(2**64)})

@@ -4,19 +4,19 @@ from __future__ import annotations
 
 import re
 import shutil
-import subprocess
-import threading
 import time
 
 import numpy as np
 
-from ..errors import MeterDataError, RailError
+from ..errors import MeterDataError
+from ..util.children import StampedLines
 from .base import Meter
 from .energy import Samples
 from .rails import TOTAL_RAILS, select_rails
 
 # How often tegrastats prints a line, unless told otherwise (``--tegrastats-interval``).
 DEFAULT_INTERVAL_MS = 100
+FIRST_LINE_S = 5.0  # how long tegrastats is given to print its first line, beyond 3 intervals
 # ``NAME cur/avg`` (L4T <= 32, mW without unit), ``NAME curmW/avgmW`` (JetPack 5/6),
 # ``NAME curmW/avgmW/maxmW`` (JetPack 7). The first number is instantaneous; the
 # second a running average since tegrastats started, so it is never used.
@@ -36,7 +36,8 @@ def parse_rails(line: str) -> dict[str, float]:
 
 class TegrastatsMeter(Meter):
     """Runs ``tegrastats --interval MS`` and stamps each line with the host's monotonic
-    clock as it is read (lines before JetPack 5 carry no time; later ones only to the second)."""
+    clock as it is read (lines before JetPack 5 carry no time; later ones only to the
+    second), through a pseudo-terminal, where it writes each line as it is made."""
 
     name = "tegrastats"
     covers = ("cpu", "gpu")  # the module's input rail: CPU, GPU and memory of one SoC
@@ -52,7 +53,6 @@ class TegrastatsMeter(Meter):
         self.interval_ms = interval_ms
         self.rails = tuple(rails)
         self.total_rails = tuple(total_rails)
-        self._lines: list[tuple[float, str]] = []
 
     def sample_period_s(self) -> float:
         return self.interval_ms / 1000.0
@@ -65,61 +65,39 @@ class TegrastatsMeter(Meter):
             )
         return None
 
-    def _read(self) -> None:
-        for line in self._process.stdout:
-            self._lines.append((time.monotonic(), line))
-
     def start(self) -> None:
-        self._lines = []
-        self._process = subprocess.Popen(
-            [self.command, "--interval", str(self.interval_ms)],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.DEVNULL,
-            text=True,
-            bufsize=1,
-        )
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        deadline = time.monotonic() + 5.0 + 3 * self.interval_ms / 1000.0
-        while not self._lines and time.monotonic() < deadline and self._process.poll() is None:
-            time.sleep(0.005)  # the windows start once sampling has
-        first = parse_rails(self._lines[0][1]) if self._lines else {}
-        if first:
-            try:  # a bad --rail fails before the idle window, not after the run
-                select_rails(list(first), self.rails, self.total_rails, "tegrastats")
-            except RailError:
-                self._end()
-                raise
-
-    def _end(self) -> None:
-        self._process.terminate()
+        # The first line is waited for, and must name the rails to count, so that a
+        # tegrastats that prints nothing or no rails fails before the idle window.
+        self._child = StampedLines([self.command, "--interval", str(self.interval_ms)], MeterDataError)
+        deadline = time.monotonic() + FIRST_LINE_S + 3 * self.interval_ms / 1000.0
+        while not self._child.lines and time.monotonic() < deadline and self._child.process.poll() is None:
+            time.sleep(0.005)
         try:
-            self._process.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            self._process.kill()
-            self._process.wait()
-        self._reader.join(timeout=5)
+            if not self._child.lines:
+                raise MeterDataError(
+                    f"'{self.command}' printed nothing in {deadline - self._child.started:.1f} s: "
+                    "check that it runs on this board"
+                )
+            first = parse_rails(self._child.lines[0][1])
+            if not first:
+                raise MeterDataError(
+                    "tegrastats prints no power rails (it shows them only to root): "
+                    "run the profile as root, e.g. with sudo"
+                )
+            select_rails(list(first), self.rails, self.total_rails, "tegrastats")  # a bad --rail
+        except BaseException:
+            self._child.stop(grace_s=5)
+            raise
 
     def stop(self) -> Samples:
         # Wait for one line past the end, so the last window is covered.
         ended = time.monotonic()
+        lines = self._child.lines
         deadline = time.monotonic() + 1.0 + 3 * self.interval_ms / 1000.0
-        while (
-            (not self._lines or self._lines[-1][0] <= ended)
-            and time.monotonic() < deadline
-            and self._process.poll() is None
-        ):
+        while lines[-1][0] <= ended and time.monotonic() < deadline and self._child.process.poll() is None:
             time.sleep(0.005)
-        self._end()
-        parsed = [(t, parse_rails(line)) for t, line in self._lines]
-        with_rails = [(t, r) for t, r in parsed if r]
-        if not self._lines:
-            raise MeterDataError(f"'{self.command}' printed nothing: check that it runs on this board")
-        if not with_rails:
-            raise MeterDataError(
-                "tegrastats printed no power rails (it shows them only to root): "
-                "run the profile as root, e.g. with sudo"
-            )
+        self._child.stop(grace_s=5)
+        with_rails = [(t, r) for t, r in ((t, parse_rails(line)) for t, line in lines) if r]
         names = list(with_rails[0][1])
         rows = [(t, r) for t, r in with_rails if all(n in r for n in names)]
         return Samples("power", np.array([t for t, _ in rows]), {n: np.array([r[n] for _, r in rows]) for n in names})

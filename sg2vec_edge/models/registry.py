@@ -58,6 +58,9 @@ class ModelEntry:
     # harness), each under the flat metadata key a C++ program reads it by: key -> dotted
     # manifest key.
     reader_facts: dict[str, str]
+    # Where the graph itself holds each of those facts: dotted manifest key -> (tensor,
+    # axis), so that a file whose embedded facts disagree with its shapes is refused.
+    shaped_facts: dict[str, tuple[str, int]]
     new: Callable[[object], object]  # config -> a freshly initialised torch module
     spec: Callable[[object, int], ModelSpec]  # (config, N_max) -> the export spec
     facts: Callable[[object, int], dict]  # (config, N_max) -> the manifest's model-specific facts
@@ -140,6 +143,12 @@ SG2VEC = ModelEntry(
         config_from=_sg2vec_config_from,
     ),
     reader_facts={"n_max": "n_max", "num_relations": "R", "num_features": "F", "lstm_dim": "config.lstm_dim"},
+    shaped_facts={
+        "n_max": ("node_features", 1),
+        "F": ("node_features", 2),
+        "R": ("adjacency", 1),
+        "config.lstm_dim": ("h0", 2),
+    },
     new=_new_sg2vec,
     spec=_sg2vec_spec,
     facts=_sg2vec_facts,
@@ -186,6 +195,7 @@ DPM = ModelEntry(
         renames=((".cell_list.0.", "."),),
     ),
     reader_facts={},
+    shaped_facts={},
     new=_new_dpm,
     spec=lambda config, max_nodes: dpm_spec(),
     facts=_dpm_facts,

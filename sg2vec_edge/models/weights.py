@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..data import bundled
 from ..errors import CheckpointError, UserError, first_line
-from ..util.files import file_sha256
+from ..util.files import file_sha256, path_kind
 from . import registry
 from .config import Sg2vecConfig
 
@@ -117,8 +117,12 @@ def default_weights(model: str, config=None, seed: int = DEFAULT_SEED) -> Weight
 def _read(path: Path) -> dict:
     import torch
 
-    if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+    kind = path_kind(path, "--checkpoint")
+    if kind != "file":
+        raise CheckpointError(
+            f"checkpoint {path} "
+            + ("does not exist" if kind == "missing" else "is not a file: give a torch.save() file")
+        )
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # pickle-protocol chatter; the outcome is reported below

@@ -6,9 +6,9 @@ each; the idle window is always here."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import platform
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,7 +22,7 @@ from ..runtimes.artifacts import artifact_names, read_facts
 from ..targets import Target
 from ..util.files import file_sha256
 from .host import host_metadata
-from .inputs import RecordedClip, model_inputs
+from .inputs import Inputs, RecordedClip, model_inputs
 from .runners import RUNTIMES, Runner
 from .store import PROFILE_SCHEMA
 from .timing import TimedRun, TimingSettings, timed_window
@@ -76,12 +76,22 @@ def check_windows(meter: Meter, timing: TimingSettings) -> None:
             )
 
 
-def _pin(cpus: tuple[int, ...] | None) -> None:
-    if cpus:
-        try:
-            os.sched_setaffinity(0, set(cpus))
-        except (OSError, ValueError) as exc:
-            raise UserError(f"cannot pin to CPUs {list(cpus)}: {exc}") from exc
+@contextlib.contextmanager
+def pinned(cpus: tuple[int, ...] | None):
+    """This process on ``cpus`` while inside, and as it was afterwards. Threads
+    started inside (ONNX Runtime's pools, made with a session) keep the pinning."""
+    if not cpus:
+        yield
+        return
+    before = os.sched_getaffinity(0)
+    try:
+        os.sched_setaffinity(0, set(cpus))
+    except (OSError, ValueError) as exc:
+        raise UserError(f"cannot pin to CPUs {list(cpus)}: {exc}") from exc
+    try:
+        yield
+    finally:
+        os.sched_setaffinity(0, before)
 
 
 @dataclass(frozen=True)
@@ -159,26 +169,51 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
     }
 
 
-def profile_model(
+@dataclass(frozen=True)
+class Prepared:
+    """A model ready to be measured: its artifact, facts and inputs, and the runtime's
+    timed run (an engine built, a harness's inputs written in ``folder``)."""
+
+    model: str
+    runtime: str
+    path: Path
+    facts: dict
+    inputs: Inputs
+    timed: Callable[[], TimedRun]
+
+
+def prepare_model(
     model: str,
     runner: Runner,
     artifacts: Path,
+    timing: TimingSettings,
+    folder: Path,
+    progress: Callable[[str], None],
+    recorded: RecordedClip | None = None,
+) -> Prepared:
+    """Everything a model's profile needs before its windows, on ``recorded`` if
+    given, else on a synthetic clip: run for every model first, so that a bad input of
+    the last one fails before the first is measured."""
+    path = artifact_path(artifacts, model, runner.name)
+    facts = read_facts(path, model)
+    inputs = model_inputs(registry.get(model), facts, recorded)
+    return Prepared(
+        model, runner.name, path, facts, inputs, runner.prepare(path, facts, inputs, timing, folder, progress)
+    )
+
+
+def profile_model(
+    prepared: Prepared,
     target: Target,
     meter: Meter,
     meter_reason: str,
     timing: TimingSettings,
     progress: Callable[[str], None],
-    recorded: RecordedClip | None = None,
 ) -> dict:
-    """Profile one model, on ``recorded`` if given, else on a synthetic clip."""
-    path = artifact_path(artifacts, model, runner.name)
-    facts = read_facts(path, model)
-    _pin(timing.cpus)
-    inputs = model_inputs(registry.get(model), facts, recorded)
-    with tempfile.TemporaryDirectory(prefix="sg2vec-edge-inputs-") as folder:
-        timed = runner.prepare(path, facts, inputs, timing, Path(folder), progress)
-        measured = _measure(model, runner.name, timed, meter, timing, progress)
-    profile = _record(model, runner.name, path, facts, target, measured)
+    """Measure a prepared model: its profile."""
+    model, path, facts, inputs = prepared.model, prepared.path, prepared.facts, prepared.inputs
+    measured = _measure(model, prepared.runtime, prepared.timed, meter, timing, progress)
+    profile = _record(model, prepared.runtime, path, facts, target, measured)
     profile.update(meter_choice=meter_reason, timing=timing.as_dict(), inputs=inputs.description)
     profile.update(measured.timed.facts)
     if measured.timed.no_power:

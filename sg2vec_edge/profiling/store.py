@@ -1,8 +1,11 @@
 """Profile files: read with every field the commands use checked, written whole
-(a temporary file, then a link or rename), never over another profile."""
+(a temporary file, then a link or rename), never over another profile; the
+profiles of one run all, or none."""
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import time
@@ -10,7 +13,7 @@ from pathlib import Path
 
 from ..errors import ProfileError, UserError
 from ..models import registry
-from ..util.files import cannot, create_folder, remove_empty, staged, write_atomic
+from ..util.files import cannot, create_folder, read_json, remove_empty, staged, write_atomic
 from ..util.typed import is_number
 
 PROFILE_SCHEMA = "sg2vec-edge.profile/1"
@@ -84,13 +87,7 @@ def _line(value) -> bool:
 
 def load_profile(path: str | Path) -> dict:
     path = Path(path)
-    try:
-        profile = json.loads(path.read_text(), parse_constant=_refuse_constant)
-    except OSError as exc:
-        raise cannot("read profile", path, exc) from exc
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise ProfileError(f"{path} is not JSON ({exc}): give profile files written by 'sg2vec-edge profile'") from None
-    return _validate(path, profile)
+    return _validate(path, read_json(path, "profile", parse_constant=_refuse_constant))
 
 
 def _refuse_constant(name: str):
@@ -115,37 +112,68 @@ def _text(profile: dict) -> str:
     return json.dumps(profile, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
-def write_profile(profile: dict, out_dir: Path) -> Path:
-    """Write ``profile`` as a new file in ``out_dir``: whole (a temporary file, then a
-    hard link that fails rather than replace), never over an existing profile."""
+def write_profiles(profiles: list[dict], out_dir: Path) -> list[Path]:
+    """Write every one of ``profiles`` as a new file in ``out_dir``, or none: each is
+    staged whole in a temporary file first, then all are put in place; a failure takes
+    back the ones already placed. Never over an existing profile."""
     try:
         created = create_folder(out_dir)
     except OSError as exc:
         raise cannot("create", out_dir, exc, "choose another --out") from exc
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
-    stem = f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}"
+    temporaries, written = [], []
     try:
-        return _link_new(staged(out_dir, _text(profile), ".profile-", "write a profile into"), out_dir, stem)
+        for profile in profiles:
+            temporaries.append(staged(out_dir, _text(profile), ".profile-", "write a profile into"))
+        for temporary, profile in zip(temporaries, profiles):
+            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
+            written.append(
+                _place_new(temporary, out_dir, f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}")
+            )
     except BaseException:
-        remove_empty(created)
+        for path in written:
+            path.unlink()
         raise
-
-
-def _link_new(temporary: str, out_dir: Path, stem: str) -> Path:
-    """Link ``temporary`` to the first free name ``stem[-N].json``, then remove it."""
-    try:
-        for attempt in range(1, 1000):
-            final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
-            try:
-                os.link(temporary, final)
-                return final
-            except FileExistsError:
-                continue
-            except OSError as exc:
-                raise cannot("write", final, exc) from exc
-        raise UserError(f"too many profiles named {stem}* in {out_dir}")
     finally:
-        os.unlink(temporary)
+        for temporary in temporaries:  # each renamed into place, or left over
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(temporary)
+        if len(written) < len(profiles):
+            remove_empty(created)
+    return written
+
+
+# What link() gives on a filesystem without hard links (vfat, exFAT: a board's SD
+# card or USB stick).
+_NO_LINKS = (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.ENOSYS)
+
+
+def _place_new(temporary: str, out_dir: Path, stem: str) -> Path:
+    """``temporary`` under the first free name ``stem[-N].json``: linked, which fails
+    rather than replace; where the filesystem has no links, the name is taken by an
+    exclusive create and the whole file renamed onto it."""
+    for attempt in range(1, 1000):
+        final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
+        try:
+            os.link(temporary, final)
+            return final
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            if exc.errno not in _NO_LINKS:
+                raise cannot("write", final, exc) from exc
+        try:
+            os.close(os.open(final, os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise cannot("write", final, exc) from exc
+        try:
+            os.replace(temporary, final)
+        except OSError as exc:
+            final.unlink()
+            raise cannot("write", final, exc) from exc
+        return final
+    raise UserError(f"too many profiles named {stem}* in {out_dir}")
 
 
 def write_updated(profile: dict, path: Path) -> None:

@@ -16,6 +16,17 @@ from ..meters.energy import Window
 
 # MLPerf Inference's 2019 (v0.5) SingleStream minimum of timed queries.
 MLPERF_MIN_QUERIES = 1024
+# pyperf's stability checks (``pyperf check``, pyperf/_cli.py ``format_checks``): a
+# standard deviation of 10% of the mean or more, a minimum or maximum 50% or more away
+# from it (pyperf 1.0 raised this from 25%, which warned of most sound runs; a single
+# query's maximum is a tail latency, further out still); and, as ``pyperf stats``
+# counts them, outliers beyond 1.5 interquartile ranges from the quartiles.
+SPREAD_SHARE = 0.10
+EXTREME_SHARE = 0.50
+OUTLIER_IQRS = 1.5
+# A timed child (the C++ harness, trtexec's run) that outlives this many times its
+# run window, plus time to load and warm up, has hung: it is stopped.
+CHILD_WINDOWS, CHILD_STARTUP_S = 10, 120
 
 
 @dataclass(frozen=True)
@@ -29,6 +40,15 @@ class TimingSettings:
     min_queries: int = MLPERF_MIN_QUERIES
     threads: int = 1  # intra-op threads: one query at batch 1 on one core, as on a small board
     cpus: tuple[int, ...] | None = None  # CPU affinity, if set
+
+    @property
+    def child_limit(self) -> tuple[float, str]:
+        """A timed child's time limit in seconds, and where it comes from."""
+        return (
+            CHILD_WINDOWS * self.duration_s + CHILD_STARTUP_S,
+            f"{CHILD_WINDOWS} times --duration {self.duration_s:g} s, plus {CHILD_STARTUP_S} s to load and warm up: "
+            "it hung, or --min-queries takes longer than that; raise --duration or lower --min-queries",
+        )
 
     def as_dict(self) -> dict:
         return {
@@ -68,17 +88,33 @@ class Measurement:
         }
 
     def warnings(self) -> list[str]:
-        """Quality notes in the manner of torch.utils.benchmark."""
+        """Quality notes in the manner of torch.utils.benchmark, by pyperf's checks."""
         notes = []
         stats = self.stats_ms()
-        if stats["n"] < MLPERF_MIN_QUERIES:
+        n, mean = stats["n"], stats["mean"]
+        if n < MLPERF_MIN_QUERIES:
+            notes.append(f"only {n} timed queries (MLPerf's 2019 SingleStream minimum is {MLPERF_MIN_QUERIES})")
+        if mean <= 0:
+            return notes  # a clock too coarse to see a query: no share of the mean to take
+        if stats["std"] >= SPREAD_SHARE * mean:
             notes.append(
-                f"only {stats['n']} timed queries (MLPerf's 2019 SingleStream minimum is {MLPERF_MIN_QUERIES})"
+                f"latency spread is large: std {stats['std']:.3g} ms is {stats['std'] / mean:.0%} of the mean "
+                f"{mean:.3g} ms ({SPREAD_SHARE:.0%} or more): the machine may be busy"
             )
-        if stats["std"] > 0.5 * stats["mean"]:
+        for name, value in (("fastest", stats["min"]), ("slowest", stats["max"])):
+            away = (value - mean) / mean
+            if abs(away) >= EXTREME_SHARE:
+                notes.append(
+                    f"the {name} query took {value:.3g} ms, {abs(away):.0%} {'above' if away > 0 else 'below'} "
+                    f"the mean {mean:.3g} ms ({EXTREME_SHARE:.0%} or more away)"
+                )
+        q1, q3 = np.percentile(np.array(self.latencies_ns) / 1e6, [25, 75])
+        low, high = q1 - OUTLIER_IQRS * (q3 - q1), q3 + OUTLIER_IQRS * (q3 - q1)
+        outliers = sum(not low <= v / 1e6 <= high for v in self.latencies_ns)
+        if outliers:
             notes.append(
-                f"latency spread is large (std {stats['std']:.3g} ms vs mean {stats['mean']:.3g} ms): "
-                "the machine may be busy"
+                f"{outliers} of {n} queries ({outliers / n:.1%}) are outliers, outside {low:.3g} to {high:.3g} ms "
+                f"(the quartiles {q1:.3g} and {q3:.3g} ms, {OUTLIER_IQRS:g} interquartile ranges out)"
             )
         return notes
 

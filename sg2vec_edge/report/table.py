@@ -9,6 +9,7 @@ mixes hosts, boards, runtimes or meters; the footer says which profiles got none
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 from ..errors import UserError
@@ -16,8 +17,42 @@ from ..models import registry
 from ..profiling.runners import RUNTIMES
 
 FORMATS = ("markdown", "csv", "latex")
+
 # The two models the paper compares, in its order.
 PAIR = (registry.PROPOSED.name, registry.BASELINE.name)
+
+# Every character that means something to LaTeX in text, written so that it prints
+# itself: ten specials, and < > | which the default OT1 font sets as other glyphs.
+LATEX = {
+    "\\": r"\textbackslash{}",
+    "{": r"\{",
+    "}": r"\}",
+    "#": r"\#",
+    "$": r"\$",
+    "%": r"\%",
+    "&": r"\&",
+    "_": r"\_",
+    "~": r"\textasciitilde{}",
+    "^": r"\textasciicircum{}",
+    "<": r"\textless{}",
+    ">": r"\textgreater{}",
+    "|": r"\textbar{}",
+}
+_LATEX_SPECIAL = re.compile(f"[{re.escape(''.join(LATEX))}]")
+# Markdown (GitHub's tables): a pipe ends a cell unless escaped, the backslash escapes,
+# and these mark up text inline (code, emphasis, strikethrough, links, HTML, entities,
+# math).
+MARKDOWN_SPECIAL = re.compile(r"([\\|`*_~\[\]<&$])")
+
+
+def latex_text(text: str) -> str:
+    """``text`` as LaTeX that prints it, in one pass (no escape is escaped again)."""
+    return _LATEX_SPECIAL.sub(lambda m: LATEX[m.group()], text)
+
+
+def markdown_text(text: str) -> str:
+    """``text`` as a Markdown table cell that shows it and splits no cell."""
+    return MARKDOWN_SPECIAL.sub(r"\\\1", text)
 
 
 def runtime_label(profile: dict) -> str:
@@ -163,19 +198,15 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
         writer.writerows(body)
         return buffer.getvalue() + "".join(f"# {line}\n" for line in footer)
     if fmt == "latex":
-
-        def escape(text: str) -> str:
-            return text.replace("\\", "\\textbackslash{}").replace("&", "\\&").replace("%", "\\%").replace("_", "\\_")
-
         lines = [
             "\\begin{tabular}{ll" + "r" * (len(header) - 2) + "}",
             "\\hline",
-            " & ".join(escape(h) for h in header) + " \\\\",
+            " & ".join(latex_text(h) for h in header) + " \\\\",
             "\\hline",
         ]
-        lines += [" & ".join(escape(c) for c in row) + " \\\\" for row in body]
-        lines += ["\\hline", "\\end{tabular}"] + [f"% {escape(line)}" for line in footer]
+        lines += [" & ".join(latex_text(c) for c in row) + " \\\\" for row in body]
+        lines += ["\\hline", "\\end{tabular}"] + [f"% {latex_text(line)}" for line in footer]
         return "\n".join(lines) + "\n"
-    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(row) + " |" for row in body]
+    lines = ["| " + " | ".join(markdown_text(h) for h in header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(markdown_text(c) for c in row) + " |" for row in body]
     return "\n".join(lines) + "\n\n" + "\n".join(f"- {line}" for line in footer) + "\n"

@@ -33,17 +33,22 @@ def artifact_format(path: Path) -> str:
     raise UserError(f"{path} is neither .onnx nor .torchscript.pt")
 
 
-def _embedded_text(path: Path) -> str | None:
-    """The embedded manifest text of an artifact (None if it has none); raises
-    whatever the file's reader raises on a damaged file."""
+def _embedded(path: Path) -> tuple[str | None, dict | None]:
+    """The embedded manifest text of an artifact (None if it has none), and its graph's
+    own signature where the format declares one (ONNX: names and static shapes of its
+    inputs and outputs); raises whatever the file's reader raises on a damaged file."""
     if artifact_format(path) == "onnx":
         # Read by ONNX Runtime, not the onnx package: a board that times the file has
         # only the runtime.
         session = OnnxRuntime(path, optimize=False).session
-        return session.get_modelmeta().custom_metadata_map.get(METADATA_KEY)
+        signature = {
+            "inputs": [(t.name, list(t.shape)) for t in session.get_inputs()],
+            "outputs": [(t.name, list(t.shape)) for t in session.get_outputs()],
+        }
+        return session.get_modelmeta().custom_metadata_map.get(METADATA_KEY), signature
     with zipfile.ZipFile(path) as archive:
         member = next((n for n in archive.namelist() if n.endswith(f"/extra/{EXTRA_FILE}")), None)
-        return archive.read(member).decode() if member else None
+        return (archive.read(member).decode() if member else None), None
 
 
 def _whole(value) -> bool:
@@ -72,10 +77,26 @@ def _check_facts(path: Path, facts, model: str | None) -> dict:
         )
     checks = [(k, _names) for k in ("artifact.inputs", "artifact.outputs")]
     checks += [(k, _whole) for k in registry.get(facts["model"]).reader_facts.values()]
+    checks += [("weights", lambda v: isinstance(v, dict) and isinstance(v.get("kind"), str))]
     for key, valid in checks:
         if not valid(fact(facts, key)):
             raise UserError(f"{path}: its metadata has no valid {key}: export it again with 'sg2vec-edge export'")
     return facts
+
+
+def _disagreement(facts: dict, graph: dict | None, model: str) -> str | None:
+    """Where the embedded facts disagree with the file's own graph (its signature, and
+    the shapes that hold each shaped fact), if they do."""
+    said = {k: [(t["name"], t.get("shape")) for t in facts["artifact"][k]] for k in ("inputs", "outputs")}
+    if graph is not None and said != graph:
+        return f"its metadata gives the tensors {said}, its graph has {graph}"
+    shapes = dict(said["inputs"] + said["outputs"])
+    for key, (tensor, axis) in registry.get(model).shaped_facts.items():
+        shape = shapes.get(tensor)
+        held = shape[axis] if isinstance(shape, list) and len(shape) > axis else None
+        if fact(facts, key) != held:
+            return f"its metadata says {key} is {fact(facts, key)}, its {tensor} tensor holds {held}"
+    return None
 
 
 def read_facts(path: str | Path, model: str | None = None) -> dict:
@@ -84,14 +105,20 @@ def read_facts(path: str | Path, model: str | None = None) -> dict:
     path = Path(path)
     artifact_format(path)
     try:
-        text = _embedded_text(path)
+        text, graph = _embedded(path)
         facts = json.loads(text) if text else None
     except Exception as exc:  # noqa: BLE001 - ONNX Runtime's errors share no base class but Exception
         raise UserError(
             f"cannot read {path} ({first_line(exc)}): the file is damaged or not an export; "
             "export it again with 'sg2vec-edge export'"
         ) from exc
-    return _check_facts(path, facts, model)
+    facts = _check_facts(path, facts, model)
+    disagreement = _disagreement(facts, graph, facts["model"])
+    if disagreement:
+        raise UserError(
+            f"{path}: {disagreement[:300]}: the file was altered; export it again with 'sg2vec-edge export'"
+        )
+    return facts
 
 
 def open_artifact(path: str | Path, input_names: Sequence[str], output_names: Sequence[str], optimize: bool = True):

@@ -89,14 +89,37 @@ class PaddedGraph:
         }
 
 
-def scene_graph(node_features, edge_index, edge_type) -> SceneGraph:
-    """Build a SceneGraph from array-likes (NumPy or torch), checking shapes and ids."""
+def _numbers(value, name: str, kinds: str, wanted: str) -> np.ndarray:
+    """``value`` as an array of one of NumPy's dtype ``kinds``, else ``name`` must hold ``wanted``."""
     try:
-        x = np.asarray(node_features, dtype=np.float32)
-        edges = np.asarray(edge_index, dtype=np.int64)
-        types = np.asarray(edge_type, dtype=np.int64).reshape(-1)
+        array = np.asarray(value)
     except (TypeError, ValueError) as exc:
         raise GraphError(f"a scene graph's arrays must be numeric and rectangular ({exc})") from None
+    if array.dtype.kind not in kinds:
+        raise GraphError(f"{name} must hold {wanted}, not {array.dtype} values")
+    return array
+
+
+def _ids(value, name: str) -> np.ndarray:
+    """``value`` as int64 ids, refused unless each is exactly a whole number int64
+    holds: an id is never truncated (1.5 is no node) nor wrapped (a uint64 past 2**63)."""
+    given = _numbers(value, name, "iuf", "whole-number ids")
+    with np.errstate(invalid="ignore"):  # NaN and values past int64 cast to anything; the comparison refuses them
+        ids = given.astype(np.int64)
+    inexact = given[ids != given]
+    if inexact.size:
+        raise GraphError(f"{name} must hold whole-number ids, not {inexact.flat[0]}")
+    return ids
+
+
+def scene_graph(node_features, edge_index, edge_type) -> SceneGraph:
+    """Build a SceneGraph from array-likes (NumPy or torch), checking dtypes, shapes
+    and ids: nothing is converted that would change a value (a complex feature, a
+    fractional id)."""
+    with np.errstate(over="ignore"):  # a float64 past float32's range becomes inf, refused below
+        x = _numbers(node_features, "node_features", "biuf", "real numbers").astype(np.float32)
+    edges = _ids(edge_index, "edge_index")
+    types = _ids(edge_type, "edge_type").reshape(-1)
     if edges.size == 0:
         edges = edges.reshape(2, 0)
     if not np.isfinite(x).all():

@@ -22,6 +22,7 @@ from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
 from ..util.files import file_sha256
 from .metrics import ClipPredictions, clip_metrics
+from .protocol import recorded_warnings, usable_clips
 
 
 def predict(artifact: Path, facts: dict, clips, mode: str, module=None) -> list[ClipPredictions]:
@@ -37,18 +38,6 @@ def predict(artifact: Path, facts: dict, clips, mode: str, module=None) -> list[
             raise UserError(f"clip {clip.name}: {exc}") from None
         predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
     return predictions
-
-
-def _usable(dataset, entry: registry.ModelEntry):
-    queries = entry.queries
-    clips = [c for c in dataset.clips if getattr(c, queries.part) is not None]
-    if not clips:
-        raise UserError(f"{dataset.folder} has no {queries.noun} for {entry.name}: give a dataset that has them")
-    if all(c.length < queries.min_frames for c in clips):
-        raise UserError(
-            f"{dataset.folder}: every clip is shorter than the {queries.min_frames} frames of one {entry.label} window"
-        )
-    return clips
 
 
 def _checkpoint_file(source: dict, artifact: Path) -> Path | None:
@@ -91,15 +80,23 @@ def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
 
 
 def evaluate(
-    artifact: Path, dataset, mode: str = "full", checkpoint: Path | None = None, reference: bool = True
+    artifact: Path,
+    dataset,
+    mode: str = "full",
+    checkpoint: Path | None = None,
+    reference: bool = True,
+    skip_unusable: bool = False,
 ) -> dict:
+    """The metrics of ``artifact`` on the clips of ``dataset`` its model can use (with
+    ``skip_unusable``; else every clip must be usable), and its agreement with PyTorch."""
     facts = read_facts(artifact)
     model = facts["model"]
     entry = registry.get(model)
     if mode not in entry.queries.modes:
         owners = " or ".join(e.name for e in registry.MODELS if mode in e.queries.modes)
         raise UserError(f"--mode {mode} is an {owners} mode: {entry.label} always sees {entry.queries.per_query}")
-    clips = _usable(dataset, entry)
+    positions, skipped = usable_clips(dataset, model, skip_unusable, "evaluate")
+    clips = [dataset.clips[p] for p in positions]
     vocab = facts.get("vocabulary") or {}
     if vocab:
         names = [dataset.vocabulary.get(k) for k in ("relations", "node_types")]
@@ -108,25 +105,28 @@ def evaluate(
                 f"{dataset.folder} uses the {dataset.vocabulary.get('name')} vocabulary but {artifact} was made for "
                 f"{vocab.get('name')}: the ids mean different things; use a dataset in the model's vocabulary"
             )
-    predictions = predict(artifact, facts, clips, mode)
-    result = {
-        "artifact": str(artifact),
-        "model": model,
-        "mode": mode,
-        "dataset": str(dataset.folder),
-        "clips": len(clips),
-        "metrics": clip_metrics(predictions),
-        "agreement": None,
-    }
-    if reference:
-        eager = reference_weights(facts, checkpoint, artifact).build()
-        expected = predict(artifact, facts, clips, mode, eager)
-        got = np.concatenate([p.p_collision for p in predictions])
-        want = np.concatenate([p.p_collision for p in expected])
-        keep = ~np.isnan(want)
-        result["agreement"] = {
-            "frames": int(keep.sum()),
-            "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
-            "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
+    # The weights to compare with are found (or refused) before the artifact runs.
+    weights = reference_weights(facts, checkpoint, artifact) if reference else None
+    with recorded_warnings() as notes:
+        predictions = predict(artifact, facts, clips, mode)
+        result = {
+            "artifact": str(artifact),
+            "model": model,
+            "mode": mode,
+            "dataset": str(dataset.folder),
+            "clips": len(clips),
+            "skipped_clips": skipped,
+            "metrics": clip_metrics(predictions),
+            "agreement": None,
         }
-    return result
+        if weights is not None:
+            expected = predict(artifact, facts, clips, mode, weights.build())
+            got = np.concatenate([p.p_collision for p in predictions])
+            want = np.concatenate([p.p_collision for p in expected])
+            keep = ~np.isnan(want)
+            result["agreement"] = {
+                "frames": int(keep.sum()),
+                "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
+                "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
+            }
+    return {**result, "warnings": notes}

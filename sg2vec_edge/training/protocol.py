@@ -17,28 +17,35 @@ carries over a whole clip) or in 5-frames mode (a fresh LSTM pass over each fram
 last five frames). DPM is trained on ``windows_per_clip`` windows drawn at random
 from each training clip per epoch (a pass over every window of 300 clips would take
 15 minutes on 2 cores) and tested on all of them.
+
+Before any work, the clips the model cannot use are named (or skipped, when asked);
+during the run other libraries' warnings are kept as the run's own.
 """
 
 from __future__ import annotations
 
+import contextlib
 import copy
 import io
 import json
 import math
+import os
 import time
-from dataclasses import asdict, dataclass
+import warnings
+from collections import Counter
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
 from ..datasets.format import INDEX
-from ..errors import UserError
+from ..errors import DatasetError, UserError
 from ..models import registry
 from ..models.config import DPM_FRAMES, HISTORY_FRAMES
 from ..models.queries import windows
 from ..scenegraph.padding import pad_graph
-from ..util.files import check_writable, create_folder, file_sha256, write_atomic
+from ..util.files import cannot, check_writable, create_folder, file_sha256, remove_empty, staged
 from ..util.versions import installed, library_versions, source_commit
 from .metrics import ClipPredictions, clip_metrics, frame_metrics
 
@@ -56,6 +63,7 @@ class Settings:
     validation_share: float = 0.15
     windows_per_clip: int = 3
     threads: int | None = None
+    skip_unusable: bool = False  # train on the clips the model can use, skipping the others
 
     def resolved(self) -> Settings:
         defaults = registry.get(self.model).training
@@ -247,6 +255,108 @@ class _WindowTask:
 _TASKS = {"graphs": _StreamTask, "images": _WindowTask}
 
 
+# ---- the clips a model can use, and other libraries' words ---------------------------
+#
+# A clip without what the model reads (sg2vec's scene graphs, DPM's frames), or shorter
+# than one of its queries (DPM's 5-frame window), is refused before any work with the
+# others named, or skipped when the user asks (``--skip-unusable``), the skip recorded
+# with the results. Other libraries' warnings during a run (scikit-learn on a split of
+# one class, torch) are caught instead of printed between the run's lines, so that
+# stderr ends with the one-line error when there is one, and kept as the run's own when
+# it succeeds. ``evaluation`` uses both.
+
+# Names shown of the clips that share a reason: enough to find them in dataset.json.
+SHOWN = 3
+
+
+def _reason(clip, entry: registry.ModelEntry) -> str | None:
+    """Why ``entry``'s model cannot use ``clip``, or None if it can."""
+    queries = entry.queries
+    if getattr(clip, queries.part) is None:
+        return f"no {queries.noun}"
+    if clip.length < queries.min_frames:
+        return f"fewer frames than the {queries.min_frames} of one {entry.label} window"
+    return None
+
+
+def first_names(names: list[str]) -> str:
+    """The first few of ``names``, and how many more."""
+    shown = ", ".join(names[:SHOWN])
+    return shown + (f" and {len(names) - SHOWN} more" if len(names) > SHOWN else "")
+
+
+def usable_clips(dataset, model: str, skip: bool, action: str) -> tuple[list[int], list[dict]]:
+    """The positions in ``dataset.clips`` of the clips ``model`` can use, and the
+    skipped ones (name and reason). An unusable clip without ``skip``, or no usable
+    clip at all, is one line naming how many, the first few and why; ``action``
+    ("train", "evaluate") is what the fix offers to do on the others."""
+    entry = registry.get(model)
+    queries = entry.queries
+    reasons = [_reason(clip, entry) for clip in dataset.clips]
+    usable = [position for position, reason in enumerate(reasons) if reason is None]
+    if len(usable) == len(reasons):
+        return usable, []
+    by_reason: dict[str, list] = {}
+    for clip, reason in zip(dataset.clips, reasons):
+        if reason is not None:
+            by_reason.setdefault(reason, []).append(clip)
+    need = f"at least {queries.min_frames} {queries.noun}" if queries.min_frames > 1 else queries.noun
+    if not usable and list(by_reason) == [f"no {queries.noun}"]:
+        raise DatasetError(f"{dataset.folder} has no {queries.noun} for {entry.name}: give a dataset that has them")
+    unusable = sum(len(clips) for clips in by_reason.values())
+    why = "; ".join(
+        f"{len(clips)} {'has' if len(clips) == 1 else 'have'} {reason} ({first_names([c.name for c in clips])})"
+        for reason, clips in by_reason.items()
+    )
+    if not usable:
+        raise DatasetError(
+            f"{dataset.folder}: none of its {unusable} clips can be used by {entry.label}: {why}: "
+            f"give a dataset whose clips have {need}"
+        )
+    if not skip:
+        raise DatasetError(
+            f"{dataset.folder}: {unusable} of its {len(dataset.clips)} clips cannot be used by {entry.label}: {why}: "
+            f"give a dataset whose every clip has {need}, or pass --skip-unusable to {action} on the other {len(usable)}"
+        )
+    return usable, [{"name": c.name, "reason": r} for c, r in zip(dataset.clips, reasons) if r is not None]
+
+
+# Installed packages whose import name is not the one a user knows them by.
+KNOWN_AS = {"sklearn": "scikit-learn"}
+# What Python's default filters hide from a program's user: notes for developers.
+DEVELOPERS_WARNINGS = (DeprecationWarning, PendingDeprecationWarning, ImportWarning, ResourceWarning)
+
+
+def _source(filename: str) -> str:
+    """The package a warning came from: the folder under site-packages, else the file."""
+    parts = Path(filename).parts
+    for marker in ("site-packages", "dist-packages"):
+        if marker in parts[:-1]:
+            name = parts[parts.index(marker) + 1]
+            return KNOWN_AS.get(name, name)
+    return Path(filename).stem
+
+
+@contextlib.contextmanager
+def recorded_warnings():
+    """The warnings raised inside (those for developers aside), caught, not printed;
+    the list yielded gets one line per distinct warning when the block ends without an
+    error (after one they are dropped: the error is what the user needs)."""
+    notes: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")  # each one counted, not only the first of its line
+        for category in DEVELOPERS_WARNINGS:
+            warnings.filterwarnings("ignore", category=category)
+        yield notes
+    counts = Counter(
+        (_source(w.filename), w.category.__name__, (str(w.message).strip().splitlines() or [""])[0]) for w in caught
+    )
+    notes.extend(
+        f"{source}: {category}: {message}" + (f" ({count} times)" if count > 1 else "")
+        for (source, category, message), count in counts.items()
+    )
+
+
 # ---- the protocol -------------------------------------------------------------------
 
 
@@ -286,19 +396,20 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
     model = task.new_model()
     optimizer = optimizer_for(model, settings)
     best, best_loss, best_epoch, history = None, None, 0, []
-    bar = tqdm(range(1, settings.epochs + 1), desc=describe, unit="epoch", leave=False)
-    for epoch in bar:
-        task.epoch(model, optimizer, clips, fit_idx, weights, rng)
-        validation = task.predict(model, clips, val_idx, task.validation_stride)
-        scores = frame_metrics(validation)
-        loss = _loss(validation, class_weights)
-        history.append({"epoch": epoch, "validation_loss": loss, **scores})
-        if best_loss is None or loss < best_loss:
-            best, best_loss, best_epoch = copy.deepcopy(model.state_dict()), loss, epoch
-        bar.set_postfix(val_loss=f"{loss:.3f}", val_auc=_text(scores["roc_auc"]), best=best_epoch)
-        if epoch - best_epoch >= settings.patience:
-            break
-    bar.close()
+    # Off where stderr is no terminal (disable=None): a log or a pipe would keep every
+    # redraw above the run's last line; on a terminal it is cleared as it closes.
+    with tqdm(range(1, settings.epochs + 1), desc=describe, unit="epoch", leave=False, disable=None) as bar:
+        for epoch in bar:
+            task.epoch(model, optimizer, clips, fit_idx, weights, rng)
+            validation = task.predict(model, clips, val_idx, task.validation_stride)
+            scores = frame_metrics(validation)
+            loss = _loss(validation, class_weights)
+            history.append({"epoch": epoch, "validation_loss": loss, **scores})
+            if best_loss is None or loss < best_loss:
+                best, best_loss, best_epoch = copy.deepcopy(model.state_dict()), loss, epoch
+            bar.set_postfix(val_loss=f"{loss:.3f}", val_auc=_text(scores["roc_auc"]), best=best_epoch)
+            if epoch - best_epoch >= settings.patience:
+                break
     model.load_state_dict(best)
     return model.eval(), {
         "fit_clips": len(fit_idx),
@@ -319,18 +430,28 @@ def _summary(per_fold: list[dict]) -> dict:
 
 
 def train(dataset, settings: Settings, progress=print) -> tuple[dict, dict]:
-    """Cross-validate, then train on all clips: (state_dict, metrics)."""
+    """Cross-validate, then train on all clips the model can use: (state_dict, metrics)."""
+    settings = settings.resolved()
+    positions, skipped = usable_clips(dataset, settings.model, settings.skip_unusable, "train")
+    dataset = replace(dataset, clips=[dataset.clips[p] for p in positions])
+    least = min(int((dataset.labels == label).sum()) for label in (0, 1))
+    if least < 2 * settings.folds:
+        usable = f" usable by {registry.get(settings.model).label} ({len(skipped)} skipped)" if skipped else ""
+        raise UserError(
+            f"{dataset.folder} has {int(dataset.labels.sum())} collision and {int((dataset.labels == 0).sum())} safe "
+            f"clips{usable}: {settings.folds}-fold cross-validation needs {2 * settings.folds} of each (in every fold "
+            "one to test and one to validate); use more clips or fewer --folds"
+        )
+    with recorded_warnings() as notes:
+        state_dict, metrics = _cross_validate(dataset, settings, positions, progress)
+    return state_dict, {**metrics, "skipped_clips": skipped, "warnings": notes}
+
+
+def _cross_validate(dataset, settings: Settings, positions: list[int], progress) -> tuple[dict, dict]:
+    """``train`` on clips the model can use, ``positions`` theirs in the dataset folder."""
     import torch
     from sklearn.model_selection import StratifiedKFold
 
-    settings = settings.resolved()
-    least = min(int((dataset.labels == label).sum()) for label in (0, 1))
-    if least < 2 * settings.folds:
-        raise UserError(
-            f"{dataset.folder} has {int(dataset.labels.sum())} collision and {int((dataset.labels == 0).sum())} safe "
-            f"clips: {settings.folds}-fold cross-validation needs {2 * settings.folds} of each (in every fold one to "
-            "test and one to validate); use more clips or fewer --folds"
-        )
     torch.set_num_threads(settings.threads)
     task = _TASKS[registry.get(settings.model).queries.part](dataset, settings)
     clips, labels = dataset.clips, dataset.labels
@@ -342,7 +463,8 @@ def train(dataset, settings: Settings, progress=print) -> tuple[dict, dict]:
         predictions = task.predict(model, clips, test_idx)
         pooled.extend(predictions)
         metrics = clip_metrics(predictions)
-        folds.append({"fold": fold, "test_clips": [int(i) for i in test_idx], "fit": fit, "metrics": metrics})
+        test_clips = [positions[i] for i in test_idx]  # as the dataset folder numbers them
+        folds.append({"fold": fold, "test_clips": test_clips, "fit": fit, "metrics": metrics})
         progress(
             f"fold {fold + 1}/{settings.folds}: {format_metrics(metrics)} (epoch {fit['best_epoch']} of {fit['epochs_run']})"
         )
@@ -388,14 +510,47 @@ def command_line(settings: Settings, data: Path, out: Path) -> str:
         "threads": settings.threads,
         "out": Path(out).resolve().name,
     }
-    return "sg2vec-edge train " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None)
+    flags = " --skip-unusable" if settings.skip_unusable else ""
+    return "sg2vec-edge train " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None) + flags
+
+
+def run_files(out: Path, model: str) -> tuple[Path, Path]:
+    """The checkpoint and the metrics file a run writes into ``out``."""
+    return out / f"{model}.pt", out / f"{model}-metrics.json"
+
+
+def _write_together(files: dict[Path, bytes | str], created: list[Path]) -> None:
+    """Each file staged beside its place, then all renamed into place: on any failure
+    what was staged or renamed is removed, with the folders ``created`` for them, so
+    that the files are all there or none is."""
+    temporaries: dict[Path, str] = {}
+    placed: list[Path] = []
+    try:
+        for path, content in files.items():
+            temporaries[path] = staged(path.parent, content, f".{path.name}.")
+        for path, temporary in temporaries.items():
+            try:
+                os.replace(temporary, path)
+            except OSError as exc:
+                raise cannot("write", path, exc) from exc
+            placed.append(path)
+    except BaseException:
+        for path in [*temporaries.values(), *placed]:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+        remove_empty(created)
+        raise
 
 
 def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
     """Train, then write ``MODEL.pt`` (a state_dict in this project's layout) and
-    ``MODEL-metrics.json`` into ``out``, each atomically; the metrics returned."""
+    ``MODEL-metrics.json`` into ``out``, both or neither; the metrics returned."""
     import torch
 
+    files = run_files(out, settings.model)
+    for path in files:
+        if path.exists():
+            raise UserError(f"{path} already exists: choose another --out, or remove it first")
     check_writable(out, "--out")
     made_by = {"version": __version__, "commit": source_commit()}  # before training: the code that trains
     state_dict, metrics = train(dataset, settings, progress)
@@ -416,9 +571,11 @@ def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
         "sg2vec_edge": made_by,
         **metrics,
     }
-    create_folder(out)
     checkpoint = io.BytesIO()
     torch.save(state_dict, checkpoint)
-    write_atomic(out / f"{settings.model}.pt", checkpoint.getvalue())
-    write_atomic(out / f"{settings.model}-metrics.json", json.dumps(metrics, indent=1) + "\n")
+    try:
+        created = create_folder(out)
+    except OSError as exc:
+        raise cannot("create", out, exc) from exc
+    _write_together(dict(zip(files, (checkpoint.getvalue(), json.dumps(metrics, indent=1) + "\n"))), created)
     return metrics

@@ -1,10 +1,17 @@
-"""The filesystem as an input: folders written into are checked before any work, and
-an OS error on a path (no space, read-only, permission) becomes one line naming it."""
+"""The filesystem as an input: every path a user gives is looked at through one
+helper (:func:`path_kind`), every input file is read through one (:func:`read_input`,
+which refuses what is not a regular file, such as a FIFO that would block for ever),
+folders written into are checked before any work, and an OS error on a path (no
+space, read-only, a name too long) becomes one line naming it."""
 
 from __future__ import annotations
 
+import errno
 import hashlib
+import json
 import os
+import re
+import stat
 import tempfile
 from pathlib import Path
 
@@ -12,10 +19,80 @@ from ..errors import UserError
 
 # Bytes written by the probe: a failed write of this much means a full filesystem.
 PROBE_BYTES = 64 * 1024
+HASH_CHUNK = 1 << 20  # a DPM pickle of the paper's 1043 clips is several GB: never whole in memory
+# What json's recursive parser survives with room to spare; deeper input is refused
+# before it is parsed, not met as a RecursionError.
+MAX_JSON_DEPTH = 200
+_STRINGS = re.compile(r'"(?:[^"\\]|\\.)*"')
+_BRACKETS = re.compile(r"[\[\]{}]")
+
+
+def path_kind(path: Path, option: str = "") -> str:
+    """ "missing", "file", "folder" or "other" (a FIFO, a device, a socket). An error
+    other than a missing name (a name too long, a loop of links, no permission to look)
+    is one line naming ``option`` and the path."""
+    try:
+        mode = os.stat(path).st_mode
+    except (FileNotFoundError, NotADirectoryError):
+        return "missing"
+    except OSError as exc:
+        raise cannot("use", Path(path), exc, f"choose another {option}" if option else "") from exc
+    except ValueError as exc:  # a NUL in the name
+        raise UserError(f"cannot use {str(path)!r}: {exc}") from None
+    return "file" if stat.S_ISREG(mode) else "folder" if stat.S_ISDIR(mode) else "other"
+
+
+def read_input(path: str | Path, what: str = "file") -> bytes:
+    """The bytes of ``path``, a regular file (``what`` says which, in messages);
+    anything else (a folder, a FIFO, a device) or an OS error is one line naming it."""
+    path = Path(path)
+    try:
+        handle = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # a FIFO must not block the open
+    except OSError as exc:
+        fix = f"give an existing {what}" if exc.errno == errno.ENOENT else ""
+        raise cannot(f"read {what}", path, exc, fix) from exc
+    if not stat.S_ISREG(os.fstat(handle).st_mode):  # before fdopen, which refuses a folder in its own words
+        os.close(handle)
+        raise UserError(f"cannot read {what} {path}: it is not a regular file (a folder, FIFO or device)")
+    with os.fdopen(handle, "rb") as stream:
+        try:
+            return stream.read()
+        except OSError as exc:
+            raise cannot(f"read {what}", path, exc) from exc
+
+
+def parse_json(text: str, source: str, parse_constant=None):
+    """``text`` as JSON; what is not JSON, or nests deeper than :data:`MAX_JSON_DEPTH`,
+    is one line naming ``source``."""
+    depth = deepest = 0
+    for bracket in _BRACKETS.findall(_STRINGS.sub("", text)):  # as deep as json would recurse
+        depth += 1 if bracket in "[{" else -1
+        deepest = max(deepest, depth)
+    if deepest > MAX_JSON_DEPTH:
+        raise UserError(f"{source} nests {deepest} levels deep, more than the {MAX_JSON_DEPTH} any of its files has")
+    try:
+        return json.loads(text, parse_constant=parse_constant)
+    except ValueError as exc:
+        raise UserError(f"{source} is not JSON: {exc}") from None
+
+
+def read_json(path: str | Path, what: str = "file", parse_constant=None):
+    """A JSON input file read through :func:`read_input`, decoded and parsed in one
+    line's worth of errors."""
+    data = read_input(path, what)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path} is not JSON: byte {exc.start} is {data[exc.start]:#04x}, not UTF-8 text") from None
+    return parse_json(text, str(path), parse_constant)
 
 
 def file_sha256(path: str | Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for chunk in iter(lambda: stream.read(HASH_CHUNK), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def cannot(action: str, path: Path, exc: OSError, fix: str = "") -> UserError:
@@ -114,6 +191,22 @@ def write_atomic(path: Path, content: str | bytes) -> None:
 
 
 def _umask() -> int:
-    mask = os.umask(0)
+    """The process umask, read without setting it (``os.umask`` can only swap it, which
+    races any thread creating a file meanwhile): from /proc on Linux 4.7 and later,
+    else as it was when this module was imported."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("Umask:"):
+                return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return _UMASK_AT_IMPORT
+
+
+def _umask_at_import() -> int:
+    mask = os.umask(0o022)
     os.umask(mask)
     return mask
+
+
+_UMASK_AT_IMPORT = _umask_at_import()

@@ -11,8 +11,6 @@ import json
 import os
 import shutil
 import signal
-import subprocess
-import sys
 import tempfile
 import time
 from dataclasses import dataclass
@@ -25,6 +23,7 @@ from ...data import bundled
 from ...errors import HarnessError, telling_line
 from ...meters.energy import Window
 from ...models import registry
+from ...util import children
 from ...util.files import cannot
 from ...util.typed import is_number
 from ..timing import Measurement, TimedRun, TimingSettings
@@ -35,6 +34,11 @@ BINARIES = {"cpp-onnxruntime": "harness_onnxruntime", "cpp-libtorch": "harness_l
 HEADER = "onnxruntime_cxx_api.h"
 # What a failed build's output names first: a missing header, a CMake error (with its message line).
 BUILD_FAILURE_MARKERS = ("fatal error:", "CMake Error", "error:", "No such file")
+TOOL_LIMIT_S = 60
+# The harness builds in about 30 s here (2 cores) and in minutes on a Jetson Nano; a
+# configure, fetch or build still running after this long has hung.
+BUILD_LIMIT_S = 1800
+BUILD_LIMIT = "the most a step of the harness's build is given; it takes minutes on a Jetson Nano"
 
 
 def cache_root() -> Path:
@@ -49,7 +53,7 @@ def sources() -> Path:
 
 
 def _first_line(command: list[str]) -> str:
-    done = subprocess.run(command, capture_output=True, text=True)
+    done = children.run(command, TOOL_LIMIT_S, "the most a --version is given", HarnessError)
     return (done.stdout or done.stderr).strip().splitlines()[0] if done.returncode == 0 else ""
 
 
@@ -84,8 +88,11 @@ def _onnxruntime_headers(progress: Callable[[str], None]) -> Path:
             "unpacked ONNX Runtime release (github.com/microsoft/onnxruntime/releases) with include/"
         )
     progress(f"fetching ONNX Runtime's C++ headers (Debian's libonnxruntime-dev) into {fetched.parent}")
-    done = subprocess.run(
-        ["bash", str(sources() / "fetch-onnxruntime-headers.sh"), str(fetched.parent)], capture_output=True, text=True
+    done = children.run(
+        ["bash", str(sources() / "fetch-onnxruntime-headers.sh"), str(fetched.parent)],
+        BUILD_LIMIT_S,
+        BUILD_LIMIT,
+        HarnessError,
     )
     if done.returncode != 0 or not (fetched / HEADER).is_file():
         reason = telling_line(done.stderr)
@@ -164,6 +171,7 @@ def build(runtime: str, progress: Callable[[str], None]) -> Path:
         ) from exc
     progress(f"building the C++ harness for {runtime} (once; cached in {folder})")
     library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
+    log = folder.parent / f"{folder.name}.build.log"
     try:
         for command in (
             [
@@ -178,11 +186,15 @@ def build(runtime: str, progress: Callable[[str], None]) -> Path:
             ],
             ["cmake", "--build", str(work), "-j", str(os.cpu_count() or 1)],
         ):
-            done = subprocess.run(command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+            done = children.run(command, BUILD_LIMIT_S, BUILD_LIMIT, HarnessError, merge=True)
             if done.returncode != 0:
-                sys.stderr.write(done.stdout)  # the build's output, shown only when it failed
+                try:  # cmake's whole output, for the user to read; the line below says what it is about
+                    log.write_text(done.stdout)
+                    whole = f"cmake's output is in {log}"
+                except OSError:
+                    whole = "cmake's output could not be saved"
                 raise HarnessError(
-                    f"building the C++ harness for {runtime} failed (cmake's output is above): "
+                    f"building the C++ harness for {runtime} failed ({whole}): "
                     f"{telling_line(done.stdout, BUILD_FAILURE_MARKERS)}"
                 )
         try:
@@ -246,7 +258,7 @@ def run(binary: Path, artifact: Path, inputs: Path, count: int, timing: TimingSe
     command += ["--min-queries", str(timing.min_queries), "--duration", repr(timing.duration_s)]
     command += ["--threads", str(timing.threads)]
     before = time.monotonic()
-    done = subprocess.run(command, capture_output=True, text=True)
+    done = children.run(command, *timing.child_limit, HarnessError)
     after = time.monotonic()
     said = telling_line(done.stderr)
     if done.returncode < 0:
@@ -272,7 +284,7 @@ def parse(stdout: str, binary: Path, count: int, min_queries: int, lifetime: tup
 
     try:
         result = json.loads(stdout, parse_constant=lambda name: float("nan"))
-    except ValueError:
+    except (ValueError, RecursionError):
         raise damaged(f"'{stdout.strip()[:60]}'") from None
     if not isinstance(result, dict) or result.get("schema") != HARNESS_SCHEMA:
         raise damaged("JSON of another schema")

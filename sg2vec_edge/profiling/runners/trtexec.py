@@ -7,21 +7,33 @@ with their count. The parsers are tested on real outputs (tests/data/trtexec).""
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import shutil
-import subprocess
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ...errors import TrtexecError, telling_line
+from ...errors import TrtexecError, UserError, telling_line
+from ...meters.energy import Window
+from ...util import children
+from ...util.files import parse_json, path_kind
 from ...util.typed import is_number
-from ..timing import Measurement, RunAverages, TimedRun, TimingSettings, timed_window
+from ..timing import Measurement, RunAverages, TimedRun, TimingSettings
 
 DEFAULT_PATHS = ("/usr/src/tensorrt/bin/trtexec",)
 WARMUP_MS = 500
 RUNS_PER_AVERAGE = 10  # TensorRT 4/5 trtexec's --avgRuns default
+HELP_LIMIT_S = 60
+# An engine build of these small models takes seconds on a PC and minutes on a Jetson
+# Nano; one still running after this long has hung.
+BUILD_LIMIT_S = 1800
+BUILD_LIMIT = "the most an engine build of these models is given; they take minutes on a Jetson Nano"
+# printProlog (TensorRT 7 and later, samples/common/sampleReporting.cpp), printed as the
+# timed run ends: "Warmup completed 6 queries over 200 ms", "Timing trace has 126
+# queries over 3.0734 s".
+_WARMED = re.compile(r"Warmup completed (\d+) queries over ([0-9.eE+-]+) ms")
+_TRACE = re.compile(r"Timing trace has (\d+) queries over ([0-9.eE+-]+) s")
 # "Average over 10 runs is 55.2518 ms (host walltime is 55.3944 ms, 99% percentile time is 59.9569)." (TRT 4/5)
 _AVERAGE_OVER = re.compile(r"Average over (\d+) runs is ([0-9.eE+-]+) ms(?: \(host walltime is ([0-9.eE+-]+) ms)?")
 # "Average on 10 runs - GPU latency: 3.49 ms - Host latency: 3.58 ms (...)" (TRT 7 and later)
@@ -38,6 +50,12 @@ def version_of(output: str) -> str | None:
     if not found:
         return None
     digits = found.group(1)
+    if len(digits) < 3:
+        line = next(line for line in output.splitlines() if found.group(0) in line)
+        raise TrtexecError(
+            f"trtexec's banner gives TensorRT's version as {digits}, not as NV_TENSORRT_VERSION's digits "
+            f"(at least three): '{line.strip()[:120]}'"
+        )
     width = 2 if len(digits) >= 6 else 1
     major, minor, patch = digits[:width], digits[width : 2 * width], digits[2 * width :]
     return f"{int(major)}.{int(minor)}.{int(patch or 0)}"
@@ -48,13 +66,14 @@ def failure(output: str) -> str:
     return telling_line(output, ("No importer registered", "ERROR:", "[E]"))
 
 
-def parse_times(text: str, source: str) -> tuple[tuple[float, ...], tuple[float, ...]]:
+def parse_times(text: str, source: str, most_ms: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """(host latencies, GPU compute times) in ms, one per timed query, from an
     ``--exportTimes`` file: a JSON list of per-query records with ``latencyMs``
-    (H2D + compute + D2H) and ``computeMs``."""
+    (H2D + compute + D2H) and ``computeMs``, none longer than ``most_ms`` (the run
+    that timed them)."""
     try:
-        records = json.loads(text, parse_constant=lambda name: float("nan"))
-    except ValueError:
+        records = parse_json(text, source, parse_constant=lambda name: float("nan"))
+    except UserError:
         raise TrtexecError(f"{source} is not trtexec's --exportTimes JSON") from None
     latencies, computes = [], []
     for record in records if isinstance(records, list) else [None]:
@@ -63,6 +82,10 @@ def parse_times(text: str, source: str) -> tuple[tuple[float, ...], tuple[float,
             raise TrtexecError(f"{source}: a record without finite latencyMs and computeMs: {str(record)[:80]}")
         if not values[0] > 0 or values[1] < 0:
             raise TrtexecError(f"{source}: a record with a latency that is not positive: {str(record)[:80]}")
+        if max(values) > most_ms:
+            raise TrtexecError(
+                f"{source}: a record with a latency longer than the {most_ms:.0f} ms run that timed it: {str(record)[:80]}"
+            )
         latencies.append(float(values[0]))
         computes.append(float(values[1]))
     if not latencies:
@@ -70,10 +93,11 @@ def parse_times(text: str, source: str) -> tuple[tuple[float, ...], tuple[float,
     return tuple(latencies), tuple(computes)
 
 
-def parse_averages(output: str) -> tuple[tuple[float, ...], int, str]:
+def parse_averages(output: str, most_ms: float) -> tuple[tuple[float, ...], int, str]:
     """(per-run averages in ms, queries per average, what they time) from trtexec's
     printed lines: host walltime where TensorRT 5 prints it, else the GPU time of
-    TensorRT 4; "Host latency" of TensorRT 7 and later."""
+    TensorRT 4; "Host latency" of TensorRT 7 and later. None may be longer than
+    ``most_ms``, the run that timed them."""
     averages, counts, kinds = [], set(), set()
     for line in output.splitlines():
         over, on = _AVERAGE_OVER.search(line), _AVERAGE_ON.search(line)
@@ -85,10 +109,13 @@ def parse_averages(output: str) -> tuple[tuple[float, ...], int, str]:
             counts.add(int(on.group(1)))
             averages.append(float(on.group(3)))
             kinds.add("host latency")
+        if (over or on) and not (math.isfinite(averages[-1]) and 0 < averages[-1] <= most_ms):
+            raise TrtexecError(
+                f"trtexec printed an average that is not a positive number of ms within its {most_ms:.0f} ms run: "
+                f"'{line.strip()[:120]}'"
+            )
     if not averages or len(counts) != 1 or len(kinds) != 1:
         raise TrtexecError("trtexec printed no per-run averages to read: run it by hand to see what it says")
-    if not all(math.isfinite(a) and a > 0 for a in averages):
-        raise TrtexecError("trtexec printed an average that is not a positive number of ms")
     return tuple(averages), counts.pop(), kinds.pop()
 
 
@@ -103,16 +130,10 @@ class Trtexec:
     load_engine: bool  # it can load a saved engine (TensorRT 5.1 and later)
     skip_inference: bool  # --skipInference (TensorRT 8.4 and later): a build that runs nothing
 
-    def _run(self, arguments: list[str], what: str) -> str:
-        """The output of a successful run."""
-        try:
-            done = subprocess.run([str(self.path), *arguments], capture_output=True, text=True)
-        except OSError as exc:
-            raise TrtexecError(f"cannot run {self.path}: {exc.strerror or exc}") from exc
-        output = done.stdout + done.stderr
+    def _build(self, arguments: list[str], what: str) -> None:
+        done = children.run([str(self.path), *arguments], BUILD_LIMIT_S, BUILD_LIMIT, TrtexecError, merge=True)
         if done.returncode != 0:
-            raise TrtexecError(f"trtexec could not {what}: {failure(output)}")
-        return output
+            raise TrtexecError(f"trtexec could not {what}: {failure(done.output)}")
 
     def prepare(self, onnx: Path, facts: dict, inputs, timing: TimingSettings, folder: Path, progress):
         """Build the engine now (outside the windows); return the timed run. trtexec
@@ -128,7 +149,9 @@ class Trtexec:
                 quiet = ["--iterations=1", "--duration=0", "--warmUp=0"]
             else:  # TensorRT 5.1
                 quiet = ["--iterations=1", "--avgRuns=1"]
-            self._run([f"--onnx={onnx}", f"--saveEngine={engine}", *precision, *quiet], f"build an engine from {onnx}")
+            self._build(
+                [f"--onnx={onnx}", f"--saveEngine={engine}", *precision, *quiet], f"build an engine from {onnx}"
+            )
             model = [f"--loadEngine={engine}"]
         else:
             model = [f"--onnx={onnx}", *precision]  # TensorRT 4 cannot load a saved engine
@@ -141,10 +164,16 @@ class Trtexec:
             repeat = [f"--iterations={runs}", f"--avgRuns={RUNS_PER_AVERAGE}"]
 
         def timed() -> TimedRun:
-            window, output = timed_window("run", lambda: self._run([*model, *repeat], f"run {onnx}"))
+            wall, started = time.time(), time.monotonic()
+            child = children.StampedLines([str(self.path), *model, *repeat], TrtexecError)
+            returncode = child.wait(*timing.child_limit, TrtexecError)
+            output = child.output
+            if returncode != 0:
+                raise TrtexecError(f"trtexec could not run {onnx}: {failure(output)}")
+            lifetime_ms = (child.ended - started) * 1000
             ran["version"] = version_of(output)
             if self.export_times:
-                latencies, computes = parse_times(_read(times), str(times))
+                latencies, computes = parse_times(_read(times), str(times), lifetime_ms)
                 measurement = Measurement(tuple(round(ms * 1e6) for ms in latencies))
                 ran.update(
                     timing="per query: host latency (H2D + compute + D2H) from --exportTimes",
@@ -153,19 +182,24 @@ class Trtexec:
                 )
                 timed_s = sum(latencies) / 1000
             else:
-                averages, count, kind = parse_averages(output)
+                averages, count, kind = parse_averages(output, lifetime_ms)
                 measurement = RunAverages(averages, count)
                 ran.update(timing=f"per-run averages of {count} queries ({kind}), {len(averages)} of them")
                 timed_s = sum(averages) * count / 1000
-            ran["window"] = (
-                f"the trtexec process ({window.duration_s:.2f} s: engine load, warm-up, timed queries, report), "
-                f"of which the timed queries took {timed_s:.2f} s"
-            )
+            edges, how = timed_span(child.lines, started, child.ended)
+            window = Window("run", wall + edges[0] - started, wall + edges[1] - started, *edges)
+            ran["window"] = f"{how} ({window.duration_s:.2f} s); the timed queries' latencies add up to {timed_s:.2f} s"
             no_power = ""
             if not self.load_engine:
                 no_power = (
                     "TensorRT 4's trtexec builds the engine inside its run, so the run window's power is not the "
                     "model's: no power or energy recorded (apply a meter log with 'sg2vec-edge energy' at your risk)"
+                )
+            elif edges == (started, child.ended):
+                no_power = (
+                    f"trtexec did not say when its timed queries ran ({how}), and its process also loads the engine "
+                    "and warms up: no power or energy recorded (apply a meter log with 'sg2vec-edge energy' at your "
+                    "risk)"
                 )
             described = {"source": "trtexec's own random data (static shapes: the same work for any values)"}
             return TimedRun((), measurement, window, {"trtexec": ran, "inputs": described}, no_power)
@@ -173,9 +207,34 @@ class Trtexec:
         return timed
 
 
+def timed_span(lines: list[tuple[float, str]], started: float, ended: float) -> tuple[tuple[float, float], str]:
+    """When trtexec's timed queries ran, on this process's monotonic clock, from the
+    lines it printed, each stamped as it came (``started``..``ended``: its process):
+    TensorRT 7 and later print the warm-up and the timing trace's length as the timed
+    run ends; TensorRT 5 prints each per-run average as it completes. Else, or where
+    the span would not lie inside the process, the whole process, and why."""
+    for stamp, line in lines:
+        trace = _TRACE.search(line)
+        if trace:
+            span = (stamp - float(trace.group(2)), stamp)
+            how = "trtexec's timing trace, ending as it printed its length"
+            break
+    else:
+        averages = [(stamp, _AVERAGE_OVER.search(line)) for stamp, line in lines]
+        averages = [(stamp, found) for stamp, found in averages if found]
+        if not averages:
+            return (started, ended), "the whole trtexec process: it printed no timing trace"
+        first_ms = float(averages[0][1].group(3) or averages[0][1].group(2)) * int(averages[0][1].group(1))
+        span = (averages[0][0] - first_ms / 1000, averages[-1][0])
+        how = "trtexec's per-run averages, each stamped as it printed it"
+    if not (math.isfinite(span[0]) and started <= span[0] < span[1] <= ended):
+        return (started, ended), "the whole trtexec process: the span it printed does not fit in its run"
+    return span, how
+
+
 def _read(path: Path) -> str:
     try:
-        return path.read_text()
+        return path.read_text(errors="replace")
     except OSError as exc:
         raise TrtexecError(
             f"trtexec wrote no timing file {path} ({exc.strerror}): its version may lack --exportTimes"
@@ -186,17 +245,15 @@ def find(path: Path | None, fp16: bool) -> Trtexec:
     """trtexec: ``--trtexec PATH``, else on PATH, else where JetPack installs it; what
     its ``--help`` lists decides how it is driven."""
     candidates = [str(path)] if path else [shutil.which("trtexec") or "", *DEFAULT_PATHS]
-    found = next((Path(c) for c in candidates if c and Path(c).is_file()), None)
+    found = next((Path(c) for c in candidates if c and path_kind(Path(c), "--trtexec") == "file"), None)
     if found is None:
         where = str(path) if path else f"on PATH nor at {', '.join(DEFAULT_PATHS)}"
         raise TrtexecError(
             f"no trtexec {where}: it ships with TensorRT on JetPack and DRIVE OS; give its path with --trtexec"
         )
-    try:
-        done = subprocess.run([str(found), "--help"], capture_output=True, text=True, timeout=60)
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        raise TrtexecError(f"cannot run {found} --help: {exc}") from exc
-    text = done.stdout + done.stderr
+    text = children.run(
+        [str(found), "--help"], HELP_LIMIT_S, "the most a --help is given", TrtexecError, merge=True
+    ).output
     if "--onnx" not in text:
         raise TrtexecError(f"{found} --help does not list --onnx: it is not a trtexec that reads ONNX files")
     return Trtexec(found, fp16, "--exportTimes" in text, "--loadEngine" in text, "--skipInference" in text)
