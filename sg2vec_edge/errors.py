@@ -5,6 +5,8 @@ Only the CLI prints them (one line, exit status 2); anything else that escapes i
 a bug and keeps its traceback.
 """
 
+import re
+
 
 class UserError(Exception):
     """Base class: bad input, a missing file, an unsupported target."""
@@ -66,13 +68,23 @@ def telling_line(output: str, markers: tuple[str, ...] = ()) -> str:
     """The line of a failed program's output that says why, for a one-line error: the
     first holding the earliest of ``markers`` that occurs (with the next line when it
     ends in a colon, as compilers and parsers continue), else the last line."""
-    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    lines = [_printable(line) for line in output.splitlines()]
+    lines = [line for line in lines if line]
     for marker in markers:
         for i, line in enumerate(lines):
             if marker in line:
                 follow = lines[i + 1] if line.endswith(":") and i + 1 < len(lines) else ""
                 return f"{line} {follow}".strip()[:300]
     return lines[-1][:300] if lines else "no output"
+
+
+def _printable(line: str) -> str:
+    """``line`` without terminal colour codes or other control characters (a child's
+    raw bytes must not reach the user's terminal as commands)."""
+    return "".join(c for c in _ANSI.sub("", line) if c.isprintable()).strip()
+
+
+_ANSI = re.compile(r"\x1b\[[0-9;?]*[ -/]*[@-~]")
 
 
 def first_line(exc: BaseException) -> str:

@@ -15,7 +15,7 @@ from .data import bundled
 from .errors import TargetError, first_line
 from .meters import METER_NAMES
 from .util.files import read_input
-from .util.tomlfile import TOMLDecodeError, parse_toml
+from .util.tomlfile import TomlError, parse_toml
 from .util.typed import read_table
 
 EXPORTERS = ("dynamo", "legacy")
@@ -131,7 +131,7 @@ def load_target(name_or_path: str) -> Target:
     content = read_input(path, "target file")
     try:
         table = parse_toml(content)
-    except (UnicodeDecodeError, TOMLDecodeError) as exc:
+    except TomlError as exc:
         raise TargetError(f"cannot read target file {where}: {first_line(exc)}") from exc
     fields = read_table(table, Target, where, TargetError, given=("path", "sha256"))
     target = Target(**fields, path=where, sha256=hashlib.sha256(content).hexdigest())

@@ -21,6 +21,7 @@ import pickle
 import shutil
 import subprocess
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -125,10 +126,10 @@ def dataset_folder(folder: str, clips: list[dict]) -> dict:
     return files
 
 
-def dataset_files(folder: str, **arrays) -> dict:
-    """A dataset folder whose one clip, of one frame, holds ``arrays`` over good_frame's."""
+def dataset_arrays(**arrays) -> dict:
+    """One clip of one frame as the format stores it: good_frame's arrays, ``arrays`` over them."""
     frame = good_frame()
-    stored = {
+    return {
         "node_counts": np.array([6], np.int32),
         "node_features": frame["node_features"],
         "edge_counts": np.array([2], np.int32),
@@ -136,7 +137,32 @@ def dataset_files(folder: str, **arrays) -> dict:
         "edge_type": frame["edge_attr"].astype(np.int64),
         **arrays,
     }
-    return dataset_folder(folder, [stored])
+
+
+def dataset_files(folder: str, **arrays) -> dict:
+    """A dataset folder whose one clip, of one frame, holds ``arrays`` over good_frame's."""
+    return dataset_folder(folder, [dataset_arrays(**arrays)])
+
+
+def forged_header_dataset(folder: str) -> dict:
+    """A dataset folder of one clip whose node_features member's header claims 10^12
+    rows, while the member holds 64 bytes."""
+    files = dataset_files(folder)
+    source = zipfile.ZipFile(io.BytesIO(files[f"{folder}/clips/00000.npz"]))
+    forged = io.BytesIO()
+    with zipfile.ZipFile(forged, "w") as archive:
+        for info in source.infolist():
+            data = source.read(info)
+            if info.filename == "node_features.npy":
+                header = io.BytesIO()
+                np.lib.format.write_array_header_1_0(
+                    header, {"descr": "<f4", "fortran_order": False, "shape": (10**12, 8)}
+                )
+                data = header.getvalue() + bytes(64)
+            archive.writestr(info.filename, data)
+    index = json.loads(files[f"{folder}/dataset.json"])
+    index["clips"][0]["sha256"] = hashlib.sha256(forged.getvalue()).hexdigest()
+    return {f"{folder}/dataset.json": json.dumps(index), f"{folder}/clips/00000.npz": forged.getvalue()}
 
 
 # A level camera 4 ft up, focal length 500 px, its horizon the row v = 240.
@@ -147,8 +173,8 @@ PINHOLE = {
 
 
 def frames_dataset(folder: str, lengths: list[int]) -> dict:
-    """A dataset folder of blank frames-only clips of ``lengths`` frames."""
-    return dataset_folder(folder, [{"images": np.zeros((n, 64, 64), np.uint8)} for n in lengths])
+    """A dataset folder of frames-only clips of ``lengths`` frames, clip k's all of grey k."""
+    return dataset_folder(folder, [{"images": np.full((n, 64, 64), k, np.uint8)} for k, n in enumerate(lengths)])
 
 
 # Each case: (id, files to create in the scratch folder: name -> text or bytes, argv).
@@ -497,6 +523,64 @@ CASES = [
         },
         ["extract", "d.json", "--out", "new"],
         "OpenCV could not decode any frame of clip.mp4 ([mov,mp4,m4a,3gp,3g2,mj2] moov atom not found)",
+    ),
+    # beyond the catalogue of the issue: what an independent hand-run of bad inputs found
+    (
+        "a target whose arrays nest 5000 deep",
+        {"t.toml": host_target() + "deep = " + "[" * 5000 + "]" * 5000 + "\n"},
+        ["export", "--target", "t.toml", "--out", "new"],
+        "t.toml: its arrays or tables nest deeper than a TOML file can",
+    ),
+    (
+        "check of a FIFO",
+        {"m.onnx": "FIFO"},
+        ["check", "--target", "host", "m.onnx"],
+        "m.onnx: it is not a regular file",
+    ),
+    ("evaluate of a FIFO", {"m.onnx": "FIFO"}, ["evaluate", "m.onnx", "--data", "ds"], "m.onnx is not a file"),
+    (
+        "features that overflow float32 arithmetic",
+        dataset_files("ds", node_features=np.c_[np.full((6, 1), 3e38), np.eye(6, 7)].astype(np.float32)),
+        ["evaluate", "export/sg2vec.onnx", "--data", "ds", "--no-reference"],
+        "clip c0: the model's p(collision) for frame 0 is nan: its inputs are so large that float32 arithmetic overflows",
+    ),
+    (
+        "an .npy header that claims 10^12 rows",
+        forged_header_dataset("ds"),
+        ["evaluate", "export/sg2vec.onnx", "--data", "ds"],
+        "its node_features.npy claims a [1000000000000, 8] array",
+    ),
+    (
+        "a label of ragged lists",
+        {"sg.pkl": scene_graph_pickle([{"sequence": [good_frame()], "label": [[0], [0, 0]]}])},
+        ["convert", "--scene-graphs", "sg.pkl", "--out", "new"],
+        "the label must be 0 (safe) or 1 (collision), not '[[0], [0, 0]]'",
+    ),
+    (
+        "a calibration point past float32",
+        {
+            "d.json": json.dumps(
+                {
+                    "calibration": {**PINHOLE, "image_points": [[20, 440], [1e39, 440], [395, 290], [245, 290]]},
+                    "clips": [{"label": 0, "frames": [[{"type": "car", "box": [300, 300, 340, 400]}]]}],
+                }
+            )
+        },
+        ["extract", "d.json", "--out", "new"],
+        "image_points: a point beyond 1e+06 px or ft is no camera's",
+    ),
+    (
+        "a profile whose AIT was edited",
+        {
+            "p.json": json.dumps(
+                measured_profile(
+                    latencies_ns=[250_000] * 4,
+                    ait_ms={"mean": 1e308, "p50": 0.25, "p90": 0.3, "p99": 0.4, "std": 0.01, "n": 4},
+                )
+            )
+        },
+        ["table", "p.json"],
+        "ait_ms.mean is 1e+308 ms, but its latencies_ns average 0.25 ms: the file was altered",
     ),
     # table: profiles that are not ones this tool wrote
     ("table: not JSON", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
@@ -1000,3 +1084,59 @@ def test_a_file_is_hashed_in_chunks_not_read_whole(tmp_path, monkeypatch):
     (tmp_path / "big.pkl").write_bytes(data)
     monkeypatch.setattr(Path, "read_bytes", lambda self: pytest.fail("read whole into memory"))
     assert file_sha256(tmp_path / "big.pkl") == hashlib.sha256(data).hexdigest()
+
+
+def test_an_untrained_export_whose_seed_or_config_was_altered_is_refused(untrained_export, tmp_path):
+    from sg2vec_edge.models import registry
+
+    export = tmp_path / "export"
+    shutil.copytree(untrained_export[0], export)
+    _materialize(tmp_path, frames_dataset("ds", [7, 7]))
+    import onnx
+
+    from sg2vec_edge.runtimes.artifacts import METADATA_KEY
+
+    model = onnx.load(str(export / "dpm.onnx"))
+    entry = next(p for p in model.metadata_props if p.key == METADATA_KEY)
+    facts = json.loads(entry.value)
+    facts["weights"]["seed"] = "zero"
+    entry.value = json.dumps(facts)
+    onnx.save(model, str(export / "dpm.onnx"))
+    result = run_cli("evaluate", "export/dpm.onnx", "--data", "ds", cwd=tmp_path)
+    assert_user_error(result, 'gives the untrained weights\' seed as "zero", not a whole number')
+    with pytest.raises(UserError, match=r"a sg2vec configuration no model can have \(fc_dim must be a whole number"):
+        registry.get("sg2vec").config({"fc_dim": 10**9})  # before a module of 10^9 units is allocated
+    with pytest.raises(UserError, match="no model can have"):
+        registry.get("sg2vec").config({"num_layers": -1, "colour": "red"})
+
+
+def test_an_old_manifest_entry_that_is_a_link_out_of_the_folder_is_not_kept(tmp_path):
+    from sg2vec_edge.exporters.pipeline import MANIFEST_SCHEMA, _previous_entries
+    from sg2vec_edge.util.files import file_sha256
+
+    (tmp_path / "outside.onnx").write_bytes(b"x")
+    out = tmp_path / "export"
+    out.mkdir()
+    (out / "sg2vec.onnx").symlink_to(tmp_path / "outside.onnx")
+    (out / "dpm.onnx").write_bytes(b"y")
+    entries = [{"model": m, "file": f"{m}.onnx", "sha256": file_sha256(out / f"{m}.onnx")} for m in ("sg2vec", "dpm")]
+    (out / "manifest.json").write_text(json.dumps({"schema": MANIFEST_SCHEMA, "artifacts": entries, "models": {}}))
+    _, kept = _previous_entries(out, set())
+    assert [a["file"] for a in kept] == ["dpm.onnx"]
+
+
+def test_a_new_dataset_folder_has_the_permissions_of_a_new_folder(tmp_path):
+    from sg2vec_edge.datasets.format import write_dataset
+    from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
+
+    mask = int(next(line for line in open("/proc/self/status") if line.startswith("Umask:")).split()[1], 8)
+    write_dataset(tmp_path / "ds", [], SG_COLLISION, 15, {})
+    assert (tmp_path / "ds").stat().st_mode & 0o777 == 0o777 & ~mask  # not mkdtemp's 0700
+
+
+@pytest.mark.needs_root
+def test_a_late_error_of_simulate_is_the_only_line_on_stderr(tmp_path):
+    with tmpfs("100k") as mountpoint:  # room for the probe, not for 24 clips of about 5 KB
+        result = run_in_new_interpreter("simulate", "--clips", "24", "--seed", "1", "--out", str(mountpoint / "ds"))
+        assert_user_error(result, f"cannot write the dataset {mountpoint / 'ds'}: No space left on device")
+        assert snapshot(mountpoint) == {}

@@ -138,13 +138,15 @@ def test_files_that_are_not_onnx(tmp_path):
     [
         (helper.make_node("Relu", [], ["y"]), TensorProto.FLOAT, "has input size 0 not in range"),
         (helper.make_node("Relu", ["x"], ["y"]), TensorProto.UNDEFINED, "x"),
+        (None, TensorProto.FLOAT, "the graph has no outputs"),
     ],
-    ids=["a node that names no inputs", "an input of dtype UNDEFINED"],
+    ids=["a node that names no inputs", "an input of dtype UNDEFINED", "a graph of no nodes and no outputs"],
 )
 def test_what_the_onnx_checker_refuses_is_reported_not_called_clean(tmp_path, node, input_type, refusal):
-    model = _model([node], [helper.make_tensor_value_info("x", input_type, [1])],
-                   [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])], opset=18, ir_version=8)  # fmt: skip
+    outputs = [helper.make_tensor_value_info("y", TensorProto.FLOAT, [1])] if node else []
+    model = _model([node] if node else [], [helper.make_tensor_value_info("x", input_type, [1])], outputs,
+                   opset=18, ir_version=8)  # fmt: skip
     result = run_cli("check", "--target", "host", _write(model, tmp_path / "m.onnx"), cwd=tmp_path)
     assert result.returncode == 1, result.stdout
     (line,) = result.stdout.splitlines()
-    assert "the ONNX checker refuses it" in line and refusal in line, line
+    assert refusal in line and (node is None or "the ONNX checker refuses it" in line), line

@@ -101,6 +101,10 @@ def test_the_timed_span_comes_from_what_trtexec_printed_as_it_ran():
 def test_failure_line_says_why():
     line = failure((DATA / "trt86-parse-failure.log").read_text())
     assert "importFallbackPluginImporter: [8] Assertion failed: creator" in line
+    # A program's colours and raw bytes never reach the user's terminal; a line that
+    # ends in a colon still takes its next one.
+    coloured = "\x1b[1;31m[E] [TRT] ModelImporter.cpp:\x1b[0m\n  \x02parse error: \x1b[2KNo importer\x07\n"
+    assert failure(coloured) == "[E] [TRT] ModelImporter.cpp: parse error: No importer"
 
 
 STAND_IN = """#!{python}
@@ -119,6 +123,8 @@ if "--help" in arguments:
     sys.exit(0)
 options = dict(a[2:].split("=", 1) for a in arguments if "=" in a)
 step = "build" if "saveEngine" in options else "run"
+if (fixture / f"kill-{{step}}").exists():
+    os.kill(os.getpid(), 9)
 if (fixture / f"hang-{{step}}").exists():
     child = subprocess.Popen(["sleep", "1000"])
     (fixture / "pids").write_text(f"{{os.getpid()}} {{child.pid}}")
@@ -247,6 +253,12 @@ def test_a_trtexec_that_hangs_is_stopped_with_its_children_at_its_limit(
     assert not (tmp_path / "out").exists()
 
 
+def test_a_trtexec_killed_by_a_signal_says_so(stand_in, default_export, tmp_path):
+    replay = {"help.txt": "trt86-help-options.txt", "run.log": "[I] Starting inference", "kill-run": ""}
+    result = _profile(stand_in, default_export, tmp_path / "out", replay)
+    assert_user_error(result, "trtexec could not run", "(killed by SIGKILL)")
+
+
 def test_ctrl_c_stops_trtexec_and_its_children(stand_in, default_export, tmp_path):
     bin_dir, fixture = stand_in
     for name, text in {"help.txt": (DATA / "trt86-help-options.txt").read_text(), "hang-run": ""}.items():
@@ -274,12 +286,16 @@ def test_ctrl_c_stops_trtexec_and_its_children(stand_in, default_export, tmp_pat
 
 
 def test_profile_with_tensorrt_5_averages(stand_in, default_export, tmp_path):
-    replay = {"help.txt": "trt51-help.txt", "run.log": "trt5-retinanet-xavier.log"}
+    trt5 = (DATA / "trt5-retinanet-xavier.log").read_text()
+    # The 10 queries of its average take 0.55 s: printed after them, as TensorRT 5 prints each average.
+    replay = {"help.txt": "trt51-help.txt", "run.log": f"[I] Starting inference\n{trt5}", "run.sleep": "0.7"}
     result = _profile(stand_in, default_export, tmp_path / "out", replay)
     profile = _written(result, tmp_path / "out")
     assert profile["ait_ms"]["mean"] == 55.3944 and profile["ait_ms"]["n"] == 10
     assert profile["ait_ms"]["p90"] is None and profile["latencies_ns"] == []
     assert "per-run averages of 10 queries (host walltime), 1 of them" == profile["trtexec"]["timing"]
+    assert "per-run averages, each stamped as it printed it" in profile["trtexec"]["window"]
+    assert profile["windows"]["run"]["duration_s"] == pytest.approx(0.5539, abs=1e-3)
     run = _calls(stand_in)[-1]
     assert "--loadEngine=" in run and "--iterations=2" in run and "--avgRuns=10" in run
     assert "AIT 55.3944 ms (n 10)" in result.stdout

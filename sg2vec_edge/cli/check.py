@@ -5,7 +5,7 @@ from __future__ import annotations
 from ..errors import UserError, first_line
 from ..exporters.check import check_model, summary
 from ..targets import load_target
-from ..util.files import cannot
+from ..util.files import read_input
 from .arguments import given_path
 
 
@@ -25,12 +25,11 @@ def run(args) -> int:
     target = load_target(args.target)
     models = {}
     for path in args.files:  # every file is read before any is reported on
+        data = read_input(path, "ONNX file")  # a FIFO or device refused, not read for ever
         try:
             # As protobuf whatever the name: onnx.load reads a .json or .txt one as protobuf's
             # JSON or text format, which no board runtime reads.
-            models[path] = onnx.load(str(path), format="protobuf", load_external_data=False)
-        except OSError as exc:
-            raise cannot("read", path, exc) from exc
+            models[path] = onnx.load_model_from_string(data, format="protobuf")
         except (DecodeError, ValueError, RuntimeError) as exc:
             raise UserError(f"{path} is not an ONNX file ({first_line(exc)}): give a .onnx model") from exc
     failed = False

@@ -12,7 +12,7 @@ from ..errors import UserError
 from ..models import registry
 from ..training.evaluation import evaluate
 from ..training.protocol import Settings, first_names, format_metrics, run_files, write_run
-from ..util.files import check_writable, write_atomic
+from ..util.files import check_writable, path_kind, write_atomic
 from .arguments import add_models, given_path, number, threads
 
 SKIP_HELP = "use only the clips the model can use (that have its inputs, long enough), recording the others"
@@ -106,8 +106,10 @@ def _train(args) -> int:
 
 
 def _evaluate(args) -> int:
-    if not args.artifact.is_file():
-        raise UserError(f"{args.artifact} does not exist: export it first with sg2vec-edge export")
+    kind = path_kind(args.artifact)
+    if kind != "file":
+        what = "does not exist" if kind == "missing" else "is not a file (a folder, FIFO or device)"
+        raise UserError(f"{args.artifact} {what}: give an exported .onnx or .torchscript.pt file (sg2vec-edge export)")
     if args.out is not None:
         if args.out.exists():
             raise UserError(f"--out {args.out} already exists: choose another file")

@@ -60,6 +60,7 @@ from .frames import from_video
 
 MIN_THINNEST = 1e-3  # the calibration's shape rule (module docstring)
 HORIZON_EPS = 1e-6  # how near w may come to 0, as a share of its terms' size
+MAX_COORDINATE = 1e6  # px or ft: far past any camera image or calibration ground
 
 
 def _number(value, where: str) -> float:
@@ -69,7 +70,10 @@ def _number(value, where: str) -> float:
 def _points(value, where: str) -> np.ndarray:
     if not isinstance(value, list) or len(value) != 4 or not all(isinstance(p, list) and len(p) == 2 for p in value):
         raise DetectionsError(f"{where} must be four [x, y] points")
-    return np.array([[_number(c, where) for c in p] for p in value], np.float32)
+    points = np.array([[_number(c, where) for c in p] for p in value], np.float64)
+    if np.abs(points).max() > MAX_COORDINATE:  # also keeps OpenCV's float32 finite
+        raise DetectionsError(f"{where}: a point beyond {MAX_COORDINATE:g} px or ft is no camera's: {value}")
+    return points
 
 
 def _thinness(points: np.ndarray) -> float:
@@ -102,7 +106,7 @@ def homography(calibration, where: str) -> np.ndarray:
                 f"make has an area of {thinness:.1e} times their mean squared distance from their centroid, below the "
                 f"{MIN_THINNEST:g} a calibration needs (a square has 1): choose four points in general position"
             )
-    transform = cv2.getPerspectiveTransform(image, ground)
+    transform = cv2.getPerspectiveTransform(image.astype(np.float32), ground.astype(np.float32))
     w = transform[2] @ np.c_[image, np.ones(4)].T
     if not ((w > 0).all() or (w < 0).all()):
         raise DetectionsError(

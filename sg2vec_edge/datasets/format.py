@@ -24,9 +24,9 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import math
 import os
 import shutil
-import tempfile
 import zipfile
 import zlib
 from dataclasses import dataclass
@@ -38,7 +38,16 @@ from ..errors import DatasetError, GraphError, UserError, first_line
 from ..models.config import DPM_SIZE
 from ..scenegraph.padding import SceneGraph, scene_graph
 from ..scenegraph.vocabulary import Vocabulary
-from ..util.files import check_writable, create_folder, file_sha256, path_kind, read_input, read_json, remove_empty
+from ..util.files import (
+    check_writable,
+    create_folder,
+    file_sha256,
+    path_kind,
+    read_input,
+    read_json,
+    remove_empty,
+    staged_folder,
+)
 from ..util.typed import is_number
 
 SCHEMA = "sg2vec-edge.dataset/1"
@@ -97,7 +106,7 @@ def write_dataset(folder: Path, clips: list[Clip], vocabulary: Vocabulary, fps: 
     """Write ``clips`` as a new dataset folder (refused if ``folder`` exists)."""
     check_new_folder(folder)
     created = create_folder(folder.parent)
-    work = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}.partial-"))
+    work = staged_folder(folder.parent, f".{folder.name}.partial-")
     try:
         (work / "clips").mkdir()
         entries = []
@@ -275,6 +284,24 @@ def _unique(entries: list[_Entry], index_path: Path) -> None:
                 )
 
 
+def _check_claims(archive, file: Path) -> None:
+    """Refuse a member whose header claims more bytes than the member holds, before
+    NumPy allocates them (a forged shape of 10^12 rows)."""
+    for info in archive.zip.infolist():
+        with archive.zip.open(info) as member:
+            version = np.lib.format.read_magic(member)
+            read_header = (
+                np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            )
+            shape, _, dtype = read_header(member)
+            claimed = math.prod(shape) * dtype.itemsize
+            if claimed > info.file_size:
+                raise DatasetError(
+                    f"{file}: its {info.filename} claims a {list(shape)} array of {claimed} bytes, more than the "
+                    f"{info.file_size} it holds: {REMAKE}"
+                )
+
+
 def _read_clip(entry: _Entry, relations: int, features: int) -> Clip:
     file = entry.file
     data = _as_dataset_error(read_input, file, "clip archive")
@@ -287,6 +314,7 @@ def _read_clip(entry: _Entry, relations: int, features: int) -> Clip:
         if not isinstance(archive, np.lib.npyio.NpzFile):  # np.load gives a lone .npy's array itself
             raise DatasetError(f"{file} is one NumPy array (.npy), not an archive of a clip's arrays (.npz): {REMAKE}")
         with archive:  # arrays are read here, lazily, so a damaged member is met here
+            _check_claims(archive, file)
             arrays = {key: archive[key] for key in archive.files}
     except ValueError as exc:
         raise DatasetError(f"{file} is not a NumPy archive of plain arrays: {first_line(exc)}") from exc

@@ -126,7 +126,10 @@ class PublicClip:
 
 def _label(value, where: str) -> int:
     """A clip's label: 0 (safe) or 1 (collision), as a number of any integer kind."""
-    label = np.asarray(value)
+    try:
+        label = np.asarray(value)
+    except (ValueError, TypeError):  # ragged, or nested past NumPy's 64 dimensions
+        label = np.asarray(None)
     if label.dtype.kind in "biuf" and label.size == 1 and float(label.reshape(-1)[0]) in (0.0, 1.0):
         return int(label.reshape(-1)[0])
     raise PublicDatasetError(f"{where}: the label must be 0 (safe) or 1 (collision), not {str(value)[:40]!r}")

@@ -179,7 +179,8 @@ def simulate(count: int, seed: int, risky_share: float = DEFAULT_RISKY) -> list[
     env = make_env()
     seeds = np.random.SeedSequence(seed)
     clips = []
-    with tqdm(total=count, desc="simulate", unit="clip") as bar:
+    # Off where stderr is no terminal (disable=None): a log would keep the bar above a late error.
+    with tqdm(total=count, desc="simulate", unit="clip", disable=None, leave=False) as bar:
         while len(clips) < count:
             clip = simulate_episode(env, int(seeds.spawn(1)[0].generate_state(1)[0]), risky_share)
             if clip is not None:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import re
 from collections import Counter
 
-from ..errors import first_line
 from ..targets import Target
 
 INT32 = (-(2**31), 2**31 - 1)
@@ -180,7 +179,9 @@ def _checker_problems(model, path) -> list[str]:
     try:
         onnx.checker.check_model(str(path) if path else model, full_check=True)
     except (onnx.checker.ValidationError, onnx.shape_inference.InferenceError) as exc:
-        return [f"the ONNX checker refuses it: {first_line(exc)}"]
+        return [f"the ONNX checker refuses it: {' '.join(str(exc).split())[:300]}"]
+    if not model.graph.output:  # which the checker allows
+        return ["the graph has no outputs: it computes nothing a program could read"]
     return []
 
 

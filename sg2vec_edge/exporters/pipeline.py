@@ -176,11 +176,12 @@ def _export_model(
 
 def _own_file(out_dir: Path, name) -> bool:
     """Whether ``name`` (from an old manifest) is a plain file name of a file in ``out_dir``,
-    never a path that leads out of it."""
+    never a path or a link that leads out of it."""
     return (
         isinstance(name, str)
         and name == Path(name).name
         and name not in ("", ".", "..")
+        and not (out_dir / name).is_symlink()  # which could lead out of it
         and path_kind(out_dir / name) == "file"
     )
 

@@ -20,7 +20,7 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 import numpy as np
 
 from ..errors import MeterDataError, UserError, first_line
-from ..util.tomlfile import TOMLDecodeError, read_toml
+from ..util.tomlfile import TomlError, read_toml
 from ..util.typed import finite_number, read_table
 from .base import Meter
 from .energy import Samples
@@ -142,8 +142,8 @@ def load_format(name_or_path: str) -> CsvFormat:
             f"unknown CSV format '{name_or_path}': choose one of {', '.join(PRESETS)} or give a format .toml file"
         )
     try:
-        table = read_toml(path)
-    except (OSError, UnicodeDecodeError, TOMLDecodeError) as exc:
+        table = read_toml(path, "CSV format file")
+    except TomlError as exc:
         raise UserError(f"cannot read CSV format file {path}: {first_line(exc)}") from exc
     if isinstance(table.get("time_format"), str):  # one format may be written without brackets
         table["time_format"] = [table["time_format"]]

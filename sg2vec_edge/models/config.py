@@ -5,6 +5,10 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
+# The widest layer, the most layers, relations or features a configuration may give: far
+# beyond the paper's (64 hidden, 2 layers, 12 relations), within what a board holds.
+MAX_WIDTH = 4096
+
 
 @dataclass(frozen=True)
 class Sg2vecConfig:
@@ -18,6 +22,16 @@ class Sg2vecConfig:
     fc_dim: int = 50
     lstm_dim: int = 20
     num_classes: int = 2
+
+    def __post_init__(self):
+        # A configuration read from a file (a manifest, a metrics file) is checked before
+        # a module of it is built: a width of 10^9 would allocate terabytes.
+        for name, value in asdict(self).items():
+            if name == "pooling_ratio":
+                if not (isinstance(value, (int, float)) and not isinstance(value, bool) and 0 < value <= 1):
+                    raise ValueError(f"pooling_ratio must be in (0, 1], not {value!r}")
+            elif not (isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= MAX_WIDTH):
+                raise ValueError(f"{name} must be a whole number from 1 to {MAX_WIDTH}, not {value!r}")
 
     def as_dict(self) -> dict:
         return asdict(self)

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from ..errors import CheckpointError, UserError
+from ..errors import CheckpointError, UserError, first_line
 from ..scenegraph.vocabulary import vocabulary_for
 from .config import DPM_FRAMES, DPM_SIZE, Sg2vecConfig
 from .queries import FrameWindows, GraphStream
@@ -71,7 +71,13 @@ class ModelEntry:
         ``config``) and ``overrides``; None for a model that has none."""
         if self.config_class is None:
             return None
-        return self.config_class(**{**(values or {}), **overrides})
+        try:
+            return self.config_class(**{**(values or {}), **overrides})
+        except (TypeError, ValueError) as exc:  # an unknown key, or a value no model has
+            raise UserError(
+                f"a {self.label} configuration no model can have ({first_line(exc)}): the file that gives it was "
+                "altered; export or train it again"
+            ) from None
 
     def build(self, config: dict | None, state_dict: dict):
         """The module in eval mode with ``state_dict`` loaded exactly (strict)."""
@@ -121,7 +127,12 @@ def _sg2vec_config_from(state: dict, path: Path, pooling_ratio: float) -> Sg2vec
     if weight is None or weight.dim() != 3:
         raise CheckpointError(f"{path} has no conv.0.weight of shape [R, F, 64]; is it an sg2vec checkpoint?")
     num_relations, num_features = weight.shape[:2]
-    return Sg2vecConfig(num_features=int(num_features), num_relations=int(num_relations), pooling_ratio=pooling_ratio)
+    try:
+        return Sg2vecConfig(
+            num_features=int(num_features), num_relations=int(num_relations), pooling_ratio=pooling_ratio
+        )
+    except ValueError as exc:
+        raise CheckpointError(f"{path}: its conv.0.weight gives {exc}: is it an sg2vec checkpoint?") from None
 
 
 SG2VEC = ModelEntry(

@@ -7,6 +7,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -44,6 +45,7 @@ def _validate(path: Path, profile) -> dict:
     for key in ("runtime", "target"):
         _check(path, profile, key, lambda v: _line(v) and v != "", "a name")
     _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")
+    _agrees_with_its_latencies(path, profile)
     _check(path, profile, "size_kb", lambda v: is_number(v) and v > 0, "a positive number", nullable=True)
     if _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
         for key in ("idle", "run"):
@@ -77,6 +79,20 @@ def _validate(path: Path, profile) -> dict:
         if profile.get(key.split(".")[0]) is not None:
             _check(path, profile, key, _line, "one line of text")
     return profile
+
+
+def _agrees_with_its_latencies(path: Path, profile: dict) -> None:
+    """A profile that keeps its per-query latencies (a measured one) has the AIT they
+    give; an edited mean is refused."""
+    latencies = profile.get("latencies_ns")
+    if not (isinstance(latencies, list) and latencies and all(isinstance(v, int) for v in latencies)):
+        return
+    mean_ms = sum(latencies) / len(latencies) / 1e6
+    if not math.isclose(profile["ait_ms"]["mean"], mean_ms, rel_tol=1e-6):
+        raise ProfileError(
+            f"{path}: ait_ms.mean is {profile['ait_ms']['mean']:g} ms, but its latencies_ns average {mean_ms:g} ms: "
+            "the file was altered; give the profile as 'sg2vec-edge profile' wrote it"
+        )
 
 
 def _line(value) -> bool:

@@ -12,6 +12,7 @@ seeded untrained ones), fed the same inputs through the same loop.
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +22,7 @@ from ..models import registry
 from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
 from ..util.files import file_sha256
-from .metrics import ClipPredictions, clip_metrics
+from .metrics import ClipPredictions, clip_metrics, scored
 from .protocol import recorded_warnings, usable_clips
 
 
@@ -36,6 +37,8 @@ def predict(artifact: Path, facts: dict, clips, mode: str, module=None) -> list[
             p = queries.p_collision(runtime.run, facts, getattr(clip, queries.part), mode)
         except GraphError as exc:
             raise UserError(f"clip {clip.name}: {exc}") from None
+        queried = np.arange(queries.min_frames - 1, len(p))  # the frames a query ends on
+        scored(p[queried], queried, clip.name)
         predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
     return predictions
 
@@ -67,7 +70,13 @@ def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
             )
         return weights
     if source.get("kind") == "untrained":
-        return default_weights(model, entry.config(facts.get("config")), source["seed"])
+        seed = source.get("seed")
+        if not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
+            raise UserError(
+                f"{artifact}: its metadata gives the untrained weights' seed as {json.dumps(seed)[:40]}, not a whole "
+                "number 0 or more: the file was altered; export it again, or pass --no-reference"
+            )
+        return default_weights(model, entry.config(facts.get("config")), seed)
     path = _checkpoint_file(source, artifact)
     if path is None:
         raise UserError(

@@ -47,7 +47,7 @@ from ..models.queries import windows
 from ..scenegraph.padding import pad_graph
 from ..util.files import cannot, check_writable, create_folder, file_sha256, remove_empty, staged
 from ..util.versions import installed, library_versions, source_commit
-from .metrics import ClipPredictions, clip_metrics, frame_metrics
+from .metrics import ClipPredictions, clip_metrics, frame_metrics, scored
 
 
 @dataclass(frozen=True)
@@ -184,8 +184,11 @@ class _StreamTask:
                 x, mask, adjacency, valid = _batch([self.tensors[i] for i in chosen])
                 p = sg2vec_log_probs(model, x, mask, adjacency, self.settings.mode)[..., 1].exp()
                 for b, i in enumerate(chosen):
+                    frames = p[b, valid[b]].double().numpy()
                     predictions.append(
-                        ClipPredictions(clips[i].label, clips[i].impact_frame, p[b, valid[b]].double().numpy())
+                        ClipPredictions(
+                            clips[i].label, clips[i].impact_frame, scored(frames, np.arange(len(frames)), clips[i].name)
+                        )
                     )
         return predictions
 
@@ -246,7 +249,8 @@ class _WindowTask:
                 ends = np.arange(DPM_FRAMES - 1, clip.length, stride)
                 for start in range(0, len(ends), 64):
                     chunk = ends[start : start + 64]
-                    p[chunk] = model(torch.from_numpy(windows(clip.images, chunk)))[:, 1].double().numpy()
+                    chunk_p = model(torch.from_numpy(windows(clip.images, chunk)))[:, 1].double().numpy()
+                    p[chunk] = scored(chunk_p, chunk, clip.name)
                 predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
         return predictions
 

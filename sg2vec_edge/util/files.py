@@ -155,6 +155,14 @@ def check_writable(folder: Path, option: str) -> None:
         os.unlink(probe)
 
 
+def staged_folder(parent: Path, prefix: str) -> Path:
+    """A new temporary folder in ``parent`` to be renamed into place whole, with the
+    permissions a plain new folder gets (not mkdtemp's 0700)."""
+    folder = Path(tempfile.mkdtemp(dir=parent, prefix=prefix))
+    os.chmod(folder, 0o777 & ~_umask())
+    return folder
+
+
 def staged(folder: Path, content: str | bytes, prefix: str, action: str = "write into") -> str:
     """``content`` written whole to a new temporary file in ``folder``, with the
     permissions a plain new file gets (not mkstemp's 0600); its path. On an error it

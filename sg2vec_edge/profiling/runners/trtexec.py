@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import re
 import shutil
+import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +65,12 @@ def version_of(output: str) -> str | None:
 def failure(output: str) -> str:
     """The line of a failed trtexec run that says why (the parser's error, else the first [E])."""
     return telling_line(output, ("No importer registered", "ERROR:", "[E]"))
+
+
+def _failed(returncode: int, what: str, output: str) -> TrtexecError:
+    """The one line of a trtexec that exited with ``returncode`` (negative: killed by that signal)."""
+    killed = f" (killed by {signal.Signals(-returncode).name})" if returncode < 0 else ""
+    return TrtexecError(f"trtexec could not {what}{killed}: {failure(output)}")
 
 
 def parse_times(text: str, source: str, most_ms: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
@@ -133,7 +140,7 @@ class Trtexec:
     def _build(self, arguments: list[str], what: str) -> None:
         done = children.run([str(self.path), *arguments], BUILD_LIMIT_S, BUILD_LIMIT, TrtexecError, merge=True)
         if done.returncode != 0:
-            raise TrtexecError(f"trtexec could not {what}: {failure(done.output)}")
+            raise _failed(done.returncode, what, done.output)
 
     def prepare(self, onnx: Path, facts: dict, inputs, timing: TimingSettings, folder: Path, progress):
         """Build the engine now (outside the windows); return the timed run. trtexec
@@ -169,7 +176,7 @@ class Trtexec:
             returncode = child.wait(*timing.child_limit, TrtexecError)
             output = child.output
             if returncode != 0:
-                raise TrtexecError(f"trtexec could not run {onnx}: {failure(output)}")
+                raise _failed(returncode, f"run {onnx}", output)
             lifetime_ms = (child.ended - started) * 1000
             ran["version"] = version_of(output)
             if self.export_times:
