@@ -1104,9 +1104,9 @@ def test_an_untrained_export_whose_seed_or_config_was_altered_is_refused(untrain
     onnx.save(model, str(export / "dpm.onnx"))
     result = run_cli("evaluate", "export/dpm.onnx", "--data", "ds", cwd=tmp_path)
     assert_user_error(result, 'gives the untrained weights\' seed as "zero", not a whole number')
-    with pytest.raises(UserError, match=r"a sg2vec configuration no model can have \(fc_dim must be a whole number"):
+    with pytest.raises(UserError, match=r"a configuration no sg2vec can have \(fc_dim must be a whole number"):
         registry.get("sg2vec").config({"fc_dim": 10**9})  # before a module of 10^9 units is allocated
-    with pytest.raises(UserError, match="no model can have"):
+    with pytest.raises(UserError, match="no sg2vec can have"):
         registry.get("sg2vec").config({"num_layers": -1, "colour": "red"})
 
 

@@ -75,7 +75,7 @@ class ModelEntry:
             return self.config_class(**{**(values or {}), **overrides})
         except (TypeError, ValueError) as exc:  # an unknown key, or a value no model has
             raise UserError(
-                f"a {self.label} configuration no model can have ({first_line(exc)}): the file that gives it was "
+                f"a configuration no {self.label} can have ({first_line(exc)}): the file that gives it was "
                 "altered; export or train it again"
             ) from None
 

@@ -76,7 +76,11 @@ def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
                 f"{artifact}: its metadata gives the untrained weights' seed as {json.dumps(seed)[:40]}, not a whole "
                 "number 0 or more: the file was altered; export it again, or pass --no-reference"
             )
-        return default_weights(model, entry.config(facts.get("config")), seed)
+        try:
+            config = entry.config(facts.get("config"))
+        except UserError as exc:
+            raise UserError(f"{artifact}: its metadata gives {exc}") from None
+        return default_weights(model, config, seed)
     path = _checkpoint_file(source, artifact)
     if path is None:
         raise UserError(
