@@ -551,6 +551,12 @@ CASES = [
         "its node_features.npy claims a [1000000000000, 8] array",
     ),
     (
+        "DPM labels of ragged lists",
+        {"frames.pkl": pickle.dumps([(np.zeros((2, 5, 64, 64)), [[0], [0, 0]], "c1")])},
+        ["convert", "--frames", "frames.pkl", "--out", "new"],
+        "frames.pkl: clip c1: the labels must be one 0 or 1 per window",
+    ),
+    (
         "a label of ragged lists",
         {"sg.pkl": scene_graph_pickle([{"sequence": [good_frame()], "label": [[0], [0, 0]]}])},
         ["convert", "--scene-graphs", "sg.pkl", "--out", "new"],

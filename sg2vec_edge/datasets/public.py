@@ -186,7 +186,13 @@ def load_dpm_clips(path: str | Path) -> list[PublicClip]:
             )
         if not np.isfinite(windows).all():
             raise PublicDatasetError(f"{where}: the windows hold NaN or infinite pixels")
-        given = sorted({_label(v, where) for v in np.asarray(labels).reshape(-1)})
+        try:
+            flat = np.asarray(labels).reshape(-1)
+        except (ValueError, TypeError):  # ragged, or nested past NumPy's 64 dimensions
+            raise PublicDatasetError(
+                f"{where}: the labels must be one 0 or 1 per window, not {str(labels)[:40]!r}"
+            ) from None
+        given = sorted({_label(v, where) for v in flat})
         if len(given) > 1:
             raise PublicDatasetError(
                 f"{where}: its windows are labelled both 0 and 1: a clip is safe (0) or a collision (1) as a whole"
