@@ -532,6 +532,12 @@ CASES = [
         "t.toml: its arrays or tables nest deeper than a TOML file can",
     ),
     (
+        "a manifest.json that is a FIFO",
+        {"export/manifest.json": "FIFO"},
+        ["export", "--model", "dpm", "--out", "export"],
+        "export/manifest.json is not a file (a folder, FIFO or device): remove it",
+    ),
+    (
         "check of a FIFO",
         {"m.onnx": "FIFO"},
         ["check", "--target", "host", "m.onnx"],
@@ -739,6 +745,7 @@ def _materialize(scratch: Path, files: dict) -> None:
         path = scratch / name
         path.parent.mkdir(parents=True, exist_ok=True)
         if content == "FIFO":
+            path.unlink(missing_ok=True)
             os.mkfifo(path)
         elif isinstance(content, str) and content.startswith("FACTS "):
             _with_facts(path, content[6:])

@@ -213,6 +213,10 @@ def run_export(request: ExportRequest, progress: Callable[[str], None] = lambda 
     """Export every model of the request; return the manifest that was written."""
     out_dir = request.out_dir
     check_writable(out_dir, "--out")
+    if path_kind(out_dir / MANIFEST, "--out") not in ("missing", "file"):  # it is replaced at the end
+        raise UserError(
+            f"{out_dir / MANIFEST} is not a file (a folder, FIFO or device): remove it, or choose another --out"
+        )
     created = []
     try:
         created = create_folder(out_dir)
