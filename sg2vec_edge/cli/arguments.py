@@ -89,9 +89,7 @@ def given_path(text: str) -> Path:
     must exist is for the command to say."""
     given = Path(text)
     try:
-        path_kind(given)
-        for parent in given.parents:
-            path_kind(parent)
+        path_kind(given)  # the walk to it meets any parent's error too
     except UserError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return given

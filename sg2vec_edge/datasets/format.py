@@ -36,7 +36,7 @@ import numpy as np
 
 from ..errors import DatasetError, GraphError, UserError, first_line
 from ..models.config import DPM_SIZE
-from ..scenegraph.padding import SceneGraph, scene_graph
+from ..scenegraph.padding import SceneGraph, relation_outside, scene_graph
 from ..scenegraph.vocabulary import Vocabulary
 from ..util.files import (
     check_writable,
@@ -213,10 +213,10 @@ def _graphs(arrays, where: str, frames: int, features: int, relations: int) -> l
             )
         except GraphError as exc:
             raise DatasetError(f"{where} frame {t}: {exc}") from None
-        outside = graph.edge_type[(graph.edge_type < 0) | (graph.edge_type >= relations)]
-        if outside.size:
+        outside = relation_outside(graph, relations)
+        if outside is not None:
             raise DatasetError(
-                f"{where} frame {t}: relation id {outside[0]} does not fit the dataset's vocabulary "
+                f"{where} frame {t}: relation id {outside} does not fit the dataset's vocabulary "
                 f"(R={relations}: ids 0..{relations - 1})"
             )
         graphs.append(graph)

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..errors import DatasetError, GraphError, PublicDatasetError, UserError
 from ..models.config import DPM_FRAMES, DPM_SIZE
-from ..scenegraph.padding import scene_graph
+from ..scenegraph.padding import relation_outside, scene_graph
 from ..scenegraph.vocabulary import SG_COLLISION, Vocabulary, vocabulary_for
 from ..util.files import file_sha256, path_kind
 from .format import Clip, check_new_folder, write_dataset
@@ -234,11 +234,10 @@ def _vocabulary(graphs: dict[str, PublicClip], path: Path) -> Vocabulary:
                     f"{where} has F={graph.node_features.shape[1]} node features, but clip {first.folder} has "
                     f"F={features}: every clip of a dataset has the same vocabulary"
                 )
-            outside = graph.edge_type[(graph.edge_type < 0) | (graph.edge_type >= relations)]
-            if outside.size:
+            outside = relation_outside(graph, relations)
+            if outside is not None:
                 raise PublicDatasetError(
-                    f"{where}: relation id {outside[0]} is outside the {vocabulary.name} vocabulary's "
-                    f"0..{relations - 1}"
+                    f"{where}: relation id {outside} is outside the {vocabulary.name} vocabulary's 0..{relations - 1}"
                 )
     return vocabulary
 

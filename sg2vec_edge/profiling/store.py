@@ -4,7 +4,6 @@ profiles of one run all, or none."""
 
 from __future__ import annotations
 
-import contextlib
 import errno
 import json
 import math
@@ -14,7 +13,7 @@ from pathlib import Path
 
 from ..errors import ProfileError, UserError
 from ..models import registry
-from ..util.files import cannot, create_folder, read_json, remove_empty, staged, write_atomic
+from ..util.files import cannot, create_folder, read_json, write_all, write_atomic
 from ..util.typed import is_number
 
 PROFILE_SCHEMA = "sg2vec-edge.profile/1"
@@ -136,26 +135,19 @@ def write_profiles(profiles: list[dict], out_dir: Path) -> list[Path]:
         created = create_folder(out_dir)
     except OSError as exc:
         raise cannot("create", out_dir, exc, "choose another --out") from exc
-    temporaries, written = [], []
-    try:
-        for profile in profiles:
-            temporaries.append(staged(out_dir, _text(profile), ".profile-", "write a profile into"))
-        for temporary, profile in zip(temporaries, profiles):
-            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(profile["windows"]["run"]["start"]))
-            written.append(
-                _place_new(temporary, out_dir, f"{profile['model']}-{profile['runtime']}-{profile['target']}-{stamp}")
-            )
-    except BaseException:
-        for path in written:
-            path.unlink()
-        raise
-    finally:
-        for temporary in temporaries:  # each renamed into place, or left over
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(temporary)
-        if len(written) < len(profiles):
-            remove_empty(created)
-    return written
+    stems = [
+        f"{p['model']}-{p['runtime']}-{p['target']}-"
+        + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(p["windows"]["run"]["start"]))
+        for p in profiles
+    ]
+    return write_all(
+        out_dir,
+        [_text(p) for p in profiles],
+        lambda temporary, number: _place_new(temporary, out_dir, stems[number]),
+        created,
+        ".profile-",
+        "write a profile into",
+    )
 
 
 # What link() gives on a filesystem without hard links (vfat, exFAT: a board's SD

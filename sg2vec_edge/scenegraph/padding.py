@@ -139,6 +139,12 @@ def scene_graph(node_features, edge_index, edge_type) -> SceneGraph:
     return SceneGraph(x, edges, types)
 
 
+def relation_outside(graph: SceneGraph, num_relations: int) -> int | None:
+    """The first relation id of ``graph`` outside 0..num_relations-1, if it has one."""
+    outside = graph.edge_type[(graph.edge_type < 0) | (graph.edge_type >= num_relations)]
+    return int(outside[0]) if outside.size else None
+
+
 def pad_graph(graph: SceneGraph, max_nodes: int, num_relations: int, num_features: int | None = None) -> PaddedGraph:
     """Pad ``graph`` to ``max_nodes`` slots and ``num_relations`` adjacency planes."""
     n, f = graph.node_features.shape
@@ -149,10 +155,10 @@ def pad_graph(graph: SceneGraph, max_nodes: int, num_relations: int, num_feature
             f"scene graph has {n} nodes but the model was exported for N_max={max_nodes}: "
             f"re-export with --max-nodes {n} or more"
         )
-    bad = graph.edge_type[(graph.edge_type < 0) | (graph.edge_type >= num_relations)]
-    if bad.size:
+    outside = relation_outside(graph, num_relations)
+    if outside is not None:
         raise GraphError(
-            f"relation id {int(bad[0])} is outside 0..{num_relations - 1}: "
+            f"relation id {outside} is outside 0..{num_relations - 1}: "
             "use the vocabulary the model was trained on (see manifest.json)"
         )
     features = np.zeros((1, max_nodes, f), np.float32)

@@ -45,7 +45,7 @@ from ..models import registry
 from ..models.config import DPM_FRAMES, HISTORY_FRAMES
 from ..models.queries import windows
 from ..scenegraph.padding import pad_graph
-from ..util.files import cannot, check_writable, create_folder, file_sha256, remove_empty, staged
+from ..util.files import cannot, check_writable, create_folder, file_sha256, write_all
 from ..util.versions import installed, library_versions, source_commit
 from .metrics import ClipPredictions, clip_metrics, frame_metrics, scored
 
@@ -523,27 +523,12 @@ def run_files(out: Path, model: str) -> tuple[Path, Path]:
     return out / f"{model}.pt", out / f"{model}-metrics.json"
 
 
-def _write_together(files: dict[Path, bytes | str], created: list[Path]) -> None:
-    """Each file staged beside its place, then all renamed into place: on any failure
-    what was staged or renamed is removed, with the folders ``created`` for them, so
-    that the files are all there or none is."""
-    temporaries: dict[Path, str] = {}
-    placed: list[Path] = []
+def _renamed(temporary: str, path: Path) -> Path:
     try:
-        for path, content in files.items():
-            temporaries[path] = staged(path.parent, content, f".{path.name}.")
-        for path, temporary in temporaries.items():
-            try:
-                os.replace(temporary, path)
-            except OSError as exc:
-                raise cannot("write", path, exc) from exc
-            placed.append(path)
-    except BaseException:
-        for path in [*temporaries.values(), *placed]:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(path)
-        remove_empty(created)
-        raise
+        os.replace(temporary, path)
+    except OSError as exc:
+        raise cannot("write", path, exc) from exc
+    return path
 
 
 def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
@@ -581,5 +566,11 @@ def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
         created = create_folder(out)
     except OSError as exc:
         raise cannot("create", out, exc) from exc
-    _write_together(dict(zip(files, (checkpoint.getvalue(), json.dumps(metrics, indent=1) + "\n"))), created)
+    write_all(  # both files or neither
+        out,
+        [checkpoint.getvalue(), json.dumps(metrics, indent=1) + "\n"],
+        lambda temporary, number: _renamed(temporary, files[number]),
+        created,
+        ".run-",
+    )
     return metrics

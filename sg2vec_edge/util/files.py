@@ -6,6 +6,7 @@ space, read-only, a name too long) becomes one line naming it."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import hashlib
 import json
@@ -14,6 +15,7 @@ import re
 import stat
 import tempfile
 from pathlib import Path
+from typing import Callable
 
 from ..errors import UserError
 
@@ -104,7 +106,7 @@ def cannot(action: str, path: Path, exc: OSError, fix: str = "") -> UserError:
 def _missing(path: Path) -> list[Path]:
     """``path`` and its parents that do not exist, deepest first."""
     missing, path = [], path.absolute()
-    while not path.exists() and path != path.parent:
+    while path_kind(path) == "missing" and path != path.parent:
         missing.append(path)
         path = path.parent
     return missing
@@ -182,6 +184,34 @@ def staged(folder: Path, content: str | bytes, prefix: str, action: str = "write
         os.unlink(temporary)
         raise
     return temporary
+
+
+def write_all(
+    folder: Path,
+    contents: list[str | bytes],
+    place: Callable[[str, int], Path],
+    created: list[Path],
+    prefix: str,
+    action: str = "write into",
+) -> list[Path]:
+    """``contents`` written into ``folder`` all, or none: each staged whole first (see
+    :func:`staged`), then each put in place by ``place(temporary, i)``, which gives its
+    path. On any failure the files placed and staged are removed, and the folders
+    ``created`` for them (:func:`create_folder`)."""
+    temporaries, placed, done = [], [], False
+    try:
+        for content in contents:
+            temporaries.append(staged(folder, content, prefix, action))
+        for number, temporary in enumerate(temporaries):
+            placed.append(place(temporary, number))
+        done = True
+        return placed
+    finally:
+        for path in [*temporaries, *([] if done else placed)]:  # a placed temporary is gone, or a second link
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(path)
+        if not done:
+            remove_empty(created)
 
 
 def write_atomic(path: Path, content: str | bytes) -> None:
