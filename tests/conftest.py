@@ -9,6 +9,8 @@ import io
 import os
 import subprocess
 import sys
+import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -198,39 +200,71 @@ def legacy_exports(tmp_path_factory) -> dict[int, Path]:
     }
 
 
-@pytest.fixture
-def tegrastats_bin(tmp_path) -> Path:
-    """A folder holding a stand-in ``tegrastats``: it prints the lines of the file named
-    by $FAKE_TEGRASTATS_LINES (blank and # lines skipped), one per --interval ms, until
-    it is stopped, as the real one does; once the file $FAKE_TEGRASTATS_STEP exists,
-    those of $FAKE_TEGRASTATS_RUN_LINES instead (a load that starts). With
-    $FAKE_TEGRASTATS_BUFFERED set it leaves its output to stdio's buffering (a pipe's
-    is a block, a terminal's a line), as a C program does; with no lines it prints
-    nothing."""
-    bin_dir = tmp_path / "bin"
+STANDINS = Path(__file__).parent / "standins"
+
+
+def stand_in_tegrastats(folder: Path) -> Path:
+    """``folder``/bin holding the stand-in ``tegrastats`` (``standins/tegrastats``: what
+    it prints, by its $FAKE_TEGRASTATS_* variables), run by this interpreter."""
+    bin_dir = folder / "bin"
     bin_dir.mkdir()
     script = bin_dir / "tegrastats"
-    script.write_text(f"""#!{sys.executable}
-import os, sys, time
-interval = int(sys.argv[sys.argv.index("--interval") + 1]) / 1000.0
-def read(name):
-    return [l.rstrip("\\n") for l in open(os.environ[name]) if l.strip() and not l.startswith("#")]
-lines, step = read("FAKE_TEGRASTATS_LINES"), os.environ.get("FAKE_TEGRASTATS_STEP")
-flush = not os.environ.get("FAKE_TEGRASTATS_BUFFERED")
-if not flush:  # as C stdio buffers, whatever PYTHONUNBUFFERED says: by line on a terminal, else 8 KiB
-    sys.stdout = os.fdopen(1, "w", buffering=1 if os.isatty(1) else 8192)
-while not lines:
-    time.sleep(1)
-i = 0
-while True:
-    if step and os.path.exists(step):
-        lines, step = read("FAKE_TEGRASTATS_RUN_LINES"), None
-    print(lines[i % len(lines)], flush=flush)
-    i += 1
-    time.sleep(interval)
-""")
+    _, body = (STANDINS / "tegrastats").read_text().split("\n", 1)
+    script.write_text(f"#!{sys.executable}\n{body}")
     script.chmod(0o755)
     return bin_dir
+
+
+@pytest.fixture
+def tegrastats_bin(tmp_path) -> Path:
+    return stand_in_tegrastats(tmp_path)
+
+
+def make_rapl_tree(root: Path, max_range_uj: int) -> dict[str, Path]:
+    """A powercap tree as Linux has it: a package with core and dram, and psys."""
+    zones = {"intel-rapl:0": "package-0", "intel-rapl:0:0": "core", "intel-rapl:0:1": "dram", "intel-rapl:1": "psys"}
+    files = {}
+    for folder, name in zones.items():
+        (root / folder).mkdir(parents=True)
+        (root / folder / "name").write_text(name + "\n")
+        (root / folder / "max_energy_range_uj").write_text(f"{max_range_uj}\n")
+        (root / folder / "energy_uj").write_text("0\n")
+        files[name] = root / folder / "energy_uj"
+    return files
+
+
+# Each zone's power in the fake tree: idle, and once the load starts.
+RAPL_IDLE_W = {"package-0": 4.0, "core": 2.0, "dram": 1.0, "psys": 15.0}
+RAPL_LOADED_W = {"package-0": 10.0, "core": 6.0, "dram": 2.0, "psys": 25.0}
+
+
+@contextlib.contextmanager
+def running_rapl(root: Path, max_range_uj: int):
+    """``make_rapl_tree(root)`` whose counters run (and wrap) at RAPL_IDLE_W until the
+    event yielded is set, then at RAPL_LOADED_W; stopped on leaving."""
+    files = make_rapl_tree(root, max_range_uj)
+    stop, loaded = threading.Event(), threading.Event()
+    energy_uj = dict.fromkeys(files, 0.0)
+
+    def counters():
+        last = time.monotonic()
+        while not stop.is_set():
+            now = time.monotonic()
+            for name, path in files.items():  # replaced whole, as a sysfs read never sees half a value
+                energy_uj[name] += (now - last) * (RAPL_LOADED_W if loaded.is_set() else RAPL_IDLE_W)[name] * 1e6
+                staged = path.with_name("energy_uj.new")
+                staged.write_text(f"{int(energy_uj[name]) % max_range_uj}\n")
+                os.replace(staged, path)
+            last = now
+            time.sleep(0.002)
+
+    writer = threading.Thread(target=counters, daemon=True)
+    writer.start()
+    try:
+        yield loaded
+    finally:
+        stop.set()
+        writer.join()
 
 
 def with_path(bin_dir: Path) -> str:

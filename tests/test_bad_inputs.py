@@ -59,7 +59,7 @@ def measured_profile(**changes) -> dict:
     """A profile as 'sg2vec-edge profile --meter none' writes it (the fields the
     table and energy read), with ``changes`` applied."""
     profile = {
-        "schema": "sg2vec-edge.profile/1",
+        "schema": "sg2vec-edge.profile/2",
         "model": "sg2vec",
         "runtime": "onnxruntime",
         "target": "host",
@@ -70,6 +70,7 @@ def measured_profile(**changes) -> dict:
         "power_w": None,
         "energy_per_frame_mj": None,
         "meter": None,
+        "meter_samples": None,
         "warnings": [],
         "windows": {
             "idle": {"start": T0, "end": T0 + 5, "start_monotonic": 100.0, "end_monotonic": 105.0},
@@ -78,6 +79,26 @@ def measured_profile(**changes) -> dict:
     }
     profile.update(changes)
     return profile
+
+
+def metered_profile(channels: dict | None = None, clock: str = "monotonic", **changes) -> dict:
+    """measured_profile with a tegrastats meter's figures and its samples, 1 s apart
+    over the windows (monotonic 100 to 115)."""
+    samples = {
+        "kind": "power",
+        "clock": clock,
+        "times_s": [99.0 + i for i in range(20)],
+        "channels": channels or {"VDD_IN": [2.0] * 20},
+        "counter_scale_j": 1.0,
+        "counter_range": None,
+    }
+    figures = {
+        "power_w": {"idle": 2.0, "run": 2.0, "net": 0.0},
+        "energy_per_frame_mj": {"gross": 0.5, "net": 0.0},
+        "meter": {"kind": "tegrastats", "rails": ["VDD_IN"]},
+        "meter_samples": samples,
+    }
+    return measured_profile(**{**figures, **changes})
 
 
 def generic_log(power, times=None) -> str:
@@ -635,6 +656,64 @@ CASES = [
         ["table", "p.json"],
         "model must be one of sg2vec, dpm",
     ),
+    # plot: files that are not profiles, figures a profile cannot give, damaged samples, bad folders
+    ("plot: not a profile", {"p.json": '{"schema": "x"}'}, ["plot", "p.json"], "p.json is not a sg2vec-edge.profile/2"),
+    ("plot: a model file", {}, ["plot", "export/sg2vec.onnx"], "sg2vec.onnx is not JSON"),
+    (
+        "plot: a power trace of a profile without a meter",
+        {},
+        ["plot", "good.json", "--figure", "power"],
+        "no power figure of good: it has no meter samples: profile with a meter (--meter)",
+    ),
+    (
+        "plot: a latency figure of the paper's figures",
+        {"p.json": json.dumps(measured_profile(reference={"label": "paper"}, latencies_ns=None))},
+        ["plot", "p.json", "--figure", "latency"],
+        "no latency figure of p: it is the paper's figures, which give no per-query latency",
+    ),
+    (
+        "plot: meter samples of two lengths",
+        {"p.json": json.dumps(metered_profile(channels={"VDD_IN": [2.0] * 5}))},
+        ["plot", "p.json"],
+        "meter_samples.channels must be a table of lists as long as times_s",
+    ),
+    (
+        "plot: a negative watt among the meter samples",
+        {"p.json": json.dumps(metered_profile(channels={"VDD_IN": [2.0] * 10 + [-2.0] + [2.0] * 9}))},
+        ["plot", "p.json"],
+        "meter_samples: the tegrastats samples of VDD_IN hold 1 values that are not a physical reading",
+    ),
+    (
+        "plot: a counted rail the samples lack",
+        {"p.json": json.dumps(metered_profile(meter={"kind": "tegrastats", "rails": ["VDD_GPU"]}))},
+        ["plot", "p.json"],
+        "meter.rails must be channels of meter_samples",
+    ),
+    (
+        "plot: an unknown clock",
+        {"p.json": json.dumps(metered_profile(clock="gps"))},
+        ["plot", "p.json"],
+        "meter_samples.clock must be monotonic or wall",
+    ),
+    (
+        "plot: latencies that are not whole ns",
+        {"p.json": json.dumps(measured_profile(latencies_ns=[250_000, "fast"]))},
+        ["plot", "p.json"],
+        "latencies_ns must be a list of whole numbers of ns",
+    ),
+    (
+        "plot: a warm-up that is not a table",
+        {"p.json": json.dumps(measured_profile(warmup="cold"))},
+        ["plot", "p.json"],
+        "warmup must be a table",
+    ),
+    ("plot: --out is a file", {"taken": "x"}, ["plot", "good.json", "--out", "taken"], "taken is not a folder"),
+    (
+        "plot: a folder where a figure goes",
+        {"figures/good-comparison.png/x": "x"},
+        ["plot", "good.json", "--out", "figures"],
+        "figures/good-comparison.png is not a file: move it away",
+    ),
     # energy: profiles without windows, bad destinations, damaged logs
     (
         "energy: no windows",
@@ -786,6 +865,7 @@ CONTRACT = [
     ("profile", {"export/sg2vec.onnx": "TRUNCATE"},
      ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK], "the file is damaged"),
     ("table", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
+    ("plot", {}, ["plot", "good.json", "--figure", "power"], "it has no meter samples"),
     ("energy", {"log.csv": generic_log(GOOD_POWER[:10] + ["nan"] + GOOD_POWER[11:])},
      ["energy", "good.json", "--meter", "csv:log.csv"], "not a physical reading"),
     ("check", {"bad.onnx": b"\x00garbage"}, ["check", "--target", "px2", "bad.onnx"], "is not an ONNX file"),
@@ -1036,6 +1116,22 @@ def test_export_onto_a_filesystem_that_cannot_take_it(tmp_path, state):
             "too small for the export": "No space left",
         }
         assert_user_error(result, str(mountpoint), expected[state])
+        assert snapshot(mountpoint) == before
+
+
+OLD_PROFILES = sorted((Path(__file__).parent / "data" / "profiles").glob("*.json"))
+
+
+@pytest.mark.needs_root
+@pytest.mark.parametrize("state", ["read-only", "full", "too small for the figures"])
+def test_plot_onto_a_filesystem_that_cannot_take_the_figures_writes_none(tmp_path, state):
+    # Four figures of about 50 KB each; the probe of 64 KB fits in 150 KB, they do not.
+    with tmpfs("150k" if state == "too small for the figures" else "1m", readonly=state == "read-only") as mountpoint:
+        if state == "full":
+            fill(mountpoint)
+        before = snapshot(mountpoint)
+        result = run_cli("plot", *map(str, OLD_PROFILES), "--out", str(mountpoint / "figures"), cwd=tmp_path)
+        assert_user_error(result, str(mountpoint), "Read-only" if state == "read-only" else "No space left")
         assert snapshot(mountpoint) == before
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import assume, given, settings
@@ -14,6 +16,7 @@ from sg2vec_edge.meters.energy import (
     WindowEnergy,
     counter_energy_j,
     integrate_power_j,
+    power_trace,
     summarize,
     unwrap_counter,
     window_energy,
@@ -107,3 +110,55 @@ def test_a_falling_counter_is_a_wrap_not_a_bad_sample():
     raw = (np.arange(times.size) * 30.0) % 100.0  # 30 units/s, wraps at 100
     samples = Samples("counter", times, {"pkg": raw}, counter_scale_j=1.0, counter_range={"pkg": 100.0})
     assert window_energy(samples, window(1.0, 9.0), ["pkg"], "test").power_w == pytest.approx(30.0)
+
+
+def test_a_counters_power_trace_by_hand():
+    # A RAPL-like counter in uJ wrapping at 3,000,000: 1 W over [0, 1], 1.5 W over [1, 2], then a wrap
+    # inside a 2 W second.
+    samples = Samples(
+        "counter",
+        np.array([0.0, 1.0, 2.0, 3.0]),
+        {"package-0": np.array([0, 1_000_000, 2_500_000, 1_500_000])},
+        counter_scale_j=1e-6,
+        counter_range={"package-0": 3_000_000},
+    )
+    times, watts = power_trace(samples, ["package-0"])
+    np.testing.assert_allclose(times, [0.5, 1.5, 2.5])
+    np.testing.assert_allclose(watts, [1.0, 1.5, 2.0])
+    power = Samples("power", np.array([0.0, 1.0]), {"a": np.array([1.0, 2.0]), "b": np.array([0.5, 0.5])})
+    np.testing.assert_array_equal(power_trace(power, ["a", "b"])[1], [1.5, 2.5])
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    steps=st.lists(st.floats(0.01, 2.0), min_size=40, max_size=60),
+    watts=st.lists(st.floats(0.0, 500.0), min_size=60, max_size=60),
+    counter=st.booleans(),
+    first=st.integers(1, 8),
+    lengths=st.tuples(st.integers(6, 14), st.integers(6, 14)),
+    fractions=st.tuples(st.floats(0, 0.99), st.floats(0, 0.99), st.floats(0, 0.99)),
+)
+def test_kept_samples_give_every_window_the_same_energy_through_json(steps, watts, counter, first, lengths, fractions):
+    """What a profile keeps of a meter's samples (and writes as JSON) gives the idle and
+    run windows the energy the whole session's samples give: exactly from power
+    readings; from a counter, to rounding (its wraps before the cut are not added)."""
+    times = np.cumsum(steps)
+    values = np.asarray(watts[: times.size])
+    if counter:  # the same power as a uJ counter that wraps
+        values = np.mod(np.cumsum(values * 1e6), 7e8).round()
+    kind = "counter" if counter else "power"
+    samples = Samples(kind, times, {"rail": values, "other": values + 1}, 1e-6 if counter else 1.0,
+                      {"rail": 7e8, "other": 7e8} if counter else None)  # fmt: skip
+    # Window edges anywhere between samples (or on one), 5 or more samples inside each, samples left over either side.
+    at = [first, first + lengths[0], first + lengths[0] + lengths[1]]
+    idle_start, idle_end, run_end = (times[i] + f * (times[i + 1] - times[i]) for i, f in zip(at, fractions))
+    windows = [window(idle_start, idle_end, "idle"), window(idle_end, run_end)]
+    kept = Samples.from_dict(json.loads(json.dumps(samples.kept(windows, ["rail"]).as_dict())))
+    assert list(kept.channels) == ["rail"] and kept.times_s.size < times.size
+    for w in windows:
+        again, whole = window_energy(kept, w, ["rail"], "m"), window_energy(samples, w, ["rail"], "m")
+        assert again.samples == whole.samples
+        if counter:
+            assert again.energy_j == pytest.approx(whole.energy_j, rel=1e-9, abs=1e-9)
+        else:
+            assert again == whole

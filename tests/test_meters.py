@@ -3,15 +3,13 @@
 
 from __future__ import annotations
 
-import os
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import with_path
+from conftest import make_rapl_tree, running_rapl, with_path
 
 from sg2vec_edge.errors import MeterDataError, MeterError, RailError, UserError
 from sg2vec_edge.meters import MeterOptions, choose
@@ -174,47 +172,12 @@ def test_no_tegrastats_on_path(monkeypatch, tmp_path):
 # --- RAPL ---------------------------------------------------------------------------
 
 
-def make_rapl_tree(root: Path, max_range_uj: int) -> dict[str, Path]:
-    zones = {"intel-rapl:0": "package-0", "intel-rapl:0:0": "core", "intel-rapl:0:1": "dram", "intel-rapl:1": "psys"}
-    files = {}
-    for folder, name in zones.items():
-        (root / folder).mkdir(parents=True)
-        (root / folder / "name").write_text(name + "\n")
-        (root / folder / "max_energy_range_uj").write_text(f"{max_range_uj}\n")
-        (root / folder / "energy_uj").write_text("0\n")
-        files[name] = root / folder / "energy_uj"
-    return files
-
-
 def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
-    max_range = 3_000_000  # 3 J: wraps every 0.3 s at 10 W, polled every 0.05 s
-    files = make_rapl_tree(tmp_path, max_range)
-    idle_w = {"package-0": 4.0, "core": 2.0, "dram": 1.0, "psys": 15.0}
-    rates_w = {"package-0": 10.0, "core": 6.0, "dram": 2.0, "psys": 25.0}  # once the load starts
-    stop, loaded = threading.Event(), threading.Event()
-    energy_uj = dict.fromkeys(files, 0.0)
-
-    def counters():
-        last = time.monotonic()
-        while not stop.is_set():
-            now = time.monotonic()
-            for name, path in files.items():  # replaced whole, as a sysfs read never sees half a value
-                energy_uj[name] += (now - last) * (rates_w if loaded.is_set() else idle_w)[name] * 1e6
-                staged = path.with_name("energy_uj.new")
-                staged.write_text(f"{int(energy_uj[name]) % max_range}\n")
-                os.replace(staged, path)
-            last = now
-            time.sleep(0.002)
-
-    writer = threading.Thread(target=counters, daemon=True)
-    writer.start()
-    try:
+    # 3 J: wraps every 0.3 s at 10 W, polled every 0.05 s
+    with running_rapl(tmp_path, 3_000_000) as loaded:
         meter = RaplMeter(tmp_path, interval_s=0.05)
         assert meter.unavailable() is None
         samples, idle, run = measure(meter, 1.0, 1.5, step=loaded.set)
-    finally:
-        stop.set()
-        writer.join()
     assert meter.channels(samples) == ["package-0"]
     assert window_energy(samples, run, ["package-0"], "rapl").power_w == pytest.approx(10.0, rel=0.03)
     assert window_energy(samples, run, ["psys"], "rapl").power_w == pytest.approx(25.0, rel=0.03)

@@ -43,7 +43,7 @@ def test_host_profile_without_a_meter(artifacts, tmp_path):
     written = profiles_in(out)
     assert sorted(p["model"] for p in written) == ["dpm", "sg2vec"]
     for profile in written:
-        assert profile["schema"] == "sg2vec-edge.profile/1"
+        assert profile["schema"] == "sg2vec-edge.profile/2"
         assert profile["batch_size"] == 1 and profile["runtime"] == "onnxruntime" and profile["target"] == "host"
         ait = profile["ait_ms"]
         assert ait["n"] >= 20 and ait["n"] == len(profile["latencies_ns"])
@@ -53,6 +53,7 @@ def test_host_profile_without_a_meter(artifacts, tmp_path):
         assert profile["windows"]["run"]["end"] - profile["windows"]["run"]["start"] >= 1.0
         assert profile["windows"]["idle"]["end"] <= profile["windows"]["run"]["start"]
         assert profile["power_w"] is None and profile["energy_per_frame_mj"] is None and profile["meter"] is None
+        assert profile["meter_samples"] is None
         assert profile["size_kb"] == profile["artifact"]["bytes"] / 1000
         assert profile["host"]["versions"]["onnxruntime"]
         assert profile["timing"]["intra_op_threads"] == 1

@@ -28,7 +28,7 @@ def test_reference_rows_reproduce_the_papers_claims():
 
 def measured(model, target, ait, size, power=None, energy=None, runtime="onnxruntime", cpu="CPU X", meter="rapl"):
     return {
-        "schema": "sg2vec-edge.profile/1",
+        "schema": "sg2vec-edge.profile/2",
         "model": model,
         "runtime": runtime,
         "target": target,
@@ -39,6 +39,7 @@ def measured(model, target, ait, size, power=None, energy=None, runtime="onnxrun
         "power_w": None if power is None else {"idle": 1.0, "run": 1.0 + power, "net": power},
         "energy_per_frame_mj": None if energy is None else {"gross": 0.0, "net": energy},
         "meter": None if power is None else {"kind": meter},
+        "meter_samples": None,
     }
 
 
@@ -94,7 +95,7 @@ def test_table_command(tmp_path):
 
 
 @pytest.mark.parametrize(
-    "content,fragment", [("{", "is not JSON"), ('{"schema": "x"}', "is not a sg2vec-edge.profile/1")]
+    "content,fragment", [("{", "is not JSON"), ('{"schema": "x"}', "is not a sg2vec-edge.profile/2")]
 )
 def test_bad_profiles(tmp_path, content, fragment):
     path = tmp_path / "bad.json"

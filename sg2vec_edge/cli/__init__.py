@@ -1,5 +1,5 @@
 """The ``sg2vec-edge`` command line, the only place that prints or exits: one module
-per command group (``export``; ``profile``: profile, table, energy; ``check``;
+per command group (``export``; ``profile``: profile, table, plot, energy; ``check``;
 ``data``: simulate, extract, convert; ``train``: train, evaluate), each with
 ``register(commands)``, which adds its commands, and ``run(args)``; ``arguments``
 holds what they share."""
@@ -16,8 +16,11 @@ from .arguments import PROG, Parser
 GROUPS = (export, profile, check, data, train)
 # What export and the torch runtimes need beyond a board install (ONNX Runtime, NumPy, psutil).
 WORKSTATION_MODULES = ("torch", "onnx", "onnxscript")
-# What simulate, extract, train and evaluate need beyond it: the [train] extra.
-TRAIN_MODULES = ("highway_env", "gymnasium", "sklearn", "cv2", "tqdm")
+# What the extras add (simulate, extract, train and evaluate; plot and profile --plot).
+EXTRAS = {
+    **dict.fromkeys(("highway_env", "gymnasium", "sklearn", "cv2", "tqdm"), "train"),
+    "matplotlib": "plot",
+}
 
 
 def build_parser() -> Parser:
@@ -36,10 +39,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
-        if exc.name in TRAIN_MODULES:
+        if exc.name in EXTRAS:
             print(
                 f"{PROG}: error: {args.command} needs {exc.name}, which this install lacks: "
-                "pip install 'sg2vec-edge[train]'",
+                f"pip install 'sg2vec-edge[{EXTRAS[exc.name]}]'",
                 file=sys.stderr,
             )
             return 2

@@ -1,6 +1,6 @@
 """``profile`` (measure AIT, size, power and energy per frame of the artifacts),
-``table`` (the paper's hardware comparison table from profile files) and ``energy``
-(fill power into a finished profile from a meter log)."""
+``table`` (the paper's hardware comparison table from profile files), ``plot`` (its
+figures) and ``energy`` (fill power into a finished profile from a meter log)."""
 
 from __future__ import annotations
 
@@ -20,6 +20,7 @@ from ..profiling.runners import RUNTIMES, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
 from ..profiling.store import load_profile, run_windows, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
+from ..report import figures
 from ..report.table import FORMATS, render
 from ..runtimes.onnx_runtime import provider_names
 from ..scenegraph.padding import DEFAULT_MAX_NODES
@@ -126,6 +127,9 @@ def register(commands) -> None:
     profile.add_argument(
         "--out", type=given_path, default=Path("profiles"), help="folder for profile files (default profiles/)"
     )
+    profile.add_argument(
+        "--plot", action="store_true", help="draw the profiles' figures (png) beside them in --out (needs [plot])"
+    )
     add_meter_options(profile)
     profile.set_defaults(run=run)
 
@@ -134,6 +138,21 @@ def register(commands) -> None:
     table.add_argument("--format", choices=FORMATS, default="markdown")
     table.add_argument("--no-reference", action="store_true", help="leave out the paper's reference rows")
     table.set_defaults(run=run)
+
+    plot = commands.add_parser("plot", help="figures of profile files: latency, its distribution, power, comparison")
+    plot.add_argument("profiles", nargs="+", type=given_path, metavar="PROFILE.json")
+    plot.add_argument(
+        "--out", type=given_path, default=Path("figures"), help="folder for the figures (default figures/)"
+    )
+    plot.add_argument("--format", choices=figures.FORMATS, default="png", help="the figures' format (default png)")
+    plot.add_argument(
+        "--figure",
+        action="append",
+        choices=figures.FIGURES,
+        help="draw only this figure (repeatable); default: every figure the profiles allow",
+    )
+    plot.add_argument("--no-reference", action="store_true", help="leave the paper's rows out of the comparison figure")
+    plot.set_defaults(run=run)
 
     energy = commands.add_parser("energy", help="fill power and energy into a finished profile from a meter log")
     energy.add_argument("profile", type=given_path)
@@ -147,7 +166,7 @@ def register(commands) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    return {"profile": _profile, "energy": _energy, "table": _table}[args.command](args)
+    return {"profile": _profile, "energy": _energy, "table": _table, "plot": _plot}[args.command](args)
 
 
 def _profile(args) -> int:
@@ -159,6 +178,8 @@ def _profile(args) -> int:
     meter, reason = choose(args.meter, target.power.meters, meter_options(args, target.power.total_rails), device)
     recorded = _recorded_clips(args)
     check_writable(args.out, "--out")
+    if args.plot:
+        figures.require_matplotlib()
     timing = TimingSettings(
         duration_s=args.duration,
         idle_s=args.idle,
@@ -206,6 +227,8 @@ def _profile(args) -> int:
             print(f"warning: {profile['model']}: {warning}", file=sys.stderr, flush=True)
     print()
     print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
+    if args.plot:
+        _draw(written, args.out, "png", figures.FIGURES, False, False)
     return 0
 
 
@@ -235,14 +258,49 @@ def _reference_profiles() -> list[Path]:
     return sorted(Path(str(p)) for p in bundled("reference_profiles").iterdir() if p.name.endswith(".json"))
 
 
-def _table(args) -> int:
-    paths = list(args.profiles) + ([] if args.no_reference else _reference_profiles())
-    unique = {}  # the same file named twice counts once; messages keep the name given
+def _unique(paths: list[Path]) -> list[Path]:
+    """The same file named twice counts once; messages keep the name given."""
+    unique = {}
     for path in paths:
         unique.setdefault(path.resolve(), path)
-    profiles = [load_profile(p) for p in unique.values()]
+    return list(unique.values())
+
+
+def _table(args) -> int:
+    paths = list(args.profiles) + ([] if args.no_reference else _reference_profiles())
+    profiles = [load_profile(p) for p in _unique(paths)]
     print(render(profiles, args.format), end="")
     return 0
+
+
+def _plot(args) -> int:
+    _draw(
+        args.profiles,
+        args.out,
+        args.format,
+        tuple(args.figure or figures.FIGURES),
+        bool(args.figure),
+        args.no_reference,
+    )
+    return 0
+
+
+def _draw(paths: list[Path], out: Path, fmt: str, wanted: tuple, asked: bool, no_reference: bool) -> None:
+    """The figures of the profiles at ``paths`` into ``out``: each profile is read
+    and every figure planned before one is drawn, and all are written or none."""
+    given = _unique(list(paths))
+    named = [(path.stem, load_profile(path)) for path in given]
+    resolved = {path.resolve() for path in given}
+    references = [] if no_reference else [load_profile(p) for p in _reference_profiles() if p.resolve() not in resolved]
+    planned, notes = figures.plan(named, references, wanted, asked)
+    if not planned:
+        raise UserError(f"{notes[0]}: nothing to draw")
+    check_writable(out, "--out")
+    figures.require_matplotlib()
+    for note in notes:
+        print(f"note: {note}")
+    for path in figures.write_figures(figures.rendered(planned, fmt), out):
+        print(f"figure -> {path}")
 
 
 def _energy(args) -> int:

@@ -73,6 +73,47 @@ class Samples:
     counter_range: dict | None = None  # name -> wrap range, counters only
     clock: str = "monotonic"
 
+    def kept(self, windows: list[Window], channels: list[str]) -> "Samples":
+        """What a later analysis of ``windows`` needs of these samples: ``channels``
+        only, from the last sample at or before the first window's start to the first
+        at or after the last one's end. Every window's energy is the same from them."""
+        start = min(w.edges(self.clock)[0] for w in windows)
+        end = max(w.edges(self.clock)[1] for w in windows)
+        times = np.asarray(self.times_s, dtype=np.float64)
+        first = max(int(np.searchsorted(times, start, side="right")) - 1, 0)
+        last = min(int(np.searchsorted(times, end, side="left")), times.size - 1)
+        span = slice(first, last + 1)
+        wraps = {name: r for name, r in (self.counter_range or {}).items() if name in channels}
+        return Samples(
+            self.kind,
+            times[span],
+            {name: np.asarray(self.channels[name])[span] for name in channels},
+            self.counter_scale_j,
+            wraps or None,
+            self.clock,
+        )
+
+    def as_dict(self) -> dict:
+        return {
+            "kind": self.kind,
+            "clock": self.clock,
+            "times_s": np.asarray(self.times_s).tolist(),
+            "channels": {name: np.asarray(values).tolist() for name, values in self.channels.items()},
+            "counter_scale_j": self.counter_scale_j,
+            "counter_range": self.counter_range,
+        }
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Samples":
+        return cls(
+            d["kind"],
+            np.asarray(d["times_s"], dtype=np.float64),
+            {name: np.asarray(values, dtype=np.float64) for name, values in d["channels"].items()},
+            d["counter_scale_j"],
+            d["counter_range"],
+            d["clock"],
+        )
+
 
 def unwrap_counter(raw: np.ndarray, wrap_range: float) -> np.ndarray:
     """A monotonic counter from readings that wrap at ``wrap_range`` (RAPL's
@@ -149,25 +190,45 @@ def _check_values(times_s: np.ndarray, values: np.ndarray, kind: str, wraps: boo
         )
 
 
-def window_energy(samples: Samples, window: Window, channels: list[str], meter: str) -> WindowEnergy:
-    """Energy and mean power of ``window`` over the sum of ``channels``."""
+def check_samples(samples: Samples, channels: list[str], meter: str) -> None:
+    """Refuse ``channels`` of ``samples`` where one holds a value that is no physical reading."""
     if samples.clock not in CLOCKS:
         raise ValueError(f"unknown clock {samples.clock!r}")
     times = np.asarray(samples.times_s, dtype=np.float64)
+    for name in channels:
+        channel = np.asarray(samples.channels[name], dtype=np.float64)
+        _check_values(times, channel, samples.kind, name in (samples.counter_range or {}), name, meter)
+
+
+def _joules(samples: Samples, name: str) -> np.ndarray:
+    """A counter channel as cumulative joules, its wraps undone."""
+    wrap_range = (samples.counter_range or {}).get(name)
+    raw = np.asarray(samples.channels[name], dtype=np.float64)
+    return (unwrap_counter(raw, wrap_range) if wrap_range else raw) * samples.counter_scale_j
+
+
+def power_trace(samples: Samples, channels: list[str]) -> tuple[np.ndarray, np.ndarray]:
+    """The sum of ``channels`` as power over time (W): power readings at their times,
+    or a counter's mean power over each interval between readings, at its middle."""
+    times = np.asarray(samples.times_s, dtype=np.float64)
+    if samples.kind == "power":
+        return times, sum(np.asarray(samples.channels[name], dtype=np.float64) for name in channels)
+    joules = sum(_joules(samples, name) for name in channels)
+    return (times[1:] + times[:-1]) / 2, np.diff(joules) / np.diff(times)
+
+
+def window_energy(samples: Samples, window: Window, channels: list[str], meter: str) -> WindowEnergy:
+    """Energy and mean power of ``window`` over the sum of ``channels``."""
+    check_samples(samples, channels, meter)
+    times = np.asarray(samples.times_s, dtype=np.float64)
     start, end = window.edges(samples.clock)
-    values = {name: np.asarray(samples.channels[name], dtype=np.float64) for name in channels}
-    wrap_ranges = samples.counter_range or {}
-    for name, channel in values.items():
-        _check_values(times, channel, samples.kind, name in wrap_ranges, name, meter)
     _check_coverage(times, window, samples.clock, meter)
     total = 0.0
-    for name, channel in values.items():
+    for name in channels:
         if samples.kind == "power":
-            total += integrate_power_j(times, channel, start, end)
+            total += integrate_power_j(times, samples.channels[name], start, end)
         else:
-            wrap_range = wrap_ranges.get(name)
-            joules = (unwrap_counter(channel, wrap_range) if wrap_range else channel) * samples.counter_scale_j
-            total += counter_energy_j(times, joules, start, end)
+            total += counter_energy_j(times, _joules(samples, name), start, end)
     if not np.isfinite(total):  # finite readings whose sum overflows: no physical log holds them
         raise MeterDataError(f"the {meter} samples sum to a non-finite energy over the {window.name} window")
     # Mean power over the span integrated (on a wall clock, start + duration rounds at 1e-7 s).

@@ -16,7 +16,7 @@ from typing import Callable
 
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
-from ..meters.energy import MIN_SAMPLES, summarize, window_energy
+from ..meters.energy import MIN_SAMPLES, check_samples, summarize, window_energy
 from ..models import registry
 from ..runtimes.artifacts import artifact_names, read_facts
 from ..targets import Target
@@ -43,23 +43,27 @@ def host_mismatch(target: Target) -> str | None:
 
 
 def power_figures(meter: Meter, samples, windows: dict, ait_mean_ms: float) -> dict:
-    """power_w, energy_per_frame_mj and meter of a profile from a meter's samples."""
+    """power_w, energy_per_frame_mj, meter and meter_samples of a profile from a meter's
+    samples: the raw samples of the channels counted, over the windows, are kept (as
+    MLPerf Power keeps its log), so that a plot or a re-analysis needs no second run."""
     channels = meter.channels(samples)
+    info = meter.describe(samples)
+    separate = info.get("reported_separately", [])
+    check_samples(samples, channels + separate, meter.name)  # all of them, before the cut (it needs them in order)
+    # The figures come from the samples the profile keeps: computed again from the file, they are the same.
+    samples = samples.kept([windows["idle"], windows["run"]], channels + separate)
     idle = window_energy(samples, windows["idle"], channels, meter.name)
     run = window_energy(samples, windows["run"], channels, meter.name)
     power, energy = summarize(idle, run, ait_mean_ms)
-    info = meter.describe(samples)
     info["clock"] = samples.clock
     info["samples"] = {"idle": idle.samples, "run": run.samples}
     info["window_energy_j"] = {"idle": idle.energy_j, "run": run.energy_j}
-    separate = {}
-    for channel in info.get("reported_separately", []):
-        separate[channel] = {
-            w: window_energy(samples, windows[w], [channel], meter.name).power_w for w in ("idle", "run")
-        }
     if separate:
-        info["separate_power_w"] = separate
-    return {"power_w": power, "energy_per_frame_mj": energy, "meter": info}
+        info["separate_power_w"] = {
+            channel: {w: window_energy(samples, windows[w], [channel], meter.name).power_w for w in ("idle", "run")}
+            for channel in separate
+        }
+    return {"power_w": power, "energy_per_frame_mj": energy, "meter": info, "meter_samples": samples.as_dict()}
 
 
 def check_windows(meter: Meter, timing: TimingSettings) -> None:
@@ -163,6 +167,7 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
         "power_w": None,
         "energy_per_frame_mj": None,
         "meter": None,
+        "meter_samples": None,
         "windows": {name: window.as_dict() for name, window in measured.windows.items()},
         "target_matches_host": host_mismatch(target) is None,
         "warnings": _warnings(measured, target, facts),

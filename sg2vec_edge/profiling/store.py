@@ -11,12 +11,15 @@ import os
 import time
 from pathlib import Path
 
-from ..errors import ProfileError, UserError
+from ..errors import MeterDataError, ProfileError, UserError
+from ..meters.energy import CLOCKS, Samples, check_samples
 from ..models import registry
 from ..util.files import cannot, create_folder, read_json, write_all, write_atomic
 from ..util.typed import is_number
 
-PROFILE_SCHEMA = "sg2vec-edge.profile/1"
+PROFILE_SCHEMA = "sg2vec-edge.profile/2"
+# Read as well: /1 kept no meter samples (it is read with meter_samples null).
+OLD_SCHEMAS = ("sg2vec-edge.profile/1",)
 
 _WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
 
@@ -37,14 +40,29 @@ def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: boo
     return value
 
 
-def _validate(path: Path, profile) -> dict:
-    if not isinstance(profile, dict) or profile.get("schema") != PROFILE_SCHEMA:
+def _upgraded(path: Path, profile) -> dict:
+    """``profile`` in the current schema: an old one gains what it lacked, as null."""
+    schema = profile.get("schema") if isinstance(profile, dict) else None
+    if schema in OLD_SCHEMAS:
+        return {**profile, "schema": PROFILE_SCHEMA, "meter_samples": None, "read_from_schema": schema}
+    if schema != PROFILE_SCHEMA:
         raise ProfileError(f"{path} is not a {PROFILE_SCHEMA} profile: give a file written by 'sg2vec-edge profile'")
+    return profile
+
+
+def _validate(path: Path, profile) -> dict:
+    profile = _upgraded(path, profile)
     _check(path, profile, "model", lambda v: v in registry.NAMES, f"one of {', '.join(registry.NAMES)}")
     for key in ("runtime", "target"):
         _check(path, profile, key, lambda v: _line(v) and v != "", "a name")
     _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")
-    _agrees_with_its_latencies(path, profile)
+    if profile.get("latencies_ns") is not None:
+        _check(path, profile, "latencies_ns", _whole_ns, "a list of whole numbers of ns")
+        _agrees_with_its_latencies(path, profile)
+    if profile.get("warmup") is not None:
+        _check(path, profile, "warmup", lambda v: isinstance(v, dict), "a table")
+        if profile["warmup"].get("latencies_ns") is not None:
+            _check(path, profile, "warmup.latencies_ns", _whole_ns, "a list of whole numbers of ns")
     _check(path, profile, "size_kb", lambda v: is_number(v) and v > 0, "a positive number", nullable=True)
     if _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
         for key in ("idle", "run"):
@@ -53,6 +71,8 @@ def _validate(path: Path, profile) -> dict:
         _check(path, profile, "energy_per_frame_mj", lambda v: isinstance(v, dict), "a table")
         for key in ("gross", "net"):
             _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
+    if _check(path, profile, "meter_samples", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
+        _check_samples(path, profile)
     if "reference" in profile:
         _check(path, profile, "reference.label", _line, "one line of text")
     else:
@@ -80,11 +100,54 @@ def _validate(path: Path, profile) -> dict:
     return profile
 
 
+def _check_samples(path: Path, profile: dict) -> None:
+    """The kept meter samples: equal-length lists of numbers on a known clock, each a
+    physical reading, counted channels among them."""
+    numbers = lambda v: isinstance(v, list) and all(is_number(x) for x in v)  # noqa: E731
+    _check(path, profile, "meter_samples.kind", lambda v: v in ("power", "counter"), "power or counter")
+    _check(path, profile, "meter_samples.clock", lambda v: v in CLOCKS, " or ".join(CLOCKS))
+    times = _check(path, profile, "meter_samples.times_s", lambda v: numbers(v) and len(v) >= 2, "2 or more times")
+    channels = _check(
+        path,
+        profile,
+        "meter_samples.channels",
+        lambda v: isinstance(v, dict) and v and all(numbers(c) and len(c) == len(times) for c in v.values()),
+        "a table of lists as long as times_s",
+    )
+    _check(path, profile, "meter_samples.counter_scale_j", lambda v: is_number(v) and v > 0, "a positive number")
+    _check(
+        path,
+        profile,
+        "meter_samples.counter_range",
+        lambda v: isinstance(v, dict) and all(is_number(r) and r > 0 for r in v.values()),
+        "a table of positive numbers",
+        nullable=True,
+    )
+    rails = _check(
+        path,
+        profile,
+        "meter.rails",
+        lambda v: isinstance(v, list) and set(v) <= set(channels),
+        "channels of meter_samples",
+    )
+    samples = Samples.from_dict(profile["meter_samples"])
+    try:
+        check_samples(samples, list(channels), profile["meter"]["kind"])
+    except MeterDataError as exc:
+        raise ProfileError(f"{path}: meter_samples: {exc}") from exc
+    if not rails:
+        raise ProfileError(f"{path}: meter.rails names no channel: the file is damaged")
+
+
+def _whole_ns(value) -> bool:
+    return isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value)
+
+
 def _agrees_with_its_latencies(path: Path, profile: dict) -> None:
     """A profile that keeps its per-query latencies (a measured one) has the AIT they
     give; an edited mean is refused."""
-    latencies = profile.get("latencies_ns")
-    if not (isinstance(latencies, list) and latencies and all(isinstance(v, int) for v in latencies)):
+    latencies = profile["latencies_ns"]
+    if not latencies:
         return
     mean_ms = sum(latencies) / len(latencies) / 1e6
     if not math.isclose(profile["ait_ms"]["mean"], mean_ms, rel_tol=1e-6):

@@ -90,7 +90,8 @@ def _untrained(profile: dict) -> bool:
     return ((profile.get("artifact") or {}).get("weights") or {}).get("kind") == "untrained"
 
 
-def _target(profile: dict) -> str:
+def target_of(profile: dict) -> str:
+    """The target as the table names it."""
     return profile.get("target_label") or profile["target"]
 
 
@@ -100,7 +101,7 @@ def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
     for profile in profiles:
         key = (source_of(profile), profile["model"])
         row = rows.setdefault(key, Row(key[0], key[1], {}, None, None, None))
-        target = _target(profile)
+        target = target_of(profile)
         if target in row.ait_ms:
             notes.append(f"{key[0]}: more than one {profile['model']} profile for {target}; the last one is shown")
         row.ait_ms[target] = profile["ait_ms"]["mean"]
@@ -114,49 +115,73 @@ def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
     return ordered, notes
 
 
-def _setting(profile: dict) -> tuple[str, str, str, str]:
+@dataclass(frozen=True)
+class Setting:
     """What two profiles must share for a ratio of theirs to mean anything."""
-    return source_of(profile), _target(profile), profile["runtime"], (profile.get("meter") or {}).get("kind", "none")
+
+    source: str
+    target: str
+    runtime: str
+    meter: str
+
+    @classmethod
+    def of(cls, profile: dict) -> "Setting":
+        return cls(
+            source_of(profile), target_of(profile), profile["runtime"], (profile.get("meter") or {}).get("kind", "none")
+        )
 
 
-def _compare(sg: dict, dpm: dict) -> list[str]:
+def settings(profiles: list[dict]) -> dict[Setting, dict]:
+    """The profiles by setting, each as model -> profile (the last of a model wins, as in the table)."""
+    groups: dict[Setting, dict] = {}
+    for profile in profiles:
+        groups.setdefault(Setting.of(profile), {})[profile["model"]] = profile
+    return groups
+
+
+def ratio_parts(pair: dict) -> dict[str, str]:
+    """The paper's derived claims between the sg2vec and the DPM profile of ``pair``
+    (model -> profile, one setting), by kind: speed, size, power, energy (those the
+    profiles allow)."""
+    sg, dpm = (pair[name] for name in PAIR)
     sg_ait, dpm_ait = sg["ait_ms"]["mean"], dpm["ait_ms"]["mean"]
-    parts = [f"{dpm_ait / sg_ait:.1f}x faster ({1000 / sg_ait:,.0f} vs {1000 / dpm_ait:,.0f} frames/s)"]
+    parts = {"speed": f"{dpm_ait / sg_ait:.1f}x faster ({1000 / sg_ait:,.0f} vs {1000 / dpm_ait:,.0f} frames/s)"}
     if sg.get("size_kb") and dpm.get("size_kb"):
-        parts.append(f"{100 * (1 - sg['size_kb'] / dpm['size_kb']):.1f}% smaller model")
-    for key, label in (("power_w", "less power"), ("energy_per_frame_mj", "less energy per frame")):
+        parts["size"] = f"{100 * (1 - sg['size_kb'] / dpm['size_kb']):.1f}% smaller model"
+    for kind, key, label in (
+        ("power", "power_w", "less power"),
+        ("energy", "energy_per_frame_mj", "less energy per frame"),
+    ):
         ours, theirs = ((p.get(key) or {}).get("net") for p in (sg, dpm))
         if ours is not None and theirs:
-            parts.append(f"{100 * (1 - ours / theirs):.1f}% {label}")
+            parts[kind] = f"{100 * (1 - ours / theirs):.1f}% {label}"
     return parts
 
 
 def ratios(profiles: list[dict]) -> list[str]:
     """The paper's derived claims, between an sg2vec and a DPM profile of one source,
     target, runtime and meter; then each profile left without such a partner."""
-    groups: dict[tuple, dict] = {}
-    for profile in profiles:
-        groups.setdefault(_setting(profile), {})[profile["model"]] = profile
     present = {p["model"] for p in profiles}
     lines, skipped = [], []
-    for (source, target, runtime, meter), pair in groups.items():
+    for setting, pair in settings(profiles).items():
         if set(pair) == set(PAIR):
             proposed, baseline = (registry.get(name) for name in PAIR)
             lines.append(
-                f"{source}, on {target}: {proposed.label} vs {baseline.label}: "
-                + ", ".join(_compare(pair[proposed.name], pair[baseline.name]))
+                f"{setting.source}, on {setting.target}: {proposed.label} vs {baseline.label}: "
+                + ", ".join(ratio_parts(pair).values())
             )
         elif set(PAIR) <= present:
             (model,) = pair
             other = next(m for m in PAIR if m != model)
             skipped.append(
-                f"no ratio for {registry.get(model).label} of {source} on {target} (runtime {runtime}, meter {meter}): "
+                f"no ratio for {registry.get(model).label} of {setting.source} on {setting.target} "
+                f"(runtime {setting.runtime}, meter {setting.meter}): "
                 f"no {registry.get(other).label} profile of the same source, target, runtime and meter"
             )
     return lines + skipped
 
 
-def _cell(value: float | None, digits: int, grouping: str = ",") -> str:
+def cell(value: float | None, digits: int, grouping: str = ",") -> str:
     if value is None:
         return "-"
     return f"{value:,.{digits}f}" if grouping else f"{value:.{digits}f}"
@@ -171,8 +196,8 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
     grouping = "" if fmt == "csv" else ","
     body = [
         [registry.get(r.model).label, r.source]
-        + [_cell(r.ait_ms.get(t), 4, grouping) for t in targets]
-        + [_cell(r.size_kb, 0, grouping), _cell(r.power_w, 2, grouping), _cell(r.energy_mj, 2, grouping)]
+        + [cell(r.ait_ms.get(t), 4, grouping) for t in targets]
+        + [cell(r.size_kb, 0, grouping), cell(r.power_w, 2, grouping), cell(r.energy_mj, 2, grouping)]
         for r in rows
     ]
     footer = (

@@ -1,0 +1,380 @@
+"""Pictures of profiles: the latency of each query over the run, the latency
+distribution, the power trace over the windows, and the comparison figure beside the
+paper's rows.
+
+Every number drawn is one the profile holds (the statistics, the window powers) or the
+table computes (its ratios): none is recomputed here. The power trace is drawn from the
+meter samples the profile keeps. matplotlib (the ``[plot]`` extra) is used through its
+object interface, never pyplot: no display, and no global state in a caller's process.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import UserError
+from ..meters.energy import Samples, Window, power_trace
+from ..models import registry
+from ..util.files import cannot, create_folder, path_kind, write_all
+from .table import PAIR, Setting, cell, ratio_parts, runtime_label, settings, target_of
+
+FIGURES = ("latency", "distribution", "power", "comparison")
+FORMATS = ("png", "svg", "pdf")
+MEASURED, QUOTED, WARM_UP = "tab:blue", "tab:gray", "tab:orange"
+# What marks each statistic on the distribution (the profile's ait_ms keys), and where
+# its label goes (points from the marker: the mean's to the left, as it lies near p50).
+STATISTICS = {
+    "mean": ("D", (-6, 4), "right"),
+    "p50": ("o", (6, -10), "left"),
+    "p90": ("s", (6, -10), "left"),
+    "p99": ("^", (6, -10), "left"),
+}
+
+
+def require_matplotlib() -> None:
+    """Raise ModuleNotFoundError (the CLI says which extra gives it) before any work."""
+    import matplotlib  # noqa: F401
+
+
+def _new_figure(width: float, height: float):
+    from matplotlib.figure import Figure
+
+    return Figure(figsize=(width, height), layout="constrained")
+
+
+def _title(profile: dict) -> str:
+    return f"{registry.get(profile['model']).label} on {target_of(profile)}, {runtime_label(profile)}"
+
+
+def _latencies_ms(profile: dict) -> np.ndarray:
+    return _ms(profile.get("latencies_ns"))
+
+
+def _warmup_ms(profile: dict) -> np.ndarray:
+    return _ms((profile.get("warmup") or {}).get("latencies_ns"))
+
+
+def _ms(latencies_ns: list | None) -> np.ndarray:
+    return np.asarray(latencies_ns or [], dtype=np.float64) / 1e6
+
+
+def why_not(figure: str, profile: dict) -> str | None:
+    """Why ``profile`` cannot be in ``figure`` (None: it can)."""
+    if figure in ("latency", "distribution") and _latencies_ms(profile).size == 0:
+        if profile.get("reference"):
+            return "it is the paper's figures, which give no per-query latency"
+        return "it keeps no per-query latencies (its runtime reported averages only)"
+    if figure == "power" and profile.get("meter_samples") is None:
+        if profile.get("read_from_schema"):
+            return f"it was written as {profile['read_from_schema']}, which kept no meter samples: profile again"
+        return "it has no meter samples: profile with a meter (--meter) to draw its power"
+    return None
+
+
+def latency_figure(profile: dict):
+    """Each query's latency in the order it ran, the warm-up first and marked: drift,
+    throttling and a slow start show here."""
+    figure = _new_figure(8, 3.6)
+    axes = figure.add_subplot()
+    warmup, timed = _warmup_ms(profile), _latencies_ms(profile)
+    if warmup.size:
+        axes.axvspan(0.5, warmup.size + 0.5, color=WARM_UP, alpha=0.12, gid="warmup-span")
+        axes.plot(
+            np.arange(1, warmup.size + 1),
+            warmup,
+            ".",
+            ms=2,
+            color=WARM_UP,
+            gid="warmup",
+            label=f"warm-up, {warmup.size} queries (excluded)",
+        )
+    queries = np.arange(warmup.size + 1, warmup.size + timed.size + 1)
+    axes.plot(queries, timed, ".", ms=2, color=MEASURED, gid="timed", label=f"timed, {timed.size} queries")
+    mean = profile["ait_ms"]["mean"]
+    axes.axhline(mean, color="black", lw=1, ls="--", gid="mean", label=f"AIT (mean) {cell(mean, 4)} ms")
+    axes.set_yscale("log")
+    axes.set_xlabel("query, in the order it ran")
+    axes.set_ylabel("latency (ms, log scale)")
+    axes.set_title(f"{_title(profile)}: latency per query")
+    axes.legend(loc="upper right", fontsize="small", markerscale=4)
+    return figure
+
+
+def distribution_figure(named: list[tuple[str, dict]]):
+    """The latency CDF of each profile, overlaid, with its mean, p50, p90 and p99
+    marked where the profile puts them."""
+    figure = _new_figure(8, 4.2)
+    axes = figure.add_subplot()
+    colours = [f"C{i}" for i in range(10)]
+    for number, (name, profile) in enumerate(named):
+        colour = colours[number % len(colours)]
+        values = np.sort(_latencies_ms(profile))
+        share = np.arange(1, values.size + 1) / values.size
+        axes.step(values, share, where="post", color=colour, gid=f"cdf:{name}", label=f"{name} (n {values.size})")
+        for statistic, (marker, offset, align) in STATISTICS.items():
+            value = profile["ait_ms"].get(statistic)
+            if value is None:
+                continue
+            at = np.searchsorted(values, value, side="right") / values.size
+            axes.plot([value], [at], marker, color=colour, mec="black", ms=6, gid=f"{statistic}:{name}")
+            axes.annotate(
+                f"{statistic} {cell(value, 4)}",
+                (value, at),
+                xytext=offset,
+                textcoords="offset points",
+                ha=align,
+                fontsize="x-small",
+                color=colour,
+                gid=f"{statistic}-text:{name}",
+            )
+    for statistic, (marker, _, _) in STATISTICS.items():  # the legend's key to the markers
+        axes.plot([], [], marker, color="white", mec="black", label=statistic)
+    axes.set_xscale("log")
+    axes.set_ylim(0, 1.02)
+    axes.set_xlabel("latency per query (ms, log scale)")
+    axes.set_ylabel("share of timed queries at or below")
+    axes.set_title("latency distribution (warm-up excluded)")
+    axes.legend(loc="lower right", fontsize="x-small")
+    return figure
+
+
+def power_figure(profile: dict):
+    """The counted channels' power over the idle window, the warm-up and the run
+    window, the windows shaded and their mean power drawn as the profile gives it."""
+    samples = Samples.from_dict(profile["meter_samples"])
+    windows = {name: Window.from_dict(name, profile["windows"][name]) for name in ("idle", "run")}
+    idle_start, idle_end = windows["idle"].edges(samples.clock)
+    run_start, run_end = windows["run"].edges(samples.clock)
+    rails = profile["meter"]["rails"]
+    times, watts = power_trace(samples, rails)
+    figure = _new_figure(8, 3.8)
+    axes = figure.add_subplot()
+    axes.axvspan(0, idle_end - idle_start, color="tab:green", alpha=0.12, label="idle window", gid="idle-span")
+    axes.axvspan(
+        idle_end - idle_start, run_start - idle_start, color=WARM_UP, alpha=0.08, label="warm-up", gid="warmup-span"
+    )
+    axes.axvspan(
+        run_start - idle_start, run_end - idle_start, color=MEASURED, alpha=0.10, label="run window", gid="run-span"
+    )
+    axes.plot(
+        times - idle_start,
+        watts,
+        ".-",
+        ms=3,
+        lw=1,
+        color="black",
+        gid="trace",
+        label=f"{' + '.join(rails)} ({profile['meter']['kind']})",
+    )
+    power, energy = profile["power_w"], profile["energy_per_frame_mj"]
+    axes.hlines(power["idle"], 0, idle_end - idle_start, color="tab:green", lw=2, gid="idle-mean")
+    axes.hlines(power["run"], run_start - idle_start, run_end - idle_start, color=MEASURED, lw=2, gid="run-mean")
+    axes.text(
+        0.01,
+        0.97,
+        f"idle {cell(power['idle'], 3)} W, run (gross) {cell(power['run'], 3)} W, net {cell(power['net'], 3)} W\n"
+        f"energy per frame: gross {cell(energy['gross'], 3)} mJ, net {cell(energy['net'], 3)} mJ",
+        transform=axes.transAxes,
+        va="top",
+        fontsize="small",
+        bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "none"},
+        gid="figures",
+    )
+    axes.set_xlabel(f"time since the idle window began (s, {samples.clock} clock)")
+    axes.set_ylabel("power (W)")
+    axes.set_title(f"{_title(profile)}: power")
+    axes.legend(loc="lower right", fontsize="x-small")
+    axes.set_ylim(0, 1.35 * max(float(np.max(watts)), power["run"]))  # room above the trace for the figures
+    return figure
+
+
+def _groups(profiles: list[dict]) -> list[tuple[Setting, dict]]:
+    """The table's settings, the paper's first, then by source and target."""
+    return sorted(
+        settings(profiles).items(), key=lambda s: (s[0].source.startswith("measured"), s[0].source, s[0].target)
+    )
+
+
+def comparison_figure(profiles: list[dict]):
+    """AIT and energy per frame of each model, per setting (source and target, as the
+    table pairs them), measured in one colour, quoted from the paper in another, with
+    the table's ratios written over each pair."""
+    from matplotlib.patches import Patch
+
+    groups = _groups(profiles)
+    figure = _new_figure(max(6.0, 2.4 * len(groups)), 7.0)
+    ait_axes, energy_axes = figure.subplots(2, 1, sharex=True)
+    ticks, labels = [], []
+    for number, (setting, pair) in enumerate(groups):
+        centre = 3.0 * number + 0.5
+        parts = ratio_parts(pair) if set(pair) == set(PAIR) else {}
+        for offset, name in enumerate(PAIR):
+            if name not in pair:
+                continue
+            profile, at = pair[name], centre + offset - 0.5
+            colour = QUOTED if profile.get("reference") else MEASURED
+            hatch = "//" if name == registry.BASELINE.name else None
+            ticks.append(at)
+            labels.append(registry.get(name).label)
+            gid = f"{number}:{name}"
+            bar = ait_axes.bar(at, profile["ait_ms"]["mean"], color=colour, hatch=hatch, edgecolor="black", gid=gid)
+            ait_axes.bar_label(bar, [cell(profile["ait_ms"]["mean"], 4)], fontsize="x-small")
+            energy = (profile.get("energy_per_frame_mj") or {}).get("net")
+            if energy is None:
+                energy_axes.text(
+                    at,
+                    0.04,
+                    "not reported" if profile.get("reference") else "no meter",
+                    rotation=90,
+                    transform=energy_axes.get_xaxis_transform(),
+                    ha="center",
+                    va="bottom",
+                    fontsize="x-small",
+                    color=colour,
+                    gid=f"no-energy:{gid}",
+                )
+            else:
+                bar = energy_axes.bar(at, energy, color=colour, hatch=hatch, edgecolor="black", gid=gid)
+                energy_axes.bar_label(bar, [cell(energy, 2)], fontsize="x-small")
+        source = textwrap.fill(f"{setting.source}, on {setting.target}", 34)
+        energy_axes.text(
+            centre,
+            -0.14,
+            source,
+            transform=energy_axes.get_xaxis_transform(),
+            ha="center",
+            va="top",
+            fontsize="x-small",
+            gid=f"setting:{number}",
+        )
+        for axes, kind in ((ait_axes, "speed"), (energy_axes, "energy")):
+            if kind in parts:
+                axes.text(
+                    centre,
+                    0.97,
+                    parts[kind].replace(" (", "\n("),
+                    transform=axes.get_xaxis_transform(),
+                    ha="center",
+                    va="top",
+                    fontsize="x-small",
+                    gid=f"{kind}:{number}",
+                )
+    ait_axes.set_yscale("log")
+    ait_axes.set_ylabel("AIT (ms, log scale)")
+    ait_axes.margins(y=0.5)
+    if energy_axes.patches:
+        if all(bar.get_height() > 0 for bar in energy_axes.patches):  # a log axis has no place for 0 or less
+            energy_axes.set_yscale("log")
+            energy_axes.set_ylabel("energy per frame, net (mJ, log scale)")
+        else:
+            energy_axes.set_ylabel("energy per frame, net (mJ)")
+            energy_axes.axhline(0, color="black", lw=0.8)
+        energy_axes.margins(y=0.5)
+    else:
+        energy_axes.text(
+            0.5,
+            0.5,
+            "no profile has energy per frame: profile with a meter (--meter)",
+            transform=energy_axes.transAxes,
+            ha="center",
+            gid="no-energy",
+        )
+        energy_axes.set_yticks([])
+    energy_axes.set_xticks(ticks, labels, fontsize="small")
+    ait_axes.set_title("sg2vec and DPM: average inference time and energy per frame, batch size 1")
+    figure.legend(
+        handles=[
+            Patch(facecolor=MEASURED, edgecolor="black", label="measured"),
+            Patch(facecolor=QUOTED, edgecolor="black", label="quoted from the paper"),
+            Patch(facecolor="white", edgecolor="black", hatch="//", label=f"{registry.BASELINE.label} (hatched)"),
+        ],
+        loc="outside lower center",
+        ncols=3,
+        fontsize="small",
+    )
+    return figure
+
+
+_PER_PROFILE = {"latency": latency_figure, "power": power_figure}
+
+
+@dataclass(frozen=True)
+class Planned:
+    name: str  # the file's name without its suffix
+    draw: Callable[[], object]
+
+
+def plan(
+    named: list[tuple[str, dict]], references: list[dict], wanted: tuple[str, ...], asked: bool
+) -> tuple[list[Planned], list[str]]:
+    """The figures to draw of ``named`` profiles ((name, profile), named after their
+    files), and one note per profile left out of one. A figure ``asked`` for by name
+    (not by default) that a profile cannot give is a user error."""
+    planned, notes = [], []
+    usable = {}
+    for figure in wanted:
+        usable[figure] = []
+        for name, profile in named:
+            reason = why_not(figure, profile)
+            if reason and asked:
+                raise UserError(f"no {figure} figure of {name}: {reason}; or leave out --figure {figure}")
+            if reason:
+                notes.append(f"no {figure} figure of {name}: {reason}")
+            else:
+                usable[figure].append((name, profile))
+    for figure in ("latency", "power"):
+        for name, profile in usable.get(figure, []):
+            planned.append(Planned(f"{name}-{figure}", lambda p=profile, f=figure: _PER_PROFILE[f](p)))
+    several = named[0][0] if len(named) == 1 else f"{named[0][0]}+{len(named) - 1}"
+    if usable.get("distribution"):
+        planned.append(Planned(f"{several}-distribution", lambda: distribution_figure(usable["distribution"])))
+    if "comparison" in wanted:
+        everything = [p for _, p in named] + references
+        planned.append(Planned(f"{several}-comparison", lambda: comparison_figure(everything)))
+    return planned, notes
+
+
+def rendered(planned: list[Planned], fmt: str) -> list[tuple[str, bytes]]:
+    """Each planned figure as a file's name and bytes (drawn, saved, and let go)."""
+    import matplotlib
+
+    if fmt not in FORMATS:
+        raise UserError(f"unknown figure format '{fmt}': choose one of {', '.join(FORMATS)}")
+    # No date, software version or random ids in the files: the same profile, the same bytes.
+    metadata = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
+    files = []
+    with matplotlib.rc_context({"svg.hashsalt": "sg2vec-edge"}):
+        for item in planned:
+            buffer = io.BytesIO()
+            item.draw().savefig(buffer, format=fmt, dpi=110, metadata=metadata)
+            files.append((f"{item.name}.{fmt}", buffer.getvalue()))
+    return files
+
+
+def write_figures(files: list[tuple[str, bytes]], out: Path) -> list[Path]:
+    """The figures into ``out``, all or none. A figure is drawn again from its profile
+    at will, so an older one of the same name is replaced (a profile never is)."""
+    for name, _ in files:
+        if path_kind(out / name, "--out") not in ("file", "missing"):
+            raise UserError(f"{out / name} is not a file: move it away or choose another --out")
+    try:
+        created = create_folder(out)
+    except OSError as exc:
+        raise cannot("create", out, exc, "choose another --out") from exc
+
+    def place(temporary: str, number: int) -> Path:
+        final = out / files[number][0]
+        try:
+            os.replace(temporary, final)
+        except OSError as exc:
+            raise cannot("write", final, exc, "choose another --out") from exc
+        return final
+
+    return write_all(out, [content for _, content in files], place, created, ".figure-", "write a figure into")
