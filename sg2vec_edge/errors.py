@@ -87,6 +87,12 @@ def _printable(line: str) -> str:
 _ANSI = re.compile(r"\x1b\[[0-9;?]*[ -/]*[@-~]")
 
 
+def printable(text: str) -> str:
+    """``text`` on one line: each control character (a line break in a file's name)
+    written as its escape, as ``repr`` writes it."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
+
+
 def first_line(exc: BaseException) -> str:
     """The first line of a foreign exception's message (its type name if it has
     none), short enough for a one-line error."""

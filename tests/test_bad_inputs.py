@@ -81,16 +81,17 @@ def measured_profile(**changes) -> dict:
     return profile
 
 
-def metered_profile(channels: dict | None = None, clock: str = "monotonic", **changes) -> dict:
-    """measured_profile with a tegrastats meter's figures and its samples, 1 s apart
-    over the windows (monotonic 100 to 115)."""
+def metered_profile(channels: dict | None = None, clock: str = "monotonic", samples_changes=None, **changes) -> dict:
+    """measured_profile with a tegrastats meter's figures and its samples, 0.5 s apart
+    over the windows (monotonic 100 to 115), 2 W throughout."""
     samples = {
         "kind": "power",
         "clock": clock,
-        "times_s": [99.0 + i for i in range(20)],
-        "channels": channels or {"VDD_IN": [2.0] * 20},
+        "times_s": [99.0 + 0.5 * i for i in range(40)],
+        "channels": channels or {"VDD_IN": [2.0] * 40},
         "counter_scale_j": 1.0,
         "counter_range": None,
+        **(samples_changes or {}),
     }
     figures = {
         "power_w": {"idle": 2.0, "run": 2.0, "net": 0.0},
@@ -613,7 +614,7 @@ CASES = [
             )
         },
         ["table", "p.json"],
-        "ait_ms.mean is 1e+308 ms, but its latencies_ns average 0.25 ms: the file was altered",
+        "ait_ms.mean is 1e+308 ms, but its latencies_ns give 0.25 ms: the file was altered",
     ),
     # table: profiles that are not ones this tool wrote
     ("table: not JSON", {"p.json": "{"}, ["table", "p.json"], "is not JSON"),
@@ -679,7 +680,7 @@ CASES = [
     ),
     (
         "plot: a negative watt among the meter samples",
-        {"p.json": json.dumps(metered_profile(channels={"VDD_IN": [2.0] * 10 + [-2.0] + [2.0] * 9}))},
+        {"p.json": json.dumps(metered_profile(channels={"VDD_IN": [2.0] * 10 + [-2.0] + [2.0] * 29}))},
         ["plot", "p.json"],
         "meter_samples: the tegrastats samples of VDD_IN hold 1 values that are not a physical reading",
     ),
@@ -706,6 +707,106 @@ CASES = [
         {"p.json": json.dumps(measured_profile(warmup="cold"))},
         ["plot", "p.json"],
         "warmup must be a table",
+    ),
+    (
+        "plot: samples whose meter has no kind",
+        {"p.json": json.dumps(metered_profile(meter={"rails": ["VDD_IN"]}))},
+        ["plot", "p.json"],
+        "no meter.kind",
+    ),
+    (
+        "plot: samples without windows",
+        {"p.json": json.dumps(metered_profile(windows=None))},
+        ["plot", "p.json"],
+        "no windows.idle.start",
+    ),
+    (
+        "plot: samples without power figures",
+        {"p.json": json.dumps(metered_profile(power_w=None))},
+        ["plot", "p.json"],
+        "power_w must be a table, not null",
+    ),
+    (
+        "plot: an edited run power",
+        {"p.json": json.dumps(metered_profile(power_w={"idle": 2.0, "run": 50.0, "net": 48.0}))},
+        ["plot", "p.json"],
+        "meter_samples: they give the run window 2 W, the profile states 50 W: the file is damaged or was altered",
+    ),
+    (
+        "plot: monotonic samples said to be on the wall clock",
+        {"p.json": json.dumps(metered_profile(clock="wall"))},
+        ["plot", "p.json"],
+        "do not cover the idle window",
+    ),
+    (
+        "plot: a rail counted twice",
+        {"p.json": json.dumps(metered_profile(meter={"kind": "tegrastats", "rails": ["VDD_IN", "VDD_IN"]}))},
+        ["plot", "p.json"],
+        "meter.rails must be channels of meter_samples, each once",
+    ),
+    (
+        "plot: a counter whose scale gives no physical power",
+        {
+            "p.json": json.dumps(
+                metered_profile(
+                    samples_changes={
+                        "kind": "counter",
+                        "counter_scale_j": 1e308,
+                        "channels": {"VDD_IN": list(range(40))},
+                    }
+                )
+            )
+        },
+        ["plot", "p.json"],
+        "they give a power outside 0 to 100000 W",
+    ),  # fmt: skip
+    (
+        "plot: a percentile that is text",
+        {"p.json": json.dumps(measured_profile(ait_ms={"mean": 0.25, "p50": "fast", "n": 4}))},
+        ["plot", "p.json"],
+        "ait_ms.p50 must be a number of ms, 0 or more",
+    ),
+    (
+        "plot: an edited p90",
+        {
+            "p.json": json.dumps(
+                measured_profile(
+                    latencies_ns=[250_000] * 4, ait_ms={"mean": 0.25, "p50": 0.25, "p90": 0.1, "p99": 0.25, "n": 4}
+                )
+            )
+        },
+        ["plot", "p.json"],
+        "ait_ms.p90 is 0.1 ms, but its latencies_ns give 0.25 ms: the file was altered",
+    ),  # fmt: skip
+    (
+        "plot: a latency past any float",
+        {"p.json": json.dumps(measured_profile(latencies_ns=[10**400]))},
+        ["plot", "p.json"],
+        "latencies_ns must be a list of whole numbers of ns",
+    ),
+    (
+        "plot: two profiles of one name",
+        {"a/x.json": json.dumps(measured_profile()), "b/x.json": json.dumps(measured_profile())},
+        ["plot", "a/x.json", "b/x.json"],
+        "a/x.json and b/x.json are both named x: their figures would have one name; rename one",
+    ),
+    (
+        "plot: a power trace of the paper's figures",
+        {"p.json": json.dumps(measured_profile(reference={"label": "paper"}))},
+        ["plot", "p.json", "--figure", "power"],
+        "no power figure of p: it is the paper's figures, which give no meter samples",
+    ),
+    (
+        "table: a file name with a line break",
+        {"a\nb.json": "{"},
+        ["table", "a\nb.json"],
+        "a\\nb.json is not JSON",
+    ),
+    (
+        "plot: a profile named too long for its figures' names",
+        {("p" * 245) + ".json": json.dumps(measured_profile())},
+        ["plot", ("p" * 245) + ".json"],
+        "longer than a file's name may be: rename the profile",
     ),
     ("plot: --out is a file", {"taken": "x"}, ["plot", "good.json", "--out", "taken"], "taken is not a folder"),
     (

@@ -173,7 +173,7 @@ def test_the_power_trace_draws_the_samples_and_the_profiles_window_powers(metere
         assert list(segment[:, 1]) == [profile["power_w"][name]] * 2
         edges = windows[name]["start_monotonic"] - begin, windows[name]["end_monotonic"] - begin
         assert x_extent(by_gid(figure, f"{name}-span")) == pytest.approx(edges, abs=1e-9)
-    text = by_gid(figure, "figures").get_text()
+    text = by_gid(figure, "window-powers").get_text()
     power, energy = profile["power_w"], profile["energy_per_frame_mj"]
     assert f"idle {power['idle']:.3f} W, run (gross) {power['run']:.3f} W, net {power['net']:.3f} W" in text
     assert f"gross {energy['gross']:.3f} mJ, net {energy['net']:.3f} mJ" in text
@@ -203,13 +203,14 @@ def test_the_comparison_figure_shows_the_tables_numbers_and_ratios(unmetered, me
     table = render(profiles)
     cells = table_cells(table)
     ait_axes, energy_axes = figure.axes
-    checked = {"ait": 0, "energy": 0, "ratio": 0}
+    checked = {"ait": 0, "energy": 0, "ratio": 0, "alone": 0}
     for number in range(len(ait_axes.patches)):
         try:
             setting = by_gid(figure, f"setting:{number}").get_text().replace("\n", " ")
         except AssertionError:
             break
-        source, target = setting.rsplit(", on ", 1)
+        source, target, meter = re.fullmatch(r"(.*), on (\S+?)(?:, meter (\S+))?", setting).groups()
+        assert (meter is None) == source.startswith("paper")  # a measured setting names its meter
         for model, label in (("sg2vec", "sg2vec"), ("dpm", "DPM")):
             bars = [b for b in ait_axes.patches if b.get_gid() == f"{number}:{model}"]
             if not bars:
@@ -224,12 +225,17 @@ def test_the_comparison_figure_shows_the_tables_numbers_and_ratios(unmetered, me
                 checked["energy"] += 1
         for kind in ("speed", "energy"):
             found = [t for t in figure.axes[0 if kind == "speed" else 1].texts if t.get_gid() == f"{kind}:{number}"]
-            if found:
+            if found and found[0].get_text().startswith("no ratio"):
+                assert found[0].get_text() == "no ratio:\nno DPM of this setting"
+                assert f"no ratio for sg2vec of {source} on {target} (runtime onnxruntime, meter {meter})" in table
+                checked["alone"] += 1
+            elif found:
                 assert found[0].get_text().replace("\n(", " (") in table
                 checked["ratio"] += 1
     # The paper's pc and px2 pairs, the measured pair and the metered sg2vec; the energies of the paper's
-    # px2 pair and of the metered one; the speed-ups of three pairs and the px2 energy saving.
-    assert checked == {"ait": 7, "energy": 3, "ratio": 4}
+    # px2 pair and of the metered one; the speed-ups of three pairs and the px2 energy saving; the
+    # metered sg2vec without a DPM.
+    assert checked == {"ait": 7, "energy": 3, "ratio": 4, "alone": 1}
     assert "92.8% less energy per frame" in [t.get_text() for t in energy_axes.texts]
 
 
@@ -347,3 +353,24 @@ def test_a_rapl_profile_keeps_its_counters_and_draws_their_power(default_export,
     assert np.mean(np.isclose(trace, idle, rtol=0.1) | np.isclose(trace, run, rtol=0.1)) > 0.9
     assert np.isclose(trace, idle, rtol=0.1).sum() >= 5 and np.isclose(trace, run, rtol=0.1).sum() >= 5
     assert list(by_gid(figure, "run-mean").get_segments()[0][:, 1]) == [profile["power_w"]["run"]] * 2
+
+
+def test_a_rail_at_zero_watts_and_names_of_thousands_of_characters_draw_without_a_warning(metered, tmp_path):
+    """matplotlib warns (a stray stderr line) of a flat zero axis or a layout that does
+    not fit; pytest fails on a warning from this package's lines."""
+    profile = json.loads(metered.read_text())
+    zero = {**profile["meter_samples"], "channels": {"VDD_IN": [0.0] * len(profile["meter_samples"]["times_s"])}}
+    profile.update(
+        meter_samples=zero,
+        power_w={"idle": 0.0, "run": 0.0, "net": 0.0},
+        energy_per_frame_mj={"gross": 0.0, "net": 0.0},
+        target_label="x" * 5000,
+        host={**profile["host"], "cpu": "CPU " * 800},
+    )
+    path = tmp_path / ("long" * 50 + ".json")  # room left for "-distribution.png" in 255 bytes
+    path.write_text(json.dumps(profile))
+    result = run_cli("plot", str(path), "--out", str(tmp_path / "figures"))
+    assert result.returncode == 0 and result.stderr == "", result.stderr
+    assert len(list((tmp_path / "figures").iterdir())) == 4
+    for figure in ("latency", "distribution", "power", "comparison"):
+        drawn([path], figure, references=True).savefig(tmp_path / f"{figure}.png")  # drawn and laid out

@@ -289,6 +289,13 @@ def _draw(paths: list[Path], out: Path, fmt: str, wanted: tuple, asked: bool, no
     """The figures of the profiles at ``paths`` into ``out``: each profile is read
     and every figure planned before one is drawn, and all are written or none."""
     given = _unique(list(paths))
+    stems = {}
+    for path in given:
+        if path.stem in stems:
+            raise UserError(
+                f"{stems[path.stem]} and {path} are both named {path.stem}: their figures would have one name; rename one"
+            )
+        stems[path.stem] = path
     named = [(path.stem, load_profile(path)) for path in given]
     resolved = {path.resolve() for path in given}
     references = [] if no_reference else [load_profile(p) for p in _reference_profiles() if p.resolve() not in resolved]

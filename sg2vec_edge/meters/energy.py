@@ -201,10 +201,12 @@ def check_samples(samples: Samples, channels: list[str], meter: str) -> None:
 
 
 def _joules(samples: Samples, name: str) -> np.ndarray:
-    """A counter channel as cumulative joules, its wraps undone."""
+    """A counter channel as cumulative joules, its wraps undone (inf where a damaged
+    scale overflows: the callers refuse what is not finite)."""
     wrap_range = (samples.counter_range or {}).get(name)
     raw = np.asarray(samples.channels[name], dtype=np.float64)
-    return (unwrap_counter(raw, wrap_range) if wrap_range else raw) * samples.counter_scale_j
+    with np.errstate(over="ignore", invalid="ignore"):
+        return (unwrap_counter(raw, wrap_range) if wrap_range else raw) * samples.counter_scale_j
 
 
 def power_trace(samples: Samples, channels: list[str]) -> tuple[np.ndarray, np.ndarray]:
@@ -213,8 +215,9 @@ def power_trace(samples: Samples, channels: list[str]) -> tuple[np.ndarray, np.n
     times = np.asarray(samples.times_s, dtype=np.float64)
     if samples.kind == "power":
         return times, sum(np.asarray(samples.channels[name], dtype=np.float64) for name in channels)
-    joules = sum(_joules(samples, name) for name in channels)
-    return (times[1:] + times[:-1]) / 2, np.diff(joules) / np.diff(times)
+    with np.errstate(over="ignore", invalid="ignore"):
+        joules = sum(_joules(samples, name) for name in channels)
+        return (times[1:] + times[:-1]) / 2, np.diff(joules) / np.diff(times)
 
 
 def window_energy(samples: Samples, window: Window, channels: list[str], meter: str) -> WindowEnergy:

@@ -11,11 +11,14 @@ import os
 import time
 from pathlib import Path
 
+import numpy as np
+
 from ..errors import MeterDataError, ProfileError, UserError
-from ..meters.energy import CLOCKS, Samples, check_samples
+from ..meters.energy import CLOCKS, MAX_POWER_W, Samples, Window, check_samples, power_trace, window_energy
 from ..models import registry
 from ..util.files import cannot, create_folder, read_json, write_all, write_atomic
 from ..util.typed import is_number
+from .timing import Measurement
 
 PROFILE_SCHEMA = "sg2vec-edge.profile/2"
 # Read as well: /1 kept no meter samples (it is read with meter_samples null).
@@ -41,10 +44,11 @@ def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: boo
 
 
 def _upgraded(path: Path, profile) -> dict:
-    """``profile`` in the current schema: an old one gains what it lacked, as null."""
+    """``profile`` with what the current schema has: an old one gains what it lacked,
+    as null (its ``schema`` stays the old one; it is written back as the current)."""
     schema = profile.get("schema") if isinstance(profile, dict) else None
     if schema in OLD_SCHEMAS:
-        return {**profile, "schema": PROFILE_SCHEMA, "meter_samples": None, "read_from_schema": schema}
+        return {**profile, "meter_samples": None}
     if schema != PROFILE_SCHEMA:
         raise ProfileError(f"{path} is not a {PROFILE_SCHEMA} profile: give a file written by 'sg2vec-edge profile'")
     return profile
@@ -56,6 +60,9 @@ def _validate(path: Path, profile) -> dict:
     for key in ("runtime", "target"):
         _check(path, profile, key, lambda v: _line(v) and v != "", "a name")
     _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")
+    for key in ("p50", "p90", "p99", "std"):  # null where unknown (the paper's, per-run averages)
+        if profile["ait_ms"].get(key) is not None:
+            _check(path, profile, f"ait_ms.{key}", lambda v: is_number(v) and v >= 0, "a number of ms, 0 or more")
     if profile.get("latencies_ns") is not None:
         _check(path, profile, "latencies_ns", _whole_ns, "a list of whole numbers of ns")
         _agrees_with_its_latencies(path, profile)
@@ -72,7 +79,7 @@ def _validate(path: Path, profile) -> dict:
         for key in ("gross", "net"):
             _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
     if _check(path, profile, "meter_samples", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
-        _check_samples(path, profile)
+        _agrees_with_its_samples(path, profile)
     if "reference" in profile:
         _check(path, profile, "reference.label", _line, "one line of text")
     else:
@@ -100,9 +107,10 @@ def _validate(path: Path, profile) -> dict:
     return profile
 
 
-def _check_samples(path: Path, profile: dict) -> None:
+def _agrees_with_its_samples(path: Path, profile: dict) -> None:
     """The kept meter samples: equal-length lists of numbers on a known clock, each a
-    physical reading, counted channels among them."""
+    physical reading, the counted channels among them, and giving the windows the
+    power the profile states (an edited power, window or clock is refused)."""
     numbers = lambda v: isinstance(v, list) and all(is_number(x) for x in v)  # noqa: E731
     _check(path, profile, "meter_samples.kind", lambda v: v in ("power", "counter"), "power or counter")
     _check(path, profile, "meter_samples.clock", lambda v: v in CLOCKS, " or ".join(CLOCKS))
@@ -127,34 +135,52 @@ def _check_samples(path: Path, profile: dict) -> None:
         path,
         profile,
         "meter.rails",
-        lambda v: isinstance(v, list) and set(v) <= set(channels),
-        "channels of meter_samples",
+        lambda v: isinstance(v, list) and v and len(set(v)) == len(v) and set(v) <= set(channels),
+        "channels of meter_samples, each once",
     )
+    meter = _check(path, profile, "meter.kind", _line, "one line of text")
+    _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table")  # its keys: checked above
+    windows = {name: Window.from_dict(name, w) for name, w in run_windows(path, profile).items()}
     samples = Samples.from_dict(profile["meter_samples"])
     try:
-        check_samples(samples, list(channels), profile["meter"]["kind"])
+        check_samples(samples, list(channels), meter)
+        _, watts = power_trace(samples, rails)
+        if not np.all(np.isfinite(watts) & (watts >= 0) & (watts <= MAX_POWER_W)):
+            raise MeterDataError(f"they give a power outside 0 to {MAX_POWER_W:g} W")
+        for name, window in windows.items():
+            stated = profile["power_w"][name]
+            again = window_energy(samples, window, rails, meter).power_w
+            if not math.isclose(again, stated, rel_tol=1e-9, abs_tol=1e-12):
+                raise MeterDataError(f"they give the {name} window {again:g} W, the profile states {stated:g} W")
     except MeterDataError as exc:
-        raise ProfileError(f"{path}: meter_samples: {exc}") from exc
-    if not rails:
-        raise ProfileError(f"{path}: meter.rails names no channel: the file is damaged")
+        raise ProfileError(f"{path}: meter_samples: {exc}: the file is damaged or was altered") from exc
+
+
+# No query of a profile takes a day.
+MAX_LATENCY_NS = 86_400 * 10**9
 
 
 def _whole_ns(value) -> bool:
-    return isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value)
+    return isinstance(value, list) and all(
+        isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_LATENCY_NS for v in value
+    )
 
 
 def _agrees_with_its_latencies(path: Path, profile: dict) -> None:
-    """A profile that keeps its per-query latencies (a measured one) has the AIT they
-    give; an edited mean is refused."""
+    """A profile that keeps its per-query latencies (a measured one) has the AIT and
+    percentiles they give; an edited statistic is refused."""
     latencies = profile["latencies_ns"]
     if not latencies:
         return
-    mean_ms = sum(latencies) / len(latencies) / 1e6
-    if not math.isclose(profile["ait_ms"]["mean"], mean_ms, rel_tol=1e-6):
-        raise ProfileError(
-            f"{path}: ait_ms.mean is {profile['ait_ms']['mean']:g} ms, but its latencies_ns average {mean_ms:g} ms: "
-            "the file was altered; give the profile as 'sg2vec-edge profile' wrote it"
-        )
+    stats = Measurement(tuple(latencies)).stats_ms()
+    for key in ("mean", "p50", "p90", "p99"):
+        stated = profile["ait_ms"].get(key)
+        if not (stated is not None and math.isclose(stated, stats[key], rel_tol=1e-9)):
+            raise ProfileError(
+                f"{path}: ait_ms.{key} is {stated if stated is None else format(stated, 'g')} ms, but its "
+                f"latencies_ns give {stats[key]:g} ms: the file was altered; give the profile as "
+                "'sg2vec-edge profile' wrote it"
+            )
 
 
 def _line(value) -> bool:
@@ -186,8 +212,10 @@ def run_windows(path: Path, profile: dict) -> dict:
 
 
 def _text(profile: dict) -> str:
-    # allow_nan=False: NaN is not JSON, and no profile number may be NaN or inf.
-    return json.dumps(profile, indent=1, sort_keys=True, allow_nan=False) + "\n"
+    """The file of ``profile``, in the current schema (one read from an old file holds
+    what the current one has). allow_nan=False: NaN is not JSON, and no profile number
+    may be NaN or inf."""
+    return json.dumps({**profile, "schema": PROFILE_SCHEMA}, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
 def write_profiles(profiles: list[dict], out_dir: Path) -> list[Path]:

@@ -22,12 +22,14 @@ import numpy as np
 from ..errors import UserError
 from ..meters.energy import Samples, Window, power_trace
 from ..models import registry
+from ..profiling.store import OLD_SCHEMAS
 from ..util.files import cannot, create_folder, path_kind, write_all
 from .table import PAIR, Setting, cell, ratio_parts, runtime_label, settings, target_of
 
 FIGURES = ("latency", "distribution", "power", "comparison")
 FORMATS = ("png", "svg", "pdf")
-MEASURED, QUOTED, WARM_UP = "tab:blue", "tab:gray", "tab:orange"
+MEASURED, QUOTED = "tab:blue", "tab:gray"
+IDLE, WARM_UP, RUN = "tab:green", "tab:orange", "tab:purple"
 # What marks each statistic on the distribution (the profile's ait_ms keys), and where
 # its label goes (points from the marker: the mean's to the left, as it lies near p50).
 STATISTICS = {
@@ -36,6 +38,10 @@ STATISTICS = {
     "p90": ("s", (6, -10), "left"),
     "p99": ("^", (6, -10), "left"),
 }
+# Characters of a name (a file's, a CPU's) a figure shows; a longer one is cut, with "...".
+NAME_WIDTH = 72
+# The bytes of a file's name on Linux's filesystems.
+NAME_MAX = 255
 
 
 def require_matplotlib() -> None:
@@ -49,8 +55,36 @@ def _new_figure(width: float, height: float):
     return Figure(figsize=(width, height), layout="constrained")
 
 
+def _short(text: str, width: int = NAME_WIDTH) -> str:
+    return text if len(text) <= width else text[: width - 3] + "..."
+
+
+def _plain_log(axis) -> None:
+    """A log axis labelled 0.2, 5, 10, not 2x10^-1: a latency axis spans few decades.
+    matplotlib's LogFormatter picks the ticks to label; they are written as %g."""
+    from matplotlib.ticker import LogFormatter
+
+    class Plain(LogFormatter):
+        def _num_to_string(self, x, vmin, vmax):  # LogFormatter's hook for a label's text
+            return f"{x:g}"
+
+    axis.set_major_formatter(Plain(labelOnlyBase=False))
+    axis.set_minor_formatter(Plain(labelOnlyBase=False, minor_thresholds=(1, 0.5)))
+
+
+def _colours(count: int) -> list:
+    """``count`` colours, each different (tab10, tab20, then a sampled colormap)."""
+    from matplotlib import colormaps
+
+    if count <= 10:
+        return [colormaps["tab10"](i) for i in range(count)]
+    if count <= 20:
+        return [colormaps["tab20"](i) for i in range(count)]
+    return [colormaps["turbo"](i / (count - 1)) for i in range(count)]
+
+
 def _title(profile: dict) -> str:
-    return f"{registry.get(profile['model']).label} on {target_of(profile)}, {runtime_label(profile)}"
+    return _short(f"{registry.get(profile['model']).label} on {target_of(profile)}, {runtime_label(profile)}")
 
 
 def _latencies_ms(profile: dict) -> np.ndarray:
@@ -67,13 +101,16 @@ def _ms(latencies_ns: list | None) -> np.ndarray:
 
 def why_not(figure: str, profile: dict) -> str | None:
     """Why ``profile`` cannot be in ``figure`` (None: it can)."""
+    paper = profile.get("reference")
     if figure in ("latency", "distribution") and _latencies_ms(profile).size == 0:
-        if profile.get("reference"):
+        if paper:
             return "it is the paper's figures, which give no per-query latency"
         return "it keeps no per-query latencies (its runtime reported averages only)"
     if figure == "power" and profile.get("meter_samples") is None:
-        if profile.get("read_from_schema"):
-            return f"it was written as {profile['read_from_schema']}, which kept no meter samples: profile again"
+        if paper:
+            return "it is the paper's figures, which give no meter samples"
+        if profile["schema"] in OLD_SCHEMAS:
+            return f"it was written as {profile['schema']}, which kept no meter samples: profile again"
         return "it has no meter samples: profile with a meter (--meter) to draw its power"
     return None
 
@@ -86,20 +123,14 @@ def latency_figure(profile: dict):
     warmup, timed = _warmup_ms(profile), _latencies_ms(profile)
     if warmup.size:
         axes.axvspan(0.5, warmup.size + 0.5, color=WARM_UP, alpha=0.12, gid="warmup-span")
-        axes.plot(
-            np.arange(1, warmup.size + 1),
-            warmup,
-            ".",
-            ms=2,
-            color=WARM_UP,
-            gid="warmup",
-            label=f"warm-up, {warmup.size} queries (excluded)",
-        )
+        label = f"warm-up, {warmup.size} queries (excluded)"
+        axes.plot(np.arange(1, warmup.size + 1), warmup, ".", ms=2, color=WARM_UP, gid="warmup", label=label)
     queries = np.arange(warmup.size + 1, warmup.size + timed.size + 1)
     axes.plot(queries, timed, ".", ms=2, color=MEASURED, gid="timed", label=f"timed, {timed.size} queries")
     mean = profile["ait_ms"]["mean"]
     axes.axhline(mean, color="black", lw=1, ls="--", gid="mean", label=f"AIT (mean) {cell(mean, 4)} ms")
     axes.set_yscale("log")
+    _plain_log(axes.yaxis)
     axes.set_xlabel("query, in the order it ran")
     axes.set_ylabel("latency (ms, log scale)")
     axes.set_title(f"{_title(profile)}: latency per query")
@@ -110,14 +141,15 @@ def latency_figure(profile: dict):
 def distribution_figure(named: list[tuple[str, dict]]):
     """The latency CDF of each profile, overlaid, with its mean, p50, p90 and p99
     marked where the profile puts them."""
-    figure = _new_figure(8, 4.2)
+    figure = _new_figure(8, 4.2 + 0.18 * len(named))
     axes = figure.add_subplot()
-    colours = [f"C{i}" for i in range(10)]
-    for number, (name, profile) in enumerate(named):
-        colour = colours[number % len(colours)]
+    slowest = 0.0
+    for (name, profile), colour in zip(named, _colours(len(named))):
         values = np.sort(_latencies_ms(profile))
+        slowest = max(slowest, float(values[-1]))
         share = np.arange(1, values.size + 1) / values.size
-        axes.step(values, share, where="post", color=colour, gid=f"cdf:{name}", label=f"{name} (n {values.size})")
+        label = f"{_short(name)} (n {values.size})"
+        axes.step(values, share, where="post", color=colour, gid=f"cdf:{name}", label=label)
         for statistic, (marker, offset, align) in STATISTICS.items():
             value = profile["ait_ms"].get(statistic)
             if value is None:
@@ -137,11 +169,13 @@ def distribution_figure(named: list[tuple[str, dict]]):
     for statistic, (marker, _, _) in STATISTICS.items():  # the legend's key to the markers
         axes.plot([], [], marker, color="white", mec="black", label=statistic)
     axes.set_xscale("log")
+    _plain_log(axes.xaxis)
+    axes.set_xlim(right=slowest * 2.5)  # room for the slowest curve's labels
     axes.set_ylim(0, 1.02)
     axes.set_xlabel("latency per query (ms, log scale)")
     axes.set_ylabel("share of timed queries at or below")
     axes.set_title("latency distribution (warm-up excluded)")
-    axes.legend(loc="lower right", fontsize="x-small")
+    figure.legend(loc="outside lower center", ncols=2, fontsize="x-small")
     return figure
 
 
@@ -150,32 +184,25 @@ def power_figure(profile: dict):
     window, the windows shaded and their mean power drawn as the profile gives it."""
     samples = Samples.from_dict(profile["meter_samples"])
     windows = {name: Window.from_dict(name, profile["windows"][name]) for name in ("idle", "run")}
-    idle_start, idle_end = windows["idle"].edges(samples.clock)
-    run_start, run_end = windows["run"].edges(samples.clock)
+    origin = windows["idle"].edges(samples.clock)[0]  # seconds from the idle window's start
+    begin, idle_end, run_start, run_end = (e - origin for w in ("idle", "run") for e in windows[w].edges(samples.clock))
     rails = profile["meter"]["rails"]
     times, watts = power_trace(samples, rails)
-    figure = _new_figure(8, 3.8)
+    figure = _new_figure(8, 4.2)
     axes = figure.add_subplot()
-    axes.axvspan(0, idle_end - idle_start, color="tab:green", alpha=0.12, label="idle window", gid="idle-span")
-    axes.axvspan(
-        idle_end - idle_start, run_start - idle_start, color=WARM_UP, alpha=0.08, label="warm-up", gid="warmup-span"
-    )
-    axes.axvspan(
-        run_start - idle_start, run_end - idle_start, color=MEASURED, alpha=0.10, label="run window", gid="run-span"
-    )
-    axes.plot(
-        times - idle_start,
-        watts,
-        ".-",
-        ms=3,
-        lw=1,
-        color="black",
-        gid="trace",
-        label=f"{' + '.join(rails)} ({profile['meter']['kind']})",
-    )
+    axes.axvspan(begin, idle_end, color=IDLE, alpha=0.12, label="idle window", gid="idle-span")
+    # The warm-up between the windows is marked in the legend only where it can be seen.
+    shown = run_start - idle_end >= 0.01 * (run_end - begin)
+    axes.axvspan(idle_end, run_start, color=WARM_UP, alpha=0.15, label="warm-up" if shown else None, gid="warmup-span")
+    axes.axvspan(run_start, run_end, color=RUN, alpha=0.10, label="run window", gid="run-span")
     power, energy = profile["power_w"], profile["energy_per_frame_mj"]
-    axes.hlines(power["idle"], 0, idle_end - idle_start, color="tab:green", lw=2, gid="idle-mean")
-    axes.hlines(power["run"], run_start - idle_start, run_end - idle_start, color=MEASURED, lw=2, gid="run-mean")
+    axes.hlines(power["idle"], begin, idle_end, color=IDLE, lw=2, ls="--", zorder=2, gid="idle-mean",
+                label="idle window's power")  # fmt: skip
+    axes.hlines(power["run"], run_start, run_end, color=RUN, lw=2, ls="--", zorder=2, gid="run-mean",
+                label="run window's power")  # fmt: skip
+    label = _short(f"{' + '.join(rails)} ({profile['meter']['kind']})")
+    axes.plot(times - origin, watts, ".-", ms=3, lw=1, color="black", zorder=3,
+              gid="trace", label=label)  # fmt: skip
     axes.text(
         0.01,
         0.97,
@@ -185,13 +212,14 @@ def power_figure(profile: dict):
         va="top",
         fontsize="small",
         bbox={"facecolor": "white", "alpha": 0.85, "edgecolor": "none"},
-        gid="figures",
+        gid="window-powers",
     )
     axes.set_xlabel(f"time since the idle window began (s, {samples.clock} clock)")
     axes.set_ylabel("power (W)")
     axes.set_title(f"{_title(profile)}: power")
-    axes.legend(loc="lower right", fontsize="x-small")
-    axes.set_ylim(0, 1.35 * max(float(np.max(watts)), power["run"]))  # room above the trace for the figures
+    figure.legend(loc="outside lower center", ncols=3, fontsize="x-small")
+    highest = max(float(np.max(watts)), power["run"], power["idle"])
+    axes.set_ylim(0, 1.35 * highest if highest > 0 else 1.0)  # room above the trace for the window powers
     return figure
 
 
@@ -202,10 +230,18 @@ def _groups(profiles: list[dict]) -> list[tuple[Setting, dict]]:
     )
 
 
+def _caption(setting: Setting, quoted: bool) -> str:
+    """A setting as the figure names it under its bars: source and target, and for a
+    measured one the meter too (two settings of one source differ in runtime or meter,
+    and the source names the runtime)."""
+    text = f"{_short(setting.source)}, on {_short(setting.target, 24)}" + ("" if quoted else f", meter {setting.meter}")
+    return textwrap.fill(_short(text, 4 * 34), 34)
+
+
 def comparison_figure(profiles: list[dict]):
-    """AIT and energy per frame of each model, per setting (source and target, as the
-    table pairs them), measured in one colour, quoted from the paper in another, with
-    the table's ratios written over each pair."""
+    """AIT and energy per frame of each model, per setting (source, target, runtime and
+    meter, as the table pairs them), measured in one colour, quoted from the paper in
+    another, with the table's speed-up and energy ratios written over each pair."""
     from matplotlib.patches import Patch
 
     groups = _groups(profiles)
@@ -214,6 +250,7 @@ def comparison_figure(profiles: list[dict]):
     ticks, labels = [], []
     for number, (setting, pair) in enumerate(groups):
         centre = 3.0 * number + 0.5
+        quoted = all(p.get("reference") for p in pair.values())
         parts = ratio_parts(pair) if set(pair) == set(PAIR) else {}
         for offset, name in enumerate(PAIR):
             if name not in pair:
@@ -228,64 +265,38 @@ def comparison_figure(profiles: list[dict]):
             ait_axes.bar_label(bar, [cell(profile["ait_ms"]["mean"], 4)], fontsize="x-small")
             energy = (profile.get("energy_per_frame_mj") or {}).get("net")
             if energy is None:
-                energy_axes.text(
-                    at,
-                    0.04,
-                    "not reported" if profile.get("reference") else "no meter",
-                    rotation=90,
-                    transform=energy_axes.get_xaxis_transform(),
-                    ha="center",
-                    va="bottom",
-                    fontsize="x-small",
-                    color=colour,
-                    gid=f"no-energy:{gid}",
-                )
+                energy_axes.text(at, 0.04, "not reported" if profile.get("reference") else "no meter", rotation=90,
+                                 transform=energy_axes.get_xaxis_transform(), ha="center", va="bottom",
+                                 fontsize="x-small", color=colour, gid=f"no-energy:{gid}")  # fmt: skip
             else:
                 bar = energy_axes.bar(at, energy, color=colour, hatch=hatch, edgecolor="black", gid=gid)
                 energy_axes.bar_label(bar, [cell(energy, 2)], fontsize="x-small")
-        source = textwrap.fill(f"{setting.source}, on {setting.target}", 34)
-        energy_axes.text(
-            centre,
-            -0.14,
-            source,
-            transform=energy_axes.get_xaxis_transform(),
-            ha="center",
-            va="top",
-            fontsize="x-small",
-            gid=f"setting:{number}",
-        )
+        energy_axes.text(centre, -0.14, _caption(setting, quoted), transform=energy_axes.get_xaxis_transform(),
+                         ha="center", va="top", fontsize="x-small", gid=f"setting:{number}")  # fmt: skip
+        if len(pair) == 1:
+            (alone,) = pair
+            parts["speed"] = f"no ratio: no {registry.get(next(m for m in PAIR if m != alone)).label} of this setting"
         for axes, kind in ((ait_axes, "speed"), (energy_axes, "energy")):
             if kind in parts:
-                axes.text(
-                    centre,
-                    0.97,
-                    parts[kind].replace(" (", "\n("),
-                    transform=axes.get_xaxis_transform(),
-                    ha="center",
-                    va="top",
-                    fontsize="x-small",
-                    gid=f"{kind}:{number}",
-                )
+                axes.text(centre, 0.97, parts[kind].replace(" (", "\n(").replace(": ", ":\n"),
+                          transform=axes.get_xaxis_transform(), ha="center", va="top", fontsize="x-small",
+                          gid=f"{kind}:{number}")  # fmt: skip
     ait_axes.set_yscale("log")
+    _plain_log(ait_axes.yaxis)
     ait_axes.set_ylabel("AIT (ms, log scale)")
     ait_axes.margins(y=0.5)
     if energy_axes.patches:
         if all(bar.get_height() > 0 for bar in energy_axes.patches):  # a log axis has no place for 0 or less
             energy_axes.set_yscale("log")
+            _plain_log(energy_axes.yaxis)
             energy_axes.set_ylabel("energy per frame, net (mJ, log scale)")
         else:
             energy_axes.set_ylabel("energy per frame, net (mJ)")
             energy_axes.axhline(0, color="black", lw=0.8)
         energy_axes.margins(y=0.5)
     else:
-        energy_axes.text(
-            0.5,
-            0.5,
-            "no profile has energy per frame: profile with a meter (--meter)",
-            transform=energy_axes.transAxes,
-            ha="center",
-            gid="no-energy",
-        )
+        energy_axes.text(0.5, 0.5, "no profile has energy per frame: profile with a meter (--meter)",
+                         transform=energy_axes.transAxes, ha="center", gid="no-energy")  # fmt: skip
         energy_axes.set_yticks([])
     energy_axes.set_xticks(ticks, labels, fontsize="small")
     ait_axes.set_title("sg2vec and DPM: average inference time and energy per frame, batch size 1")
@@ -329,24 +340,23 @@ def plan(
                 notes.append(f"no {figure} figure of {name}: {reason}")
             else:
                 usable[figure].append((name, profile))
-    for figure in ("latency", "power"):
+    for figure, draw in _PER_PROFILE.items():
         for name, profile in usable.get(figure, []):
-            planned.append(Planned(f"{name}-{figure}", lambda p=profile, f=figure: _PER_PROFILE[f](p)))
-    several = named[0][0] if len(named) == 1 else f"{named[0][0]}+{len(named) - 1}"
+            planned.append(Planned(f"{name}-{figure}", lambda d=draw, p=profile: d(p)))
+    # A figure of several profiles is named after the first, +N counting the others.
+    stem = named[0][0] if len(named) == 1 else f"{named[0][0]}+{len(named) - 1}"
     if usable.get("distribution"):
-        planned.append(Planned(f"{several}-distribution", lambda: distribution_figure(usable["distribution"])))
+        planned.append(Planned(f"{stem}-distribution", lambda: distribution_figure(usable["distribution"])))
     if "comparison" in wanted:
         everything = [p for _, p in named] + references
-        planned.append(Planned(f"{several}-comparison", lambda: comparison_figure(everything)))
+        planned.append(Planned(f"{stem}-comparison", lambda: comparison_figure(everything)))
     return planned, notes
 
 
 def rendered(planned: list[Planned], fmt: str) -> list[tuple[str, bytes]]:
-    """Each planned figure as a file's name and bytes (drawn, saved, and let go)."""
+    """Each planned figure as a file's name and bytes, in ``fmt`` (one of FORMATS)."""
     import matplotlib
 
-    if fmt not in FORMATS:
-        raise UserError(f"unknown figure format '{fmt}': choose one of {', '.join(FORMATS)}")
     # No date, software version or random ids in the files: the same profile, the same bytes.
     metadata = {"png": {"Software": None}, "svg": {"Date": None}, "pdf": {"CreationDate": None}}[fmt]
     files = []
@@ -362,6 +372,10 @@ def write_figures(files: list[tuple[str, bytes]], out: Path) -> list[Path]:
     """The figures into ``out``, all or none. A figure is drawn again from its profile
     at will, so an older one of the same name is replaced (a profile never is)."""
     for name, _ in files:
+        if len(name.encode()) > NAME_MAX:
+            raise UserError(
+                f"a figure's name would be {name[:40]}..., longer than a file's name may be: rename the profile"
+            )
         if path_kind(out / name, "--out") not in ("file", "missing"):
             raise UserError(f"{out / name} is not a file: move it away or choose another --out")
     try:

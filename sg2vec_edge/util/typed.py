@@ -21,7 +21,12 @@ _PLURAL = {str: "strings", int: "whole numbers", float: "numbers", bool: "boolea
 
 def is_number(value) -> bool:
     """A finite int or float from JSON or TOML (a bool is no number)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if not isinstance(value, (int, float)) or isinstance(value, bool):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # an int past any float
+        return False
 
 
 def finite_number(value, where: str, error: type[Exception] = UserError) -> float:
