@@ -124,9 +124,12 @@ def latency_figure(profile: dict):
     if warmup.size:
         axes.axvspan(0.5, warmup.size + 0.5, color=WARM_UP, alpha=0.12, gid="warmup-span")
         label = f"warm-up, {warmup.size} queries (excluded)"
-        axes.plot(np.arange(1, warmup.size + 1), warmup, ".", ms=2, color=WARM_UP, gid="warmup", label=label)
+        axes.plot(np.arange(1, warmup.size + 1), warmup, ".", ms=2, color=WARM_UP, gid="warmup", label=label,
+                  rasterized=True)  # fmt: skip
     queries = np.arange(warmup.size + 1, warmup.size + timed.size + 1)
-    axes.plot(queries, timed, ".", ms=2, color=MEASURED, gid="timed", label=f"timed, {timed.size} queries")
+    # A point per query: drawn as pixels in svg and pdf too (a million markers would make a file of 100 MB).
+    axes.plot(queries, timed, ".", ms=2, color=MEASURED, gid="timed", label=f"timed, {timed.size} queries",
+              rasterized=True)  # fmt: skip
     mean = profile["ait_ms"]["mean"]
     axes.axhline(mean, color="black", lw=1, ls="--", gid="mean", label=f"AIT (mean) {cell(mean, 4)} ms")
     axes.set_yscale("log")
