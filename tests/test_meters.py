@@ -177,7 +177,9 @@ def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
     with running_rapl(tmp_path, 3_000_000) as loaded:
         meter = RaplMeter(tmp_path, interval_s=0.05)
         assert meter.unavailable() is None
-        samples, idle, run = measure(meter, 1.0, 1.5, step=loaded.set)
+        # A run window of 3 s: a counter file written late by a starved writer thread (a busy
+        # machine) is a smaller share of it.
+        samples, idle, run = measure(meter, 1.0, 3.0, step=loaded.set)
     assert meter.channels(samples) == ["package-0"]
     assert window_energy(samples, run, ["package-0"], "rapl").power_w == pytest.approx(10.0, rel=0.03)
     assert window_energy(samples, run, ["psys"], "rapl").power_w == pytest.approx(25.0, rel=0.03)

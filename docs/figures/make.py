@@ -4,9 +4,10 @@ windows) without a meter, which this machine lacks, then ``sg2vec-edge plot`` of
 two profiles beside the paper's: latency, distribution, comparison.
 
 The power trace comes from a second sg2vec run whose power is a stand-in
-``tegrastats`` (``tests/standins/tegrastats``) printing real Jetson Xavier NX lines,
-an idle one until the warm-up begins and a loaded one after: it shows how a board's
-trace is drawn, not this machine's power, and it is kept out of the comparison.
+``tegrastats`` (``tests/standins/tegrastats``) printing real lines of a Jetson Xavier
+NX burn-in log, its CPU-only load until the warm-up begins and its CPU and GPU load
+after: it shows how a board's trace is drawn, not this machine's power, and it is kept
+out of the comparison.
 Writes ``docs/figures/*.png`` and ``docs/figures/README.md`` (what ran, and the
 table).
 
@@ -28,7 +29,9 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
 LINES = REPO / "tests" / "data" / "tegrastats" / "XAVIER_NX.txt"
-IDLE_LINE, RUN_LINE = 3, 9  # VDD_IN 5542 mW and 13671 mW
+# Both of bjgeiser/tegra_burn's log (see the file's source lines): CPUs at 100% with
+# the GPU idle (VDD_IN 5542 mW), then CPUs and GPU at 99-100% (13671 mW).
+IDLE_LINE, RUN_LINE = 3, 9
 CLI = [sys.executable, "-m", "sg2vec_edge"]
 
 
@@ -88,26 +91,30 @@ def main() -> None:
             (f"{sg2vec.stem}+1-comparison.png", "comparison.png"),
         ):
             shutil.copyfile(drawn / source, HERE / name)
-        cpu = json.loads(sg2vec.read_text())["host"]["cpu"]
+        measured = json.loads(sg2vec.read_text())
+        timing = measured["timing"]
         idle_mw, run_mw = (board_line(i).split("VDD_IN ")[1].split("/")[0] for i in (IDLE_LINE, RUN_LINE))
         about = (
-            f"Drawn by `docs/figures/make.py` on a {platform.machine()} machine ({cpu}, "
+            f"Drawn by `docs/figures/make.py` on a {platform.machine()} machine ({measured['host']['cpu']}, "
             f"Python {platform.python_version()}): `sg2vec-edge export`, then `profile --target host --meter none` "
-            "of both models (the default windows: 5 s idle, 100 warm-up queries, then at least 1024 queries and "
-            "10 s), then `plot` of the two profiles: the latency of sg2vec's queries, the distribution of both, "
-            "and the comparison beside the paper's rows.\n\n"
+            f"of both models (the default windows: {timing['idle_s']:g} s idle, {timing['warmup_queries']} warm-up "
+            f"queries, then at least {timing['min_queries']} queries and {timing['duration_s']:g} s), then `plot` "
+            "of the two profiles: the latency of sg2vec's queries, the distribution of both, and the comparison "
+            "beside the paper's rows.\n\n"
             "The power trace is of a second sg2vec run, `--meter tegrastats --rail VDD_IN`: this machine has no "
-            "meter, so a stand-in `tegrastats` (`tests/standins/tegrastats`) printed real Jetson Xavier NX lines "
-            f"(`tests/data/tegrastats/XAVIER_NX.txt`: VDD_IN {idle_mw} until the warm-up began, {run_mw} after) "
-            "every 100 ms. It shows how a board's trace is drawn, not this machine's power; its energy per frame "
-            "is that replayed power times this machine's AIT, and it is in neither the comparison nor the table."
+            "meter, so a stand-in `tegrastats` (`tests/standins/tegrastats`) printed real lines of a Jetson Xavier "
+            "NX burn-in log (`tests/data/tegrastats/XAVIER_NX.txt`, from bjgeiser/tegra_burn) every 100 ms: "
+            f"VDD_IN {idle_mw} (CPUs at 100%, GPU idle) until the warm-up began, {run_mw} (CPUs and GPU at "
+            "99-100%) after. The idle window is thus a loaded board's, not an idle one's; the trace shows how a "
+            "board's trace is drawn, not this machine's power. Its energy per frame is that replayed power times "
+            "this machine's AIT, and it is in neither the comparison nor the table."
         )
         paragraphs = [textwrap.fill(p, 88, break_on_hyphens=False) for p in about.split("\n\n")]
         table = table.split("\n\n", 1)[0]
         (HERE / "README.md").write_text(
             "# The README's figures\n\n"
             + "\n\n".join(paragraphs)
-            + "\n\nThe table of the two profiles of the comparison:\n\n"
+            + "\n\nThe table of the comparison's two profiles, beside the paper's rows:\n\n"
             + table
             + "\n"
         )

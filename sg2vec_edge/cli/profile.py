@@ -18,7 +18,7 @@ from ..models import registry
 from ..profiling.inputs import recorded_clip
 from ..profiling.runners import RUNTIMES, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
-from ..profiling.store import load_profile, run_windows, write_profiles, write_updated
+from ..profiling.store import check_new, load_profile, run_windows, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
 from ..report import figures
 from ..report.table import FORMATS, render
@@ -316,6 +316,8 @@ def _energy(args) -> int:
     profile = load_profile(args.profile)
     if profile.get("reference"):
         raise UserError(f"{args.profile} is a reference profile from the paper, not a measured run")
+    if args.out is not None:
+        check_new(args.out)
     if profile["power_w"] is not None and args.out is None:
         raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
     windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
@@ -326,7 +328,7 @@ def _energy(args) -> int:
     figures = power_figures(meter, meter.read(), windows, profile["ait_ms"]["mean"])
     profile.update(figures)
     profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
-    write_updated(profile, destination)
+    write_updated(profile, destination, new=args.out is not None)
     print(
         f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
         f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}"

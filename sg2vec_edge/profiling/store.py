@@ -4,6 +4,7 @@ profiles of one run all, or none."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import math
@@ -16,7 +17,7 @@ import numpy as np
 from ..errors import MeterDataError, ProfileError, UserError
 from ..meters.energy import CLOCKS, MAX_POWER_W, Samples, Window, check_samples, power_trace, window_energy
 from ..models import registry
-from ..util.files import cannot, create_folder, read_json, write_all, write_atomic
+from ..util.files import cannot, create_folder, path_kind, read_json, staged, write_all, write_atomic
 from ..util.typed import is_number
 from .timing import Measurement
 
@@ -78,6 +79,8 @@ def _validate(path: Path, profile) -> dict:
         _check(path, profile, "energy_per_frame_mj", lambda v: isinstance(v, dict), "a table")
         for key in ("gross", "net"):
             _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
+    if "reference" not in profile:
+        _agrees_with_itself(path, profile)
     if _check(path, profile, "meter_samples", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
         _agrees_with_its_samples(path, profile)
     if "reference" in profile:
@@ -105,6 +108,31 @@ def _validate(path: Path, profile) -> dict:
         if profile.get(key.split(".")[0]) is not None:
             _check(path, profile, key, _line, "one line of text")
     return profile
+
+
+def _agrees_with_itself(path: Path, profile: dict) -> None:
+    """A measured profile's derived numbers follow from the others as the profile
+    computed them: net power is run minus idle, energy per frame is power x AIT, size is
+    the artifact's bytes / 1000, the idle window ends before the run window starts (the
+    paper's rounded figures are not held to this)."""
+    stated = []
+    if profile.get("power_w") is not None and None not in (profile["power_w"]["idle"], profile["power_w"]["run"]):
+        power, energy, mean = profile["power_w"], profile["energy_per_frame_mj"], profile["ait_ms"]["mean"]
+        stated += [
+            ("power_w.net", power["net"], power["run"] - power["idle"]),
+            ("energy_per_frame_mj.gross", energy["gross"], power["run"] * mean),
+            ("energy_per_frame_mj.net", energy["net"], power["net"] * mean),
+        ]
+    if is_number((profile.get("artifact") or {}).get("bytes")) and profile.get("size_kb") is not None:
+        stated.append(("size_kb", profile["size_kb"], profile["artifact"]["bytes"] / 1000))
+    for key, value, follows in stated:
+        if value is None or not math.isclose(value, follows, rel_tol=1e-9, abs_tol=1e-12):
+            raise ProfileError(
+                f"{path}: {key} is {value}, but the profile's other numbers give {follows:g}: the file was altered; "
+                "give the profile as 'sg2vec-edge profile' wrote it"
+            )
+    if profile.get("windows") is not None:
+        run_windows(path, profile)
 
 
 def _agrees_with_its_samples(path: Path, profile: dict) -> None:
@@ -206,8 +234,10 @@ def run_windows(path: Path, profile: dict) -> dict:
             _check(path, profile, f"windows.{name}.{key}", is_number, "a number of seconds")
         window = profile["windows"][name]
         if not window["end_monotonic"] > window["start_monotonic"]:
-            raise ProfileError(f"{path}: windows.{name} ends before it starts: the file is damaged")
+            raise ProfileError(f"{path}: windows.{name} does not end after it starts: the file is damaged")
         windows[name] = window
+    if windows["run"]["start_monotonic"] < windows["idle"]["end_monotonic"]:
+        raise ProfileError(f"{path}: windows.run starts before windows.idle ends: the file is damaged")
     return windows
 
 
@@ -247,11 +277,19 @@ _NO_LINKS = (errno.EPERM, errno.EOPNOTSUPP, errno.ENOTSUP, errno.ENOSYS)
 
 
 def _place_new(temporary: str, out_dir: Path, stem: str) -> Path:
-    """``temporary`` under the first free name ``stem[-N].json``: linked, which fails
-    rather than replace; where the filesystem has no links, the name is taken by an
-    exclusive create and the whole file renamed onto it."""
-    for attempt in range(1, 1000):
-        final = out_dir / (f"{stem}.json" if attempt == 1 else f"{stem}-{attempt}.json")
+    """``temporary`` under the first free name ``stem[-N].json``."""
+    names = [out_dir / (f"{stem}.json" if n == 1 else f"{stem}-{n}.json") for n in range(1, 1000)]
+    placed = _place(temporary, names)
+    if placed is None:
+        raise UserError(f"too many profiles named {stem}* in {out_dir}")
+    return placed
+
+
+def _place(temporary: str, names: list[Path]) -> Path | None:
+    """``temporary`` under the first of ``names`` that is free (None if none is):
+    linked, which fails rather than replace; where the filesystem has no links, the
+    name is taken by an exclusive create and the whole file renamed onto it."""
+    for final in names:
         try:
             os.link(temporary, final)
             return final
@@ -272,11 +310,28 @@ def _place_new(temporary: str, out_dir: Path, stem: str) -> Path:
             final.unlink()
             raise cannot("write", final, exc) from exc
         return final
-    raise UserError(f"too many profiles named {stem}* in {out_dir}")
+    return None
 
 
-def write_updated(profile: dict, path: Path) -> None:
-    """Replace ``path`` with ``profile`` atomically (filling in power afterwards)."""
+def check_new(path: Path) -> None:
+    """Refuse a path that exists: a second version of a profile never replaces a file."""
+    if path_kind(path, "--out") != "missing":
+        raise UserError(f"{path} exists: --out writes a new file, never over one; choose another name")
+
+
+def write_updated(profile: dict, path: Path, new: bool) -> None:
+    """``profile`` into ``path`` whole (filling in power afterwards): over the profile it
+    was read from, or, if ``new``, as a new file, never over one that exists."""
     if not path.parent.is_dir():
         raise UserError(f"no folder {path.parent} for {path}: create it or choose another --out")
-    write_atomic(path, _text(profile))
+    if not new:
+        write_atomic(path, _text(profile))
+        return
+    check_new(path)
+    temporary = staged(path.parent, _text(profile), ".profile-")
+    try:
+        if _place(temporary, [path]) is None:  # made since it was checked
+            check_new(path)
+    finally:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(temporary)

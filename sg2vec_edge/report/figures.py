@@ -204,8 +204,10 @@ def power_figure(profile: dict):
     axes.hlines(power["run"], run_start, run_end, color=RUN, lw=2, ls="--", zorder=2, gid="run-mean",
                 label="run window's power")  # fmt: skip
     label = _short(f"{' + '.join(rails)} ({profile['meter']['kind']})")
-    axes.plot(times - origin, watts, ".-", ms=3, lw=1, color="black", zorder=3,
-              gid="trace", label=label)  # fmt: skip
+    # Pixels in svg and pdf too: an external meter's log can give 100,000 samples.
+    axes.plot(
+        times - origin, watts, ".-", ms=3, lw=1, color="black", zorder=3, gid="trace", label=label, rasterized=True
+    )
     axes.text(
         0.01,
         0.97,
@@ -346,14 +348,18 @@ def plan(
     for figure, draw in _PER_PROFILE.items():
         for name, profile in usable.get(figure, []):
             planned.append(Planned(f"{name}-{figure}", lambda d=draw, p=profile: d(p)))
-    # A figure of several profiles is named after the first, +N counting the others.
-    stem = named[0][0] if len(named) == 1 else f"{named[0][0]}+{len(named) - 1}"
     if usable.get("distribution"):
-        planned.append(Planned(f"{stem}-distribution", lambda: distribution_figure(usable["distribution"])))
+        shown = usable["distribution"]
+        planned.append(Planned(f"{_stem(shown)}-distribution", lambda: distribution_figure(shown)))
     if "comparison" in wanted:
         everything = [p for _, p in named] + references
-        planned.append(Planned(f"{stem}-comparison", lambda: comparison_figure(everything)))
+        planned.append(Planned(f"{_stem(named)}-comparison", lambda: comparison_figure(everything)))
     return planned, notes
+
+
+def _stem(named: list[tuple[str, dict]]) -> str:
+    """A figure of several profiles is named after the first it shows, +N counting the others."""
+    return named[0][0] if len(named) == 1 else f"{named[0][0]}+{len(named) - 1}"
 
 
 def rendered(planned: list[Planned], fmt: str) -> list[tuple[str, bytes]]:
