@@ -87,9 +87,10 @@ def _printable(line: str) -> str:
 _ANSI = re.compile(r"\x1b\[[0-9;?]*[ -/]*[@-~]")
 
 
-def printable(text: str) -> str:
+def one_line(text: str) -> str:
     """``text`` on one line: each control character (a line break in a file's name)
-    written as its escape, as ``repr`` writes it."""
+    written as its escape, as ``repr`` writes it. Unlike ``_printable`` (a child's
+    output, whose control characters are dropped), nothing of a user's message is lost."""
     return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 

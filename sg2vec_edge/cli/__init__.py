@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import sys
 
-from ..errors import UserError, printable
+from ..errors import UserError, one_line
 from . import check, data, export, profile, train
 from .arguments import PROG, Parser
 
@@ -36,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.run(args)
     except UserError as exc:
-        print(f"{PROG}: error: {printable(str(exc))}", file=sys.stderr)
+        print(f"{PROG}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as exc:
         if exc.name in EXTRAS:

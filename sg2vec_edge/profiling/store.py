@@ -82,7 +82,9 @@ def _validate(path: Path, profile) -> dict:
     if "reference" not in profile:
         _agrees_with_itself(path, profile)
     if _check(path, profile, "meter_samples", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
-        _agrees_with_its_samples(path, profile)
+        _agrees_with_its_samples(path, profile)  # its windows too
+    elif profile.get("windows") is not None:
+        run_windows(path, profile)
     if "reference" in profile:
         _check(path, profile, "reference.label", _line, "one line of text")
     else:
@@ -113,8 +115,7 @@ def _validate(path: Path, profile) -> dict:
 def _agrees_with_itself(path: Path, profile: dict) -> None:
     """A measured profile's derived numbers follow from the others as the profile
     computed them: net power is run minus idle, energy per frame is power x AIT, size is
-    the artifact's bytes / 1000, the idle window ends before the run window starts (the
-    paper's rounded figures are not held to this)."""
+    the artifact's bytes / 1000 (the paper's rounded figures are not held to this)."""
     stated = []
     if profile.get("power_w") is not None and None not in (profile["power_w"]["idle"], profile["power_w"]["run"]):
         power, energy, mean = profile["power_w"], profile["energy_per_frame_mj"], profile["ait_ms"]["mean"]
@@ -131,14 +132,12 @@ def _agrees_with_itself(path: Path, profile: dict) -> None:
                 f"{path}: {key} is {value}, but the profile's other numbers give {follows:g}: the file was altered; "
                 "give the profile as 'sg2vec-edge profile' wrote it"
             )
-    if profile.get("windows") is not None:
-        run_windows(path, profile)
 
 
 def _agrees_with_its_samples(path: Path, profile: dict) -> None:
     """The kept meter samples: equal-length lists of numbers on a known clock, each a
-    physical reading, the counted channels among them, and giving the windows the
-    power the profile states (an edited power, window or clock is refused)."""
+    physical reading, the counted channels among them, and giving the windows (checked
+    here) the power the profile states (an edited power, window or clock is refused)."""
     numbers = lambda v: isinstance(v, list) and all(is_number(x) for x in v)  # noqa: E731
     _check(path, profile, "meter_samples.kind", lambda v: v in ("power", "counter"), "power or counter")
     _check(path, profile, "meter_samples.clock", lambda v: v in CLOCKS, " or ".join(CLOCKS))
