@@ -728,9 +728,13 @@ CASES = [
     ),
     (
         "plot: an edited run power",
-        {"p.json": json.dumps(metered_profile(  # net and energy per frame follow the edit: only the samples tell
-            power_w={"idle": 2.0, "run": 50.0, "net": 48.0}, energy_per_frame_mj={"gross": 12.5, "net": 12.0}
-        ))},
+        {
+            "p.json": json.dumps(
+                metered_profile(  # net and energy per frame follow the edit: only the samples tell
+                    power_w={"idle": 2.0, "run": 50.0, "net": 48.0}, energy_per_frame_mj={"gross": 12.5, "net": 12.0}
+                )
+            )
+        },
         ["plot", "p.json"],
         "meter_samples: they give the run window 2 W, the profile states 50 W: the file is damaged or was altered",
     ),
@@ -823,6 +827,12 @@ CASES = [
         "energy_per_frame_mj.net is 999.0, but the profile's other numbers give 0: the file was altered",
     ),
     (
+        "table: a size past any float",
+        {"p.json": json.dumps(measured_profile(size_kb=10**400))},
+        ["table", "p.json"],
+        "size_kb must be a positive number",
+    ),
+    (
         "table: an edited size",
         {"p.json": json.dumps(measured_profile(size_kb=1.0, artifact={"bytes": 310_200}))},
         ["table", "p.json"],
@@ -830,16 +840,28 @@ CASES = [
     ),
     (
         "table: a run window that starts inside the idle window",
-        {"p.json": json.dumps(measured_profile(windows={
-            "idle": {"start": T0, "end": T0 + 5, "start_monotonic": 100.0, "end_monotonic": 105.0},
-            "run": {"start": T0 + 4, "end": T0 + 15, "start_monotonic": 104.0, "end_monotonic": 115.0},
-        }))},
+        {
+            "p.json": json.dumps(
+                measured_profile(
+                    windows={
+                        "idle": {"start": T0, "end": T0 + 5, "start_monotonic": 100.0, "end_monotonic": 105.0},
+                        "run": {"start": T0 + 4, "end": T0 + 15, "start_monotonic": 104.0, "end_monotonic": 115.0},
+                    }
+                )
+            )
+        },
         ["table", "p.json"],
         "windows.run starts before windows.idle ends: the file is damaged",
     ),  # fmt: skip
     (
         "energy: --out onto another file",
         {"log.csv": generic_log(GOOD_POWER), "other.json": json.dumps(measured_profile(model="dpm"))},
+        ["energy", "good.json", "--meter", "csv:log.csv", "--out", "other.json"],
+        "other.json exists: --out writes a new file, never over one; choose another name",
+    ),
+    (
+        "energy: --out onto a file is refused before the log is read",
+        {"log.csv": "not a meter log\n", "other.json": "x"},
         ["energy", "good.json", "--meter", "csv:log.csv", "--out", "other.json"],
         "other.json exists: --out writes a new file, never over one; choose another name",
     ),

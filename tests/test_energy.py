@@ -113,17 +113,17 @@ def test_a_falling_counter_is_a_wrap_not_a_bad_sample():
 
 
 def test_a_counters_power_trace_by_hand():
-    # A RAPL-like counter in uJ wrapping at 3,000,000: 1 W over [0, 1], 1.5 W over [1, 2], then a wrap
-    # inside a 2 W second.
+    # A RAPL-like counter in uJ wrapping at 5,000,000: 1 W over [0, 1], 1.5 W over [1, 3], then 2 W over
+    # [3, 3.5], which takes it to the wrap exactly.
     samples = Samples(
         "counter",
-        np.array([0.0, 1.0, 2.0, 3.0]),
-        {"package-0": np.array([0, 1_000_000, 2_500_000, 1_500_000])},
+        np.array([0.0, 1.0, 3.0, 3.5]),
+        {"package-0": np.array([0, 1_000_000, 4_000_000, 0])},
         counter_scale_j=1e-6,
-        counter_range={"package-0": 3_000_000},
+        counter_range={"package-0": 5_000_000},
     )
     times, watts = power_trace(samples, ["package-0"])
-    np.testing.assert_allclose(times, [0.5, 1.5, 2.5])
+    np.testing.assert_allclose(times, [0.5, 2.0, 3.25])
     np.testing.assert_allclose(watts, [1.0, 1.5, 2.0])
     power = Samples("power", np.array([0.0, 1.0]), {"a": np.array([1.0, 2.0]), "b": np.array([0.5, 0.5])})
     np.testing.assert_array_equal(power_trace(power, ["a", "b"])[1], [1.5, 2.5])
