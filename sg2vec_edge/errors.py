@@ -60,6 +60,10 @@ class HarnessError(UserError):
     """The C++ harness cannot be built, or did not run as its protocol says."""
 
 
+class RemoteError(UserError):
+    """A board that cannot be reached over SSH, or lacks what a remote profile needs there."""
+
+
 class TrtexecError(UserError):
     """trtexec is missing, failed, or wrote something that is not its timing output."""
 

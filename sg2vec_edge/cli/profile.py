@@ -15,6 +15,7 @@ from ..errors import UserError
 from ..meters import choose
 from ..meters.energy import Window
 from ..models import registry
+from ..profiling import remote
 from ..profiling.inputs import recorded_clip
 from ..profiling.runners import RUNTIMES, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
@@ -131,6 +132,25 @@ def register(commands) -> None:
         "--plot", action="store_true", help="draw the profiles' figures (png) beside them in --out (needs [plot])"
     )
     add_meter_options(profile)
+    board = profile.add_argument_group("profiling a board from this machine, over SSH (docs/boards.md)")
+    board.add_argument(
+        "--remote",
+        action="append",
+        metavar="DEST",
+        help="measure on this board, an ssh destination (user@host, or a Host of your ssh config); repeatable: "
+        "several boards at once, a profile of each",
+    )
+    board.add_argument("--ssh-config", type=given_path, help="the ssh config file to use (ssh -F)")
+    board.add_argument(
+        "--remote-dir", help=f"the board's folder for what it is sent (default ~/.cache/{remote.CACHE_FOLDER} there)"
+    )
+    board.add_argument(
+        "--remote-env",
+        action="append",
+        metavar="NAME=VALUE",
+        help="environment of every command on the board, e.g. PATH, LD_LIBRARY_PATH, ONNXRUNTIME_ROOT (repeatable)",
+    )
+    board.add_argument("--remote-python", help="the board's Python (default python3)")
     profile.set_defaults(run=run)
 
     table = commands.add_parser("table", help="the paper's hardware comparison table from profile files")
@@ -172,10 +192,11 @@ def run(args: argparse.Namespace) -> int:
 def _profile(args) -> int:
     target = load_target(args.target)
     names = chosen_models(args.model)
+    route = _route(args)
     # Every input is checked before the first idle window, so that nothing fails after minutes of measuring.
-    providers = provider_names(args.providers) if args.providers else ()
+    providers = provider_names(args.providers, here=route is None) if args.providers else ()
     device = runtime_device(args.runtime, providers)
-    meter, reason = choose(args.meter, target.power.meters, meter_options(args, target.power.total_rails), device)
+    options = meter_options(args, target.power.total_rails)
     recorded = _recorded_clips(args)
     check_writable(args.out, "--out")
     if args.plot:
@@ -188,9 +209,11 @@ def _profile(args) -> int:
         threads=args.threads,
         cpus=args.cpus,
     )
-    check_windows(meter, timing)
-    # The runtime too, before the missing artifacts are exported: a refusal leaves nothing behind.
-    runner = prepare_runner(args.runtime, providers, args.trtexec, args.fp16, print)
+    if route is None:
+        meter, reason = choose(args.meter, target.power.meters, options, device)
+        check_windows(meter, timing)
+        # The runtime too, before the missing artifacts are exported: a refusal leaves nothing behind.
+        runner = prepare_runner(args.runtime, providers, args.trtexec, args.fp16, print)
     artifacts = args.artifacts or Path(DEFAULT_ARTIFACTS)
     missing = [n for n in names if path_kind(artifact_path(artifacts, n, args.runtime)) != "file"]
     if missing and args.artifacts is not None and not args.export_missing:
@@ -203,6 +226,12 @@ def _profile(args) -> int:
         print(f"no {', '.join(missing)} artifacts in {artifacts}: exporting them first for target {target.name}")
         export_models(tuple(missing), target, artifacts, DEFAULT_MAX_NODES)
     progress = lambda message: print(message, flush=True)  # noqa: E731
+    if route is not None:
+        work = remote.Work(
+            target, names, args.runtime, providers, device, args.meter, options, artifacts, timing, recorded
+        )
+        _write_and_show(remote.profile_boards(route, work, progress), args)
+        return 0
     with contextlib.ExitStack() as stack, pinned(timing.cpus):
         # Every model's artifact, inputs and runtime (an engine built) first: a bad one
         # fails before the first is measured.
@@ -220,6 +249,42 @@ def _profile(args) -> int:
         ]
         print(reason)
         profiles = [profile_model(p, target, meter, reason, timing, progress) for p in prepared]
+    _write_and_show(profiles, args)
+    return 0
+
+
+def _route(args) -> remote.Route | None:
+    """The boards to measure on (``--remote``), or None for this machine; the SSH
+    options checked against what they go with."""
+    given = [o for o, v in (("--ssh-config", args.ssh_config), ("--remote-dir", args.remote_dir),
+                            ("--remote-env", args.remote_env), ("--remote-python", args.remote_python)) if v]  # fmt: skip
+    if not args.remote:
+        if given:
+            raise UserError(f"{given[0]} says how to reach a board: it needs --remote DEST")
+        return None
+    if args.runtime not in remote.BOARD_RUNTIMES:
+        raise UserError(
+            f"--runtime {args.runtime} runs PyTorch, which stays on the workstation: on a board, time "
+            f"{', '.join(remote.BOARD_RUNTIMES)}"
+        )
+    for option, value in (("--cpus", args.cpus), ("--trtexec", args.trtexec), ("--fp16", args.fp16)):
+        if value:
+            raise UserError(f"{option} is not taken with --remote in this version: leave it out")
+    if len(set(args.remote)) != len(args.remote):
+        raise UserError("--remote names a board twice: give each once")
+    if args.ssh_config is not None and path_kind(args.ssh_config, "--ssh-config") != "file":
+        raise UserError(f"--ssh-config {args.ssh_config} is not a file: give your ssh config's path")
+    return remote.Route(
+        tuple(args.remote),
+        args.ssh_config,
+        args.remote_dir,
+        remote.parse_env(args.remote_env or []),
+        args.remote_python or "python3",
+    )
+
+
+def _write_and_show(profiles: list[dict], args) -> None:
+    """The profiles written (all or none), summed up, in the table, and drawn if asked."""
     written = write_profiles(profiles, args.out)  # all or none
     for profile, path in zip(profiles, written):
         print(f"{_profile_summary(profile)} -> {path}")
@@ -229,7 +294,6 @@ def _profile(args) -> int:
     print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
     if args.plot:
         _draw(written, args.out, "png", figures.FIGURES, False, False)
-    return 0
 
 
 def _recorded_clips(args) -> dict:

@@ -8,6 +8,7 @@ order, and takes the first this machine offers.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable
 
 from ..errors import MeterError
 from .base import Meter, NullMeter
@@ -73,30 +74,42 @@ def _misses(meter: Meter, device: str) -> str | None:
     )
 
 
-def choose(spec: str, target_meters: tuple[str, ...], options: MeterOptions, device: str) -> tuple[Meter, str]:
+def choose(
+    spec: str,
+    target_meters: tuple[str, ...],
+    options: MeterOptions,
+    device: str,
+    unavailable: Callable[[Meter], str | None] = Meter.unavailable,
+    where: str = "this machine",
+) -> tuple[Meter, str]:
     """The meter for ``--meter spec`` when the model runs on ``device`` ("cpu" or
     "gpu"), and one line saying why it was chosen.
 
     A named meter that cannot be used here, or does not cover ``device``, is an error
     (with its reason); ``auto`` takes the first of the target's meters that covers
     ``device`` and is available, else falls back to ``none`` and says what it tried.
+    ``unavailable(meter)`` says why a meter cannot be used ``where`` it would sample
+    (a board's, for ``profile --remote``).
     """
     if spec != "auto":
         meter = build(spec, options)
-        reason = _misses(meter, device) or meter.unavailable()
+        reason = _misses(meter, device) or unavailable(meter)
         if reason:
             raise MeterError(f"meter {spec} cannot be used: {reason}")
         return meter, f"meter {meter.name}: asked for with --meter"
     tried = []
     for name in target_meters:
         meter = build(name, options)
-        reason = _misses(meter, device) or meter.unavailable()
+        reason = _misses(meter, device) or unavailable(meter)
         if reason is None:
             rest = f" ({'; '.join(tried)})" if tried else ""
             return (
                 meter,
-                f"meter {name}: the first of the target's meters ({', '.join(target_meters)}) this machine offers{rest}",
+                f"meter {name}: the first of the target's meters ({', '.join(target_meters)}) {where} offers{rest}",
             )
         tried.append(f"{name}: {reason}")
     listed = "; ".join(tried) if tried else "the target lists no meter"
-    return NullMeter(), f"meter none: no meter the target lists is available here ({listed}); power is not measured"
+    return (
+        NullMeter(),
+        f"meter none: no meter the target lists is available on {where} ({listed}); power is not measured",
+    )

@@ -23,6 +23,10 @@ from .energy import Samples
 class Meter:
     name = "meter"
     covers: tuple[str, ...] = ()  # the devices ("cpu", "gpu") whose power its channels include
+    # A meter that samples on a board (``board_command``): how long its first line may
+    # take, and how long to wait for a line past the last window.
+    first_line_s = 5.0
+    tail_s = 1.0
 
     def unavailable(self) -> str | None:
         return None
@@ -36,6 +40,18 @@ class Meter:
         raise NotImplementedError
 
     def stop(self) -> Samples:
+        raise NotImplementedError
+
+    def board_command(self) -> list[str] | None:
+        """The command that samples this meter on a board (``profile --remote``), one
+        line per sample, which ``from_lines`` reads; None: it samples only where it runs."""
+        return None
+
+    def check_first_line(self, line: str) -> None:
+        """Raise when the first line of ``board_command`` shows it cannot measure."""
+
+    def from_lines(self, lines: list[tuple[float, str]]) -> Samples:
+        """The samples of ``board_command``'s lines, each with the time it was read."""
         raise NotImplementedError
 
     def channels(self, samples: Samples) -> list[str]:

@@ -57,6 +57,33 @@ class TegrastatsMeter(Meter):
     def sample_period_s(self) -> float:
         return self.interval_ms / 1000.0
 
+    def board_command(self) -> list[str]:
+        return [self.command, "--interval", str(self.interval_ms)]
+
+    @property
+    def first_line_s(self) -> float:
+        return FIRST_LINE_S + 3 * self.interval_ms / 1000.0
+
+    @property
+    def tail_s(self) -> float:
+        return 1.0 + 3 * self.interval_ms / 1000.0
+
+    def check_first_line(self, line: str) -> None:
+        """A first line that names the rails to count, so that a tegrastats that shows
+        none, or a bad --rail, fails before the idle window."""
+        first = parse_rails(line)
+        if not first:
+            raise MeterDataError(
+                "tegrastats prints no power rails (it shows them only to root): run the profile as root, e.g. with sudo"
+            )
+        select_rails(list(first), self.rails, self.total_rails, "tegrastats")
+
+    def from_lines(self, lines: list[tuple[float, str]]) -> Samples:
+        with_rails = [(t, r) for t, r in ((t, parse_rails(line)) for t, line in lines) if r]
+        names = list(with_rails[0][1])
+        rows = [(t, r) for t, r in with_rails if all(n in r for n in names)]
+        return Samples("power", np.array([t for t, _ in rows]), {n: np.array([r[n] for _, r in rows]) for n in names})
+
     def unavailable(self) -> str | None:
         if shutil.which(self.command) is None:
             return (
@@ -69,7 +96,7 @@ class TegrastatsMeter(Meter):
         # The first line is waited for, and must name the rails to count, so that a
         # tegrastats that prints nothing or no rails fails before the idle window.
         self._child = StampedLines([self.command, "--interval", str(self.interval_ms)], MeterDataError)
-        deadline = time.monotonic() + FIRST_LINE_S + 3 * self.interval_ms / 1000.0
+        deadline = time.monotonic() + self.first_line_s
         while not self._child.lines and time.monotonic() < deadline and self._child.process.poll() is None:
             time.sleep(0.005)
         try:
@@ -78,13 +105,7 @@ class TegrastatsMeter(Meter):
                     f"'{self.command}' printed nothing in {deadline - self._child.started:.1f} s: "
                     "check that it runs on this board"
                 )
-            first = parse_rails(self._child.lines[0][1])
-            if not first:
-                raise MeterDataError(
-                    "tegrastats prints no power rails (it shows them only to root): "
-                    "run the profile as root, e.g. with sudo"
-                )
-            select_rails(list(first), self.rails, self.total_rails, "tegrastats")  # a bad --rail
+            self.check_first_line(self._child.lines[0][1])
         except BaseException:
             self._child.stop(grace_s=5)
             raise
@@ -93,14 +114,11 @@ class TegrastatsMeter(Meter):
         # Wait for one line past the end, so the last window is covered.
         ended = time.monotonic()
         lines = self._child.lines
-        deadline = time.monotonic() + 1.0 + 3 * self.interval_ms / 1000.0
+        deadline = time.monotonic() + self.tail_s
         while lines[-1][0] <= ended and time.monotonic() < deadline and self._child.process.poll() is None:
             time.sleep(0.005)
         self._child.stop(grace_s=5)
-        with_rails = [(t, r) for t, r in ((t, parse_rails(line)) for t, line in lines) if r]
-        names = list(with_rails[0][1])
-        rows = [(t, r) for t, r in with_rails if all(n in r for n in names)]
-        return Samples("power", np.array([t for t, _ in rows]), {n: np.array([r[n] for _, r in rows]) for n in names})
+        return self.from_lines(lines)
 
     def channels(self, samples: Samples) -> list[str]:
         return select_rails(list(samples.channels), self.rails, self.total_rails, "tegrastats")

@@ -32,12 +32,13 @@ def artifact_path(artifacts: Path, model: str, runtime: str) -> Path:
     return artifacts / artifact_names(model)[RUNTIMES[runtime].artifact]
 
 
-def host_mismatch(target: Target) -> str | None:
-    machine = platform.machine()
+def host_mismatch(target: Target, machine: str | None = None) -> str | None:
+    """Why the numbers of a host of architecture ``machine`` (default: this one) do not describe ``target``."""
+    machine = machine or platform.machine()
     if target.arch not in ("any", machine):
         return (
             f"profiling target {target.name} ({target.arch}) on a {machine} host: these numbers describe "
-            f"this machine, not a {target.name}"
+            f"that machine, not a {target.name}"
         )
     return None
 
@@ -122,9 +123,9 @@ def _measure(model: str, runtime: str, timed: Callable[[], TimedRun], meter: Met
     return Measured({"idle": idle, "run": run.window}, run, samples)
 
 
-def _warnings(measured: Measured, target: Target, facts: dict) -> list[str]:
+def _warnings(measured: Measured, target: Target, facts: dict, machine: str) -> list[str]:
     warnings = measured.timed.measurement.warnings()
-    mismatch = host_mismatch(target)
+    mismatch = host_mismatch(target, machine)
     if mismatch:
         warnings.append(mismatch)
     if facts["target"]["name"] != target.name:
@@ -134,8 +135,8 @@ def _warnings(measured: Measured, target: Target, facts: dict) -> list[str]:
     return warnings
 
 
-def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, measured: Measured) -> dict:
-    """The profile's timing part (power is added when a meter sampled)."""
+def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, measured: Measured, host: dict) -> dict:
+    """The profile's timing part (power is added when a meter sampled), on ``host``."""
     stats = measured.timed.measurement.stats_ms()
     warm = measured.timed.warmup_ns
     return {
@@ -144,7 +145,7 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
         "runtime": runtime,
         "target": target.name,
         "target_settings": target.as_dict(),
-        "host": host_metadata(),
+        "host": host,
         "artifact": {
             "path": str(path),
             "sha256": file_sha256(path),
@@ -169,22 +170,23 @@ def _record(model: str, runtime: str, path: Path, facts: dict, target: Target, m
         "meter": None,
         "meter_samples": None,
         "windows": {name: window.as_dict() for name, window in measured.windows.items()},
-        "target_matches_host": host_mismatch(target) is None,
-        "warnings": _warnings(measured, target, facts),
+        "target_matches_host": host_mismatch(target, host["machine"]) is None,
+        "warnings": _warnings(measured, target, facts, host["machine"]),
     }
 
 
 @dataclass(frozen=True)
 class Prepared:
     """A model ready to be measured: its artifact, facts and inputs, and the runtime's
-    timed run (an engine built, a harness's inputs written in ``folder``)."""
+    timed run here (an engine built, a harness's inputs written in ``folder``; None
+    when a board runs it, ``remote``)."""
 
     model: str
     runtime: str
     path: Path
     facts: dict
     inputs: Inputs
-    timed: Callable[[], TimedRun]
+    timed: Callable[[], TimedRun] | None
 
 
 def prepare_model(
@@ -215,10 +217,17 @@ def profile_model(
     timing: TimingSettings,
     progress: Callable[[str], None],
 ) -> dict:
-    """Measure a prepared model: its profile."""
+    """Measure a prepared model on this machine: its profile."""
+    measured = _measure(prepared.model, prepared.runtime, prepared.timed, meter, timing, progress)
+    return profile_of(prepared, measured, target, meter, meter_reason, timing, host_metadata())
+
+
+def profile_of(
+    prepared: Prepared, measured: Measured, target: Target, meter: Meter, meter_reason: str, timing, host: dict
+) -> dict:
+    """The profile of a model measured on ``host`` (this machine, or a board over SSH)."""
     model, path, facts, inputs = prepared.model, prepared.path, prepared.facts, prepared.inputs
-    measured = _measure(model, prepared.runtime, prepared.timed, meter, timing, progress)
-    profile = _record(model, prepared.runtime, path, facts, target, measured)
+    profile = _record(model, prepared.runtime, path, facts, target, measured, host)
     profile.update(meter_choice=meter_reason, timing=timing.as_dict(), inputs=inputs.description)
     profile.update(measured.timed.facts)
     if measured.timed.no_power:

@@ -106,6 +106,9 @@ def _validate(path: Path, profile) -> dict:
             lambda v: isinstance(v, dict) and isinstance(v.get("fp16"), bool),
             "a table with fp16",
         )
+    if profile.get("remote") is not None:  # the table reads it: measured on a board over SSH
+        _check(path, profile, "remote", lambda v: isinstance(v, dict), "a table")
+        _check(path, profile, "remote.destination", _line, "one line of text")
     for key in ("target_label", "meter.kind"):  # optional: checked where present
         if profile.get(key.split(".")[0]) is not None:
             _check(path, profile, key, _line, "one line of text")

@@ -73,7 +73,9 @@ def source_of(profile: dict) -> str:
         return profile["reference"]["label"]
     host = profile.get("host", {})
     threads = profile.get("timing", {}).get("intra_op_threads")
-    return f"measured: {host.get('cpu', '?')}, {runtime_label(profile)}, {threads} thread(s)"
+    # A board's column names it (its target and destination): boards of one run share a row.
+    where = "on boards over SSH" if profile.get("remote") else host.get("cpu", "?")
+    return f"measured: {where}, {runtime_label(profile)}, {threads} thread(s)"
 
 
 @dataclass

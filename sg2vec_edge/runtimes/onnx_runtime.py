@@ -21,14 +21,19 @@ PROVIDERS = {"cpu": "CPUExecutionProvider", "cuda": "CUDAExecutionProvider", "te
 GPU_PROVIDERS = ("CUDAExecutionProvider", "TensorrtExecutionProvider")
 
 
-def provider_names(text: str) -> tuple[str, ...]:
+def provider_names(text: str, here: bool = True) -> tuple[str, ...]:
     """``--providers tensorrt,cuda,cpu`` as ONNX Runtime's names, checked against those
-    this install has: a missing one is an error, never a silent fall-back to the CPU."""
-    import onnxruntime as ort
-
+    this install has (``here``; a board's runner checks its own): a missing one is an
+    error, never a silent fall-back to the CPU."""
     wanted = tuple(PROVIDERS.get(p.strip().lower(), p.strip()) for p in text.split(","))
     if "" in wanted:
         raise UserError(f"--providers takes names separated by commas, e.g. tensorrt,cuda,cpu, not '{text}'")
+    if len(set(wanted)) != len(wanted):
+        raise UserError(f"--providers names a provider twice: {text}")
+    if not here:
+        return wanted
+    import onnxruntime as ort
+
     available = ort.get_available_providers()
     missing = [p for p in wanted if p not in available]
     if missing:
@@ -36,8 +41,6 @@ def provider_names(text: str) -> tuple[str, ...]:
             f"ONNX Runtime {ort.__version__} here has no {', '.join(missing) or 'provider named'}: it has "
             f"{', '.join(available)} (a Jetson needs NVIDIA's onnxruntime-gpu wheel for CUDA and TensorRT)"
         )
-    if len(set(wanted)) != len(wanted):
-        raise UserError(f"--providers names a provider twice: {text}")
     return wanted
 
 

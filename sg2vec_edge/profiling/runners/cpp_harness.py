@@ -52,6 +52,11 @@ def sources() -> Path:
     return Path(str(bundled("cpp")))
 
 
+def source_files() -> list[Path]:
+    """What the harness is built from (the fetch script is not)."""
+    return sorted(p for p in sources().iterdir() if p.suffix in (".hpp", ".cpp") or p.name == "CMakeLists.txt")
+
+
 def _first_line(command: list[str]) -> str:
     done = children.run(command, TOOL_LIMIT_S, "the most a --version is given", HarnessError)
     return (done.stdout or done.stderr).strip().splitlines()[0] if done.returncode == 0 else ""
@@ -151,7 +156,7 @@ def build(runtime: str, progress: Callable[[str], None]) -> Path:
     tools = _tools()
     options, linked = _configuration(runtime, progress)
     source = sources()
-    files = sorted(p for p in source.iterdir() if p.suffix in (".hpp", ".cpp") or p.name == "CMakeLists.txt")
+    files = source_files()
     key = hashlib.sha256(
         json.dumps(
             {"runtime": runtime, "tools": tools, "linked": linked, "sources": {p.name: p.read_text() for p in files}},

@@ -1,0 +1,565 @@
+"""Profiles measured on a board from the workstation (``profile --remote DEST``).
+
+The board needs no sg2vec-edge: a supervisor (``data/board/supervisor.py``, Python 3.5's
+standard library) runs each model's windows there, the board's meter sampling on the
+board's monotonic clock as the runtime runs; the runtime is the board's own (a small
+ONNX Runtime runner, ``data/board/runner.py``, for Python 3.6+ with NumPy and ONNX
+Runtime; the C++ harness built there; its trtexec). The raw data comes back, and the
+workstation computes statistics, power and energy with the code of a local run, into
+the same profile, with a ``remote`` block saying how it got there. Files are copied
+only when the board's copy differs (by sha256).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import queue
+import re
+import shlex
+import tempfile
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path, PurePosixPath
+from typing import Callable
+
+import numpy as np
+
+from ..data import bundled
+from ..errors import HarnessError, MeterDataError, RemoteError, telling_line
+from ..meters import choose
+from ..meters.base import Meter, NullMeter
+from ..meters.energy import Window
+from ..models import registry
+from ..runtimes.artifacts import read_facts
+from ..util.files import file_sha256
+from ..util.ssh import Connection, quoted
+from .inputs import RecordedClip, model_inputs
+from .runners import cpp_harness
+from .session import Measured, Prepared, artifact_path, check_windows, profile_of
+from .timing import TimedRun, TimingSettings
+
+# The board's folder, unless --remote-dir: under the remote user's cache folder.
+CACHE_FOLDER = "sg2vec-edge/board"
+# What a board can time (PyTorch runs only on the workstation).
+BOARD_RUNTIMES = ("onnxruntime", "cpp-onnxruntime", "cpp-libtorch")
+SUPERVISOR_PYTHON = (3, 5)  # the DRIVE PX 2's Ubuntu 16.04
+RUNNER_PYTHON = (3, 6)  # JetPack 4
+_ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
+COPY_LIMIT_S = 1800  # an artifact of a few MB over a slow link
+JOB_LIMIT_S = 120  # a job that is not a measurement or a build (facts, a probe)
+BOARD_SCHEMA = "sg2vec-edge.board/1"  # what the supervisor's lines say they are
+
+# Each file's sha256 on the board, or null: Python 3.5's standard library only.
+_HASHES = """
+import hashlib, json, sys
+found = {}
+for name in sys.argv[1:]:
+    try:
+        digest = hashlib.sha256()
+        with open(name, "rb") as handle:
+            for block in iter(lambda: handle.read(1 << 20), b""):
+                digest.update(block)
+        found[name] = digest.hexdigest()
+    except (IOError, OSError):
+        found[name] = None
+print(json.dumps(found))
+"""
+
+
+def board_files() -> Path:
+    return Path(str(bundled("board")))
+
+
+def parse_env(values: list[str]) -> dict[str, str]:
+    """``--remote-env NAME=VALUE`` options, checked."""
+    env = {}
+    for value in values:
+        name, sign, text = value.partition("=")
+        if not sign or not _ENV_NAME.match(name):
+            raise RemoteError(f"--remote-env takes NAME=VALUE, e.g. LD_LIBRARY_PATH=/usr/local/lib, not '{value}'")
+        env[name] = text
+    return env
+
+
+@dataclass
+class Board:
+    """One board over one SSH connection: where its files are, with what environment
+    and Python its commands run, what it is, and what was done there."""
+
+    destination: str
+    connection: Connection
+    folder: str
+    env: dict[str, str]
+    python: str
+    ssh_config: str | None = None
+    host: dict = field(default_factory=dict)
+    copied: dict = field(default_factory=dict)  # name -> sha256, bytes, whether this run copied it
+    commands: list = field(default_factory=list)  # the board-side command lines of the measurements
+    transfer_s: float = 0.0
+    run_s: float = 0.0
+
+    def line(self, words: list[str]) -> str:
+        """A shell command line that runs ``words`` in the board's folder, with ``--remote-env``."""
+        env = ["env", *(f"{k}={v}" for k, v in self.env.items())] if self.env else []
+        return f"cd {shlex.quote(self.folder)} && exec {quoted([*env, *words])}"
+
+    def job(self, job: dict, what: str, limit_s: float, on_event: Callable[[str], None] = lambda event: None) -> dict:
+        """``job`` done by the board's supervisor: its result. Its standard input stays
+        open while this waits; closing it (here, or a lost connection) ends the job and
+        everything it started on the board."""
+        with tempfile.TemporaryFile() as stderr:
+            process = self.connection.start(self.line([self.python, "board/supervisor.py"]), stderr)
+            records: queue.Queue = queue.Queue()
+            threading.Thread(target=_read_lines, args=(process.stdout, records), daemon=True).start()
+            try:
+                with contextlib.suppress(BrokenPipeError):
+                    process.stdin.write((json.dumps(job) + "\n").encode())
+                    process.stdin.flush()
+                deadline = time.monotonic() + limit_s
+                while True:
+                    try:
+                        raw = records.get(timeout=max(0.0, deadline - time.monotonic()))
+                    except queue.Empty:
+                        raise RemoteError(
+                            f"{what} on {self.destination} did not finish within {limit_s:g} s and was stopped"
+                        ) from None
+                    if raw is None:
+                        break
+                    record = _record(raw)
+                    if record is None:
+                        continue  # not the supervisor's: a line the login shell printed
+                    if "event" in record:
+                        on_event(record["event"])
+                    elif "error" in record:
+                        raise RemoteError(f"{self.destination}: {record['error']}")
+                    else:
+                        return record
+            finally:
+                with contextlib.suppress(OSError):
+                    process.stdin.close()
+                _end(process)
+            stderr.seek(0)
+            said = stderr.read().decode("utf-8", errors="replace")
+        if process.returncode == 255 or self.connection.lost():
+            raise RemoteError(
+                f"the connection to {self.destination} was lost during {what} ({telling_line(said)}); "
+                "what ran on the board was stopped with it"
+            )
+        raise RemoteError(
+            f"the board-side supervisor on {self.destination} ended during {what} without a result "
+            f"({telling_line(said)}): check that {self.python} there is Python 3.5 or later"
+        )
+
+    def run(self, words: list[str], what: str, limit_s: float = JOB_LIMIT_S) -> dict:
+        """``words`` run to their end on the board, under the supervisor: exit status and output."""
+        return self.job({"do": "exec", "command": words, "limit_s": limit_s}, what, limit_s + 30)
+
+    def sync(self, files: dict[str, Path]) -> None:
+        """``files`` (board name, relative to its folder -> local file of the same
+        name) onto the board, each only where the board's copy differs."""
+        started = time.monotonic()
+        local = {name: file_sha256(path) for name, path in files.items()}
+        done = self.connection.run(self.line([self.python, "-c", _HASHES, *sorted(files)]))
+        try:
+            there = json.loads(done.stdout.strip().splitlines()[-1])
+        except (ValueError, IndexError):
+            raise RemoteError(
+                f"{self.python} on {self.destination} could not hash its files ({telling_line(done.stderr)}): "
+                "check --remote-python and --remote-dir"
+            ) from None
+        stale = sorted(name for name in files if there.get(name) != local[name])
+        if stale:
+            incoming = f".incoming-{os.getpid()}-{threading.get_ident()}"
+            parents = sorted({str(PurePosixPath(name).parent) for name in stale})
+            self._shell(["mkdir", "-p", *(f"{incoming}/{p}" for p in parents), *parents], "making its folders")
+            for parent in parents:
+                group = [files[name] for name in stale if str(PurePosixPath(name).parent) == parent]
+                self.connection.copy(group, f"{self.folder}/{incoming}/{parent}", COPY_LIMIT_S)
+            moves = " && ".join(quoted(["mv", "-f", f"{incoming}/{name}", name]) for name in stale)
+            self._shell_line(f"{moves} && rm -rf {shlex.quote(incoming)}", "putting the copied files in place")
+        for name, path in files.items():
+            before = self.copied.get(name, {}).get("sha256") == local[name] and self.copied[name]["copied"]
+            self.copied[name] = {"sha256": local[name], "bytes": path.stat().st_size, "copied": name in stale or before}
+        self.transfer_s += time.monotonic() - started
+
+    def _shell(self, words: list[str], what: str) -> None:
+        self._shell_line(quoted(words), what)
+
+    def _shell_line(self, line: str, what: str) -> None:
+        done = self.connection.run(f"cd {shlex.quote(self.folder)} && {line}")
+        if done.returncode != 0:
+            raise RemoteError(f"{self.destination}: {what} in {self.folder} failed: {telling_line(done.stderr)}")
+
+    def record(self) -> dict:
+        """The profile's ``remote`` block."""
+        return {
+            "destination": self.destination,
+            "ssh_config": self.ssh_config,
+            "folder": self.folder,
+            "python": self.python,
+            "env": dict(self.env),
+            "copied": dict(self.copied),
+            "commands": list(self.commands),
+            "transfer_s": self.transfer_s,
+            "run_s": self.run_s,
+        }
+
+
+def _read_lines(stream, records: queue.Queue) -> None:
+    for raw in stream:
+        records.put(raw)
+    records.put(None)
+
+
+def _record(raw: bytes) -> dict | None:
+    try:
+        record = json.loads(raw.decode("utf-8", errors="replace"))
+    except ValueError:
+        return None
+    return record if isinstance(record, dict) and record.get("schema") == BOARD_SCHEMA else None
+
+
+def _end(process) -> None:
+    """The local ssh of a job ended (its session on the board goes with it)."""
+    if process.poll() is None:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(process.pid, 9)
+    process.wait()
+
+
+def _version(text: str) -> tuple[int, ...] | None:
+    found = re.fullmatch(r"(\d+)\.(\d+)\.(\d+)\S*", text.strip())
+    return tuple(int(v) for v in found.groups()) if found else None
+
+
+def open_board(connection: Connection, route: "Route", progress) -> Board:
+    """Connect, find the board's folder and Python, put the supervisor there and read
+    what the board is."""
+    destination, folder, env, python = connection.destination, route.folder, route.env, route.python
+    ssh_config = route.ssh_config
+    try:
+        progress(f"{destination}: connecting over SSH")
+        connection.open()
+        probe = quoted(
+            ["env", *(f"{k}={v}" for k, v in env.items()), python, "-c", "import sys; print(sys.version.split()[0])"]
+        )
+        done = connection.run(f'printf "%s\\n" "${{XDG_CACHE_HOME:-$HOME/.cache}}"; {probe}')
+        lines = done.stdout.strip().splitlines()
+        version = _version(lines[-1]) if len(lines) >= 2 else None
+        if version is None:
+            raise RemoteError(
+                f"{destination} has no Python '{python}' ({telling_line(done.stderr)}): install python3 on the board "
+                "(apt-get install python3), or name its Python with --remote-python"
+            )
+        if version[:2] < SUPERVISOR_PYTHON:
+            raise RemoteError(
+                f"{python} on {destination} is Python {lines[-1]}: the board side needs Python 3.5 or later; "
+                "name another with --remote-python"
+            )
+        if not folder:
+            folder = f"{lines[0]}/{CACHE_FOLDER}"
+        board = Board(destination, connection, folder, env, python, str(ssh_config) if ssh_config else None)
+        made = connection.run(quoted(["mkdir", "-p", folder]))
+        if made.returncode != 0:
+            raise RemoteError(
+                f"{destination}: cannot make the folder {folder} ({telling_line(made.stderr)}): give another --remote-dir"
+            )
+        board.sync({f"board/{name}": board_files() / name for name in ("supervisor.py",)})
+        board.host = _host(board.job({"do": "facts"}, "reading what the board is", JOB_LIMIT_S), lines[-1])
+        return board
+    except BaseException:
+        connection.close()
+        raise
+
+
+def _host(facts: dict, python: str) -> dict:
+    """The profile's ``host`` of a board: what its supervisor read (each fact may be missing)."""
+    host = {k: v for k, v in facts.items() if k != "schema"}
+    host["cpu"] = host.get("cpu") or "unknown"
+    host["versions"] = {"python": python}
+    return host
+
+
+def meter_reason(board: Board, meter: Meter) -> str | None:
+    """Why ``meter`` cannot sample on ``board`` (None: it can): it must be one that
+    runs there, and its first line must say what it samples."""
+    if isinstance(meter, NullMeter):
+        return None
+    command = meter.board_command()
+    if command is None:
+        return f"it samples only on the machine that runs sg2vec-edge, not on {board.destination}"
+    try:
+        probe = board.job(
+            {"do": "probe", "meter": {"command": command, "first_line_s": meter.first_line_s}},
+            f"starting {meter.name}",
+            meter.first_line_s + JOB_LIMIT_S,
+        )
+        meter.check_first_line(probe["lines"][0][1])
+    except (RemoteError, MeterDataError) as exc:
+        if board.connection.lost():
+            raise
+        return str(exc).removeprefix(f"{board.destination}: ")
+    return None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """One model's measurement on a board: the files it needs there, the command
+    that times it, and how its result becomes a timed run."""
+
+    prepared: Prepared
+    files: dict[str, Path]
+    command: list[str]
+    result: Callable[[dict], TimedRun]
+
+
+def harness_on_board(board: Board, runtime: str, progress) -> str:
+    """The C++ harness for ``runtime`` built on ``board`` from the shipped sources (once
+    per sources, runtime and --remote-env): its path there."""
+    sources = cpp_harness.source_files()
+    board.sync({f"cpp/{p.name}": p for p in sources} | {"board/build-harness.sh": board_files() / "build-harness.sh"})
+    key = hashlib.sha256(
+        json.dumps(
+            {"runtime": runtime, "sources": {p.name: file_sha256(p) for p in sources}, "env": board.env},
+            sort_keys=True,
+        ).encode()
+    ).hexdigest()[:16]
+    library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
+    progress(f"{board.destination}: the C++ harness for {runtime} (built there once, cached by its sources)")
+    done = board.run(
+        ["sh", "board/build-harness.sh", library, "cpp", f"harness/{runtime}-{key}", board.python],
+        f"building the C++ harness for {runtime}",
+        cpp_harness.BUILD_LIMIT_S,
+    )
+    if done["returncode"] == 3:
+        raise RemoteError(f"{board.destination}: {telling_line(done['stderr'])}")
+    if done["returncode"] != 0:
+        raise HarnessError(
+            f"building the C++ harness for {runtime} on {board.destination} failed: "
+            f"{telling_line(done['stderr'], cpp_harness.BUILD_FAILURE_MARKERS)}"
+        )
+    return done["stdout"].strip().splitlines()[-1]
+
+
+def check_runner(board: Board, version: str) -> None:
+    """The board's Python runs the ONNX Runtime runner: 3.6 or later, with NumPy and ONNX Runtime."""
+    if _version(version)[:2] < RUNNER_PYTHON:
+        raise RemoteError(
+            f"{board.python} on {board.destination} is Python {version}: the ONNX Runtime runner needs 3.6 or later "
+            "(JetPack 4's); give --remote-python, or time the board with --runtime trtexec"
+        )
+    done = board.run([board.python, "-c", "import numpy, onnxruntime"], "importing ONNX Runtime")
+    if done["returncode"] != 0:
+        missing = re.search(r"No module named '?([\w.]+)", done["stderr"])
+        name = missing.group(1) if missing else "numpy or onnxruntime"
+        raise RemoteError(
+            f"{board.python} on {board.destination} cannot import {name}: install it there (pip3 install numpy "
+            "onnxruntime, or NVIDIA's onnxruntime-gpu wheel for JetPack), or give --remote-python"
+        )
+
+
+def plan(
+    board: Board,
+    model: str,
+    runtime: str,
+    artifacts: Path,
+    timing: TimingSettings,
+    folder: Path,
+    recorded: RecordedClip | None,
+    providers: tuple[str, ...],
+    binary: str | None,
+) -> Plan:
+    """What measuring ``model`` on ``board`` needs, its inputs made here (as a local
+    run makes them) and written into ``folder``."""
+    path = artifact_path(artifacts, model, runtime)
+    facts = read_facts(path, model)
+    inputs = model_inputs(registry.get(model), facts, recorded)
+    prepared = Prepared(model, runtime, path, facts, inputs, None)
+    artifact = f"artifacts/{path.name}"
+    given = ["--warmup", str(timing.warmup_queries), "--min-queries", str(timing.min_queries)]
+    given += ["--duration", repr(timing.duration_s), "--threads", str(timing.threads)]
+    if runtime == "onnxruntime":
+        queries = registry.get(model).queries
+        start = queries.start_state(facts)
+        feeds = folder / "feeds.npz"
+        np.savez(
+            feeds, **{f"{i}/{name}": a for i, feed in enumerate(inputs.feeds) for name, a in {**feed, **start}.items()}
+        )
+        files = {"board/runner.py": board_files() / "runner.py", artifact: path, f"inputs/{model}/feeds.npz": feeds}
+        command = [board.python, "board/runner.py", "--model", artifact, "--feeds", f"inputs/{model}/feeds.npz"]
+        command += [
+            "--carried",
+            json.dumps(queries.carried),
+            "--providers",
+            ",".join(providers or ("CPUExecutionProvider",)),
+        ]
+        label = f"{board.destination}:{board.folder}/board/runner.py"
+    else:
+        cpp_harness.write_inputs(model, inputs.source, folder)
+        files = {artifact: path, **{f"inputs/{model}/{p.name}": p for p in sorted(folder.iterdir())}}
+        command = [binary, "--model", artifact, "--inputs", f"inputs/{model}/inputs.txt"]
+        label = f"{board.destination}:{board.folder}/{binary}"
+    command += given
+
+    def result(child: dict) -> TimedRun:
+        if child["returncode"] != 0:
+            raise HarnessError(f"{label} failed: {telling_line(child['stderr'])}")
+        timed = cpp_harness.parse(
+            child["stdout"],
+            PurePosixPath(label),
+            len(inputs.feeds),
+            timing.min_queries,
+            (child["started"], child["ended"]),
+        )
+        ran = timed.facts["harness"]
+        if runtime != "onnxruntime":
+            return timed
+        return dataclasses.replace(timed, facts={"providers": str(ran.pop("providers")).split(","), "runner": ran})
+
+    return Plan(prepared, files, command, result)
+
+
+def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, progress) -> Measured:
+    """``plan``'s windows on the board: the meter, the idle window, the timed run."""
+    model, runtime = plan.prepared.model, plan.prepared.runtime
+    limit, _ = timing.child_limit
+    job = {"do": "measure", "idle_s": timing.idle_s, "command": plan.command, "limit_s": limit}
+    command = meter.board_command()
+    if command:
+        job["meter"] = {"command": command, "first_line_s": meter.first_line_s, "tail_s": meter.tail_s}
+    events = {
+        "idle": f"{board.destination}: {model}: idle window, {timing.idle_s:g} s",
+        "run": f"{board.destination}: {model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
+        f"{timing.min_queries} queries and {timing.duration_s:g} s",
+    }
+    board.commands.append(
+        {"model": model, "command": quoted(plan.command), "meter": quoted(command) if command else None}
+    )
+    started = time.monotonic()
+    record = board.job(job, f"the run of {model}", timing.idle_s + limit + JOB_LIMIT_S, lambda e: progress(events[e]))
+    board.run_s += time.monotonic() - started
+    timed = plan.result(record["child"])
+    idle = Window.from_dict("idle", record["windows"]["idle"])
+    if command:
+        samples = meter.from_lines([(t, line) for t, line in record["meter"]["lines"]])
+    else:
+        samples = NullMeter().stop()
+    return Measured({"idle": idle, "run": timed.window}, timed, samples)
+
+
+@dataclass(frozen=True)
+class Route:
+    """How to reach the boards: ``--remote`` (each an ssh destination), ``--ssh-config``,
+    ``--remote-dir``, ``--remote-env``, ``--remote-python``."""
+
+    destinations: tuple[str, ...]
+    ssh_config: Path | None
+    folder: str | None
+    env: dict
+    python: str
+
+
+@dataclass(frozen=True)
+class Work:
+    """What every board measures, and how (the command line's, checked)."""
+
+    target: object  # targets.Target
+    names: tuple[str, ...]
+    runtime: str
+    providers: tuple[str, ...]
+    device: str
+    meter: str  # --meter
+    meter_options: object  # meters.MeterOptions
+    artifacts: Path
+    timing: TimingSettings
+    recorded: dict  # model -> RecordedClip
+
+
+def _profile_board(connection: Connection, route: Route, work: Work, progress) -> list[dict]:
+    """Every model of ``work`` measured on one board, in order: their profiles."""
+    board = open_board(connection, route, progress)
+    where = connection.destination
+    meter, reason = choose(
+        work.meter, work.target.power.meters, work.meter_options, work.device, lambda m: meter_reason(board, m), where
+    )
+    check_windows(meter, work.timing)
+    if work.runtime == "onnxruntime":
+        check_runner(board, board.host["versions"]["python"])
+    binary = harness_on_board(board, work.runtime, progress) if work.runtime in cpp_harness.BINARIES else None
+    profiles = []
+    with tempfile.TemporaryDirectory(prefix="sg2vec-edge-board-") as scratch:
+        plans = []
+        for name in work.names:
+            (Path(scratch) / name).mkdir()
+            plans.append(
+                plan(
+                    board, name, work.runtime, work.artifacts, work.timing, Path(scratch) / name,
+                    work.recorded.get(name), work.providers, binary,
+                )
+            )  # fmt: skip
+        for each in plans:
+            board.sync(each.files)
+        progress(f"{where}: {reason}")
+        for each in plans:
+            measured = measure(board, each, meter, work.timing, progress)
+            host = dict(board.host, versions=dict(board.host["versions"], **_versions(measured.timed.facts)))
+            profiles.append(profile_of(each.prepared, measured, work.target, meter, reason, work.timing, host))
+    for profile in profiles:
+        profile["remote"] = board.record()
+        profile["target_label"] = f"{work.target.name} ({where})"
+    return profiles
+
+
+def _versions(facts: dict) -> dict:
+    """The library versions a board's runtime reported of itself."""
+    ran = facts.get("runner") or facts.get("harness") or {}
+    versions = {ran["library"]: ran.get("library_version")} if ran.get("library") else {}
+    if ran.get("numpy_version"):
+        versions["numpy"] = ran["numpy_version"]
+    return versions
+
+
+def profile_boards(route: Route, work: Work, progress) -> list[dict]:
+    """``work`` on every board of ``route`` at once, each board's models one after
+    another: every profile, boards in the order given, or the first error. An error on
+    one board, or Ctrl-C, ends every board's run (closing a connection ends what ran
+    on that board)."""
+    connections = [Connection(d, route.ssh_config) for d in route.destinations]
+    results: dict[int, list] = {}
+    errors: list[BaseException] = []
+    lock = threading.Lock()
+
+    def close_all() -> None:
+        for connection in connections:
+            connection.close()
+
+    def work_on(index: int) -> None:
+        try:
+            results[index] = _profile_board(connections[index], route, work, progress)
+        except BaseException as exc:  # noqa: BLE001 - handed to the main thread
+            with lock:
+                errors.append(exc)
+            close_all()
+
+    threads = [threading.Thread(target=work_on, args=(i,), daemon=True) for i in range(len(connections))]
+    try:
+        for thread in threads:
+            thread.start()
+        for thread in threads:
+            while thread.is_alive():
+                thread.join(0.1)  # a join with a timeout lets Ctrl-C reach this thread
+    except BaseException:
+        close_all()
+        for thread in threads:
+            thread.join()
+        raise
+    finally:
+        close_all()
+    if errors:
+        raise errors[0]
+    return [profile for i in range(len(connections)) for profile in results[i]]

@@ -1,0 +1,159 @@
+"""The system's OpenSSH client (``ssh``, ``scp``), so that the user's keys, agent,
+known_hosts, jump hosts and ``~/.ssh/config`` apply: one connection per board for a
+whole run (a ControlMaster whose socket is in a private folder, removed at the end),
+in BatchMode, so that nothing ever waits at a password or host-key prompt, with
+keep-alives, so that a board that drops off the network is noticed in seconds.
+What goes wrong is one line naming the cause: unreachable, refused key, unknown host key."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shlex
+import shutil
+import subprocess
+import tempfile
+import time
+from pathlib import Path
+
+from ..errors import RemoteError, telling_line
+from . import children
+
+CONNECT_TIMEOUT_S = 20
+# Keep-alives every 5 s, and the connection given up after 3 unanswered: 15 s.
+ALIVE_INTERVAL_S, ALIVE_COUNT = 5, 3
+COMMAND_LIMIT_S = 120  # a short command (a hash, a move) still running after this has hung
+
+# What OpenSSH prints, the cause, and what to do (checked in order).
+_FAILURES = (
+    ("Permission denied", "refused this machine's key", "add your public key to its authorized_keys (ssh-copy-id)"),
+    (
+        "Host key verification failed",
+        "has a host key this machine does not know (or one that changed)",
+        "connect once with ssh to check and accept it, or add it with ssh-keyscan to known_hosts",
+    ),
+    ("Could not resolve hostname", "is unreachable: its name does not resolve", "check the name or your ssh config"),
+    ("Connection refused", "is unreachable: nothing accepts SSH there", "check that sshd runs and the port"),
+    ("timed out", "is unreachable: the connection timed out", "check that the board is on and on the network"),
+    ("No route to host", "is unreachable: no route to it", "check that the board is on and on the network"),
+    ("Network is unreachable", "is unreachable: no network to it", "check this machine's network"),
+)
+
+
+def _cause(destination: str, stderr: str) -> RemoteError:
+    for marker, cause, fix in _FAILURES:
+        if marker in stderr:
+            return RemoteError(f"{destination} {cause}: {fix}")
+    said = telling_line(stderr)
+    return RemoteError(f"ssh to {destination} failed ({said}): try 'ssh {destination} true' by hand")
+
+
+def quoted(words: list[str]) -> str:
+    """A command line for the board's shell, every word quoted."""
+    return " ".join(shlex.quote(str(w)) for w in words)
+
+
+class Connection:
+    """``ssh DESTINATION`` for a whole run: ``open()`` starts the master connection,
+    ``run``/``start`` run commands over it, ``copy`` sends files, ``close()`` ends it
+    (and with it every session of the board)."""
+
+    def __init__(self, destination: str, config: Path | None = None):
+        if not destination or destination.startswith("-") or any(c.isspace() for c in destination):
+            raise RemoteError(f"--remote '{destination}' is not an ssh destination: give user@host or a Host alias")
+        self.destination = destination
+        self.config = config
+        self.folder = Path(tempfile.mkdtemp(prefix="sg2vec-edge-ssh-"))  # mode 0700: only this user's sockets
+        self.socket = self.folder / "control"
+        self.master: subprocess.Popen | None = None
+
+    def options(self) -> list[str]:
+        config = ["-F", str(self.config)] if self.config else []
+        return [*config, "-o", "BatchMode=yes", "-o", f"ControlPath={self.socket}"]
+
+    def open(self) -> None:
+        """Connect, or raise the one line that says why not."""
+        for tool in ("ssh", "scp"):
+            if shutil.which(tool) is None:
+                raise RemoteError(f"profiling over SSH needs OpenSSH's {tool}: apt-get install openssh-client")
+        log = self.folder / "master.log"
+        with open(log, "wb") as stderr:
+            self.master = subprocess.Popen(
+                [
+                    "ssh",
+                    *self.options(),
+                    "-o",
+                    "ControlMaster=yes",
+                    "-o",
+                    "ControlPersist=no",
+                    "-o",
+                    f"ConnectTimeout={CONNECT_TIMEOUT_S}",
+                    "-o",
+                    f"ServerAliveInterval={ALIVE_INTERVAL_S}",
+                    "-o",
+                    f"ServerAliveCountMax={ALIVE_COUNT}",
+                    "-N",
+                    self.destination,
+                ],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=stderr,
+                start_new_session=True,  # Ctrl-C reaches this process, which then closes it in order
+            )
+        deadline = time.monotonic() + CONNECT_TIMEOUT_S + 10
+        while time.monotonic() < deadline:
+            if self.master.poll() is not None:
+                raise _cause(self.destination, log.read_text(errors="replace"))
+            check = subprocess.run(
+                ["ssh", *self.options(), "-O", "check", self.destination],
+                stdin=subprocess.DEVNULL,
+                capture_output=True,
+            )
+            if check.returncode == 0:
+                return
+            time.sleep(0.05)
+        raise RemoteError(f"ssh to {self.destination} did not connect in {CONNECT_TIMEOUT_S + 10} s: check the board")
+
+    def command(self, remote: str) -> list[str]:
+        """The local command line that runs ``remote`` (a shell command line) on the board."""
+        return ["ssh", *self.options(), "-o", "ControlMaster=no", self.destination, remote]
+
+    def run(self, remote: str, limit_s: float = COMMAND_LIMIT_S) -> children.Done:
+        return children.run(
+            self.command(remote), limit_s, "the most a short command on the board is given", RemoteError
+        )
+
+    def start(self, remote: str, stderr) -> subprocess.Popen:
+        """``remote`` running, its standard input and output piped here, its errors into the file ``stderr``."""
+        return subprocess.Popen(
+            self.command(remote), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=stderr, start_new_session=True
+        )
+
+    def copy(self, files: list[Path], folder: str, limit_s: float) -> None:
+        """``files`` into the board's ``folder`` (which exists), over the master connection."""
+        done = children.run(
+            ["scp", "-q", *self.options(), *map(str, files), f"{self.destination}:{folder}/"],
+            limit_s,
+            "the most a copy to the board is given",
+            RemoteError,
+        )
+        if done.returncode != 0:
+            raise RemoteError(f"copying to {self.destination}:{folder} failed: {telling_line(done.stderr)}")
+
+    def lost(self) -> bool:
+        return self.master is None or self.master.poll() is not None
+
+    def close(self) -> None:
+        """End the master, and with it every session on the board; remove the socket's folder."""
+        if self.master and self.master.poll() is None:
+            with contextlib.suppress(OSError, subprocess.SubprocessError):
+                subprocess.run(
+                    ["ssh", *self.options(), "-O", "exit", self.destination],
+                    stdin=subprocess.DEVNULL,
+                    capture_output=True,
+                    timeout=10,
+                )
+            with contextlib.suppress(ProcessLookupError, PermissionError):
+                os.killpg(self.master.pid, 9)
+            self.master.wait()
+        shutil.rmtree(self.folder, ignore_errors=True)
