@@ -203,16 +203,27 @@ def legacy_exports(tmp_path_factory) -> dict[int, Path]:
 STANDINS = Path(__file__).parent / "standins"
 
 
-def stand_in_tegrastats(folder: Path) -> Path:
-    """``folder``/bin holding the stand-in ``tegrastats`` (``standins/tegrastats``: what
-    it prints, by its $FAKE_TEGRASTATS_* variables), run by this interpreter."""
+def _stand_in(folder: Path, name: str) -> Path:
+    """``folder``/bin holding the stand-in ``standins/NAME``, run by this interpreter."""
     bin_dir = folder / "bin"
-    bin_dir.mkdir()
-    script = bin_dir / "tegrastats"
-    _, body = (STANDINS / "tegrastats").read_text().split("\n", 1)
+    bin_dir.mkdir(exist_ok=True)
+    script = bin_dir / name
+    _, body = (STANDINS / name).read_text().split("\n", 1)
     script.write_text(f"#!{sys.executable}\n{body}")
     script.chmod(0o755)
     return bin_dir
+
+
+def stand_in_tegrastats(folder: Path) -> Path:
+    """``folder``/bin holding the stand-in ``tegrastats`` (what it prints, by its
+    $FAKE_TEGRASTATS_* variables)."""
+    return _stand_in(folder, "tegrastats")
+
+
+def stand_in_trtexec(folder: Path) -> Path:
+    """``folder``/bin holding the stand-in ``trtexec`` (what it replays, from the folder
+    $TRTEXEC_FIXTURE)."""
+    return _stand_in(folder, "trtexec")
 
 
 @pytest.fixture

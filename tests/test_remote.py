@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from boards import board_python, client_key, have_sshd, start_sshd
-from conftest import QUICK, REPO, WARM_UP, assert_user_error, run_cli, stand_in_tegrastats
+from conftest import QUICK, REPO, WARM_UP, assert_user_error, run_cli, stand_in_tegrastats, stand_in_trtexec
 
 from sg2vec_edge.models import registry
 from sg2vec_edge.profiling.inputs import model_inputs
@@ -205,6 +205,44 @@ def test_the_cpp_harness_built_on_the_board_times_it_with_its_power(lab, default
     assert profile["power_w"]["run"] == pytest.approx(12.479, rel=1e-9)
     assert set(profile["remote"]["copied"]) >= {"cpp/harness.hpp", "cpp/CMakeLists.txt", "inputs/dpm/inputs.txt"}
     assert profile["ait_ms"]["n"] >= 20
+    assert no_board_processes(lab) == []
+
+
+@needs_sshd
+@pytest.mark.skipif(not PYTHON36.exists(), reason="needs pyenv's Python 3.6")
+def test_trtexec_on_a_board_with_python_36_and_no_onnxruntime(lab, default_export, tmp_path):
+    """A JetPack 4 board with trtexec and tegrastats alone: the engine built there
+    outside the windows, the run window trtexec's own timing trace, the board's rail."""
+    fixture, step, out = tmp_path / "fixture", tmp_path / "step", tmp_path / "profiles"
+    fixture.mkdir()
+    trtexec_data = DATA.parent / "trtexec"
+    banner = (trtexec_data / "banners.txt").read_text().splitlines()[1]
+    (fixture / "help.txt").write_text((trtexec_data / "trt86-help-options.txt").read_text())
+    trace = [
+        "[I] Starting inference",
+        "[I] Warmup completed 6 queries over 200 ms",
+        "[I] Timing trace has 40 queries over 0.5 s",
+    ]
+    (fixture / "run.log").write_text("\n".join([banner, *trace]) + "\n")
+    (fixture / "run.sleep").write_text("1.0")  # a warm-up, then 0.5 s of timed queries
+    (fixture / "times.json").write_text((trtexec_data / "trt8-mobilenet-qat.times.json").read_text())
+    bin_dir = stand_in_trtexec(tmp_path)
+    result = profile_remote(
+        lab, default_export[0], out, "--model", "sg2vec", "--runtime", "trtexec", "--meter", "tegrastats",
+        "--tegrastats-interval", "50", "--remote-env", f"TRTEXEC_FIXTURE={fixture}",
+        "--remote-env", f"PATH={bin_dir}:{lab['bin']}:/usr/bin:/bin",
+        python=str(PYTHON36), at={WARM_UP: step.touch}, step=step,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    (profile,) = written(out)
+    recorded = [r["latencyMs"] for r in json.loads((fixture / "times.json").read_text())]
+    assert profile["ait_ms"]["n"] == 40 and profile["ait_ms"]["mean"] == pytest.approx(np.mean(recorded), rel=1e-6)
+    assert profile["windows"]["run"]["duration_s"] == pytest.approx(0.5, abs=1e-6)
+    assert profile["power_w"]["run"] == pytest.approx(12.479, rel=1e-9)
+    assert profile["host"]["python"] == "3.6.15" and profile["trtexec"]["path"] == str(bin_dir / "trtexec")
+    build, run = (fixture / "calls").read_text().splitlines()[1:]
+    assert "--onnx=artifacts/sg2vec.onnx" in build and "--saveEngine=inputs/sg2vec/model.engine" in build
+    assert "--loadEngine=inputs/sg2vec/model.engine" in run and "--exportTimes=inputs/sg2vec/times.json" in run
     assert no_board_processes(lab) == []
 
 

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import QUICK, assert_user_error, profile_cli, with_path
+from conftest import QUICK, assert_user_error, profile_cli, stand_in_trtexec, with_path
 
 from sg2vec_edge.errors import TrtexecError
 from sg2vec_edge.profiling import timing
@@ -107,55 +107,12 @@ def test_failure_line_says_why():
     assert failure(coloured) == "[E] [TRT] ModelImporter.cpp: parse error: No importer"
 
 
-STAND_IN = """#!{python}
-# A stand-in trtexec: replays the recorded outputs in $TRTEXEC_FIXTURE, line by line;
-# after a "Starting inference" line it sleeps for run.sleep s, as a timed run takes
-# time; with a file "hang-build" or "hang-run" there it starts a child and waits for
-# ever in that step, its pid and the child's written to "pids". A build fails with
-# build.log for an --onnx path holding the text of "refuse" (any, without it).
-import os, pathlib, shutil, subprocess, sys, time
-fixture = pathlib.Path(os.environ["TRTEXEC_FIXTURE"])
-arguments = sys.argv[1:]
-with open(fixture / "calls", "a") as calls:
-    calls.write(" ".join(arguments) + "\\n")
-if "--help" in arguments:
-    sys.stdout.buffer.write((fixture / "help.txt").read_bytes())
-    sys.exit(0)
-options = dict(a[2:].split("=", 1) for a in arguments if "=" in a)
-step = "build" if "saveEngine" in options else "run"
-if (fixture / f"kill-{{step}}").exists():
-    os.kill(os.getpid(), 9)
-if (fixture / f"hang-{{step}}").exists():
-    child = subprocess.Popen(["sleep", "1000"])
-    (fixture / "pids").write_text(f"{{os.getpid()}} {{child.pid}}")
-    child.wait()
-refused = (fixture / "refuse").read_text() if (fixture / "refuse").exists() else ""
-if step == "build":
-    if (fixture / "build.log").exists() and refused in options["onnx"]:
-        print((fixture / "build.log").read_text())
-        sys.exit(1)
-    pathlib.Path(options["saveEngine"]).write_bytes(b"engine")
-    sys.exit(0)
-for line in (fixture / "run.log").read_bytes().splitlines():  # bytes: as a program writes them
-    sys.stdout.buffer.write(line + b"\\n")
-    sys.stdout.flush()
-    if b"Starting inference" in line and (fixture / "run.sleep").exists():
-        time.sleep(float((fixture / "run.sleep").read_text()))
-if "exportTimes" in options:
-    shutil.copy(fixture / "times.json", options["exportTimes"])
-"""
-
-
 @pytest.fixture
 def stand_in(tmp_path):
     """(bin folder with a stand-in trtexec, its fixture folder)."""
-    bin_dir, fixture = tmp_path / "bin", tmp_path / "fixture"
-    bin_dir.mkdir()
+    fixture = tmp_path / "fixture"
     fixture.mkdir()
-    program = bin_dir / "trtexec"
-    program.write_text(STAND_IN.format(python=sys.executable))
-    program.chmod(0o755)
-    return bin_dir, fixture
+    return stand_in_trtexec(tmp_path), fixture
 
 
 def _profile(stand_in, default_export, out: Path, replay: dict, *args: str):

@@ -17,7 +17,7 @@ from ..meters.energy import Window
 from ..models import registry
 from ..profiling import remote
 from ..profiling.inputs import recorded_clip
-from ..profiling.runners import RUNTIMES, prepare_runner, runtime_device
+from ..profiling.runners import RUNTIMES, check_options, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
 from ..profiling.store import check_new, load_profile, run_windows, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
@@ -209,7 +209,9 @@ def _profile(args) -> int:
         threads=args.threads,
         cpus=args.cpus,
     )
-    if route is None:
+    if route is not None:
+        check_options(args.runtime, providers, args.fp16)
+    else:
         meter, reason = choose(args.meter, target.power.meters, options, device)
         check_windows(meter, timing)
         # The runtime too, before the missing artifacts are exported: a refusal leaves nothing behind.
@@ -227,9 +229,8 @@ def _profile(args) -> int:
         export_models(tuple(missing), target, artifacts, DEFAULT_MAX_NODES)
     progress = lambda message: print(message, flush=True)  # noqa: E731
     if route is not None:
-        work = remote.Work(
-            target, names, args.runtime, providers, device, args.meter, options, artifacts, timing, recorded
-        )
+        work = remote.Work(target, names, args.runtime, providers, device, args.meter, options, artifacts, timing,
+                           recorded, args.trtexec, args.fp16)  # fmt: skip
         _write_and_show(remote.profile_boards(route, work, progress), args)
         return 0
     with contextlib.ExitStack() as stack, pinned(timing.cpus):
@@ -267,9 +268,8 @@ def _route(args) -> remote.Route | None:
             f"--runtime {args.runtime} runs PyTorch, which stays on the workstation: on a board, time "
             f"{', '.join(remote.BOARD_RUNTIMES)}"
         )
-    for option, value in (("--cpus", args.cpus), ("--trtexec", args.trtexec), ("--fp16", args.fp16)):
-        if value:
-            raise UserError(f"{option} is not taken with --remote in this version: leave it out")
+    if args.cpus:
+        raise UserError("--cpus pins this machine's CPUs, not a board's: leave it out with --remote")
     if len(set(args.remote)) != len(args.remote):
         raise UserError("--remote names a board twice: give each once")
     if args.ssh_config is not None and path_kind(args.ssh_config, "--ssh-config") != "file":

@@ -79,7 +79,7 @@ def choose(
     target_meters: tuple[str, ...],
     options: MeterOptions,
     device: str,
-    unavailable: Callable[[Meter], str | None] = Meter.unavailable,
+    unavailable: Callable[[Meter], str | None] | None = None,
     where: str = "this machine",
 ) -> tuple[Meter, str]:
     """The meter for ``--meter spec`` when the model runs on ``device`` ("cpu" or
@@ -89,8 +89,9 @@ def choose(
     (with its reason); ``auto`` takes the first of the target's meters that covers
     ``device`` and is available, else falls back to ``none`` and says what it tried.
     ``unavailable(meter)`` says why a meter cannot be used ``where`` it would sample
-    (a board's, for ``profile --remote``).
+    (a board's, for ``profile --remote``); by default, the meter's own answer here.
     """
+    unavailable = unavailable or (lambda meter: meter.unavailable())
     if spec != "auto":
         meter = build(spec, options)
         reason = _misses(meter, device) or unavailable(meter)

@@ -30,7 +30,7 @@ from typing import Callable
 import numpy as np
 
 from ..data import bundled
-from ..errors import HarnessError, MeterDataError, RemoteError, telling_line
+from ..errors import HarnessError, MeterDataError, RemoteError, TrtexecError, telling_line
 from ..meters import choose
 from ..meters.base import Meter, NullMeter
 from ..meters.energy import Window
@@ -39,14 +39,14 @@ from ..runtimes.artifacts import read_facts
 from ..util.files import file_sha256
 from ..util.ssh import Connection, quoted
 from .inputs import RecordedClip, model_inputs
-from .runners import cpp_harness
+from .runners import cpp_harness, trtexec
 from .session import Measured, Prepared, artifact_path, check_windows, profile_of
 from .timing import TimedRun, TimingSettings
 
 # The board's folder, unless --remote-dir: under the remote user's cache folder.
 CACHE_FOLDER = "sg2vec-edge/board"
 # What a board can time (PyTorch runs only on the workstation).
-BOARD_RUNTIMES = ("onnxruntime", "cpp-onnxruntime", "cpp-libtorch")
+BOARD_RUNTIMES = ("onnxruntime", "cpp-onnxruntime", "cpp-libtorch", "trtexec")
 SUPERVISOR_PYTHON = (3, 5)  # the DRIVE PX 2's Ubuntu 16.04
 RUNNER_PYTHON = (3, 6)  # JetPack 4
 _ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
@@ -309,13 +309,17 @@ def meter_reason(board: Board, meter: Meter) -> str | None:
 
 @dataclass(frozen=True)
 class Plan:
-    """One model's measurement on a board: the files it needs there, the command
-    that times it, and how its result becomes a timed run."""
+    """One model's measurement on a board: the files it needs there, what runs once
+    before its windows (an engine build), the command that times it, the files it
+    writes, and how its result becomes a timed run."""
 
     prepared: Prepared
     files: dict[str, Path]
     command: list[str]
-    result: Callable[[dict], TimedRun]
+    result: Callable[[dict, dict], TimedRun]  # (the supervisor's record of the run, the files it wrote)
+    before: list[str] | None = None
+    stamped: bool = False  # the run's lines stamped as they come (trtexec says when its timed queries ran)
+    written: tuple[str, ...] = ()
 
 
 def harness_on_board(board: Board, runtime: str, progress) -> str:
@@ -372,15 +376,18 @@ def plan(
     folder: Path,
     recorded: RecordedClip | None,
     providers: tuple[str, ...],
-    binary: str | None,
+    tool,
 ) -> Plan:
     """What measuring ``model`` on ``board`` needs, its inputs made here (as a local
-    run makes them) and written into ``folder``."""
+    run makes them) and written into ``folder``; ``tool``: the harness's path on the
+    board, or its trtexec."""
     path = artifact_path(artifacts, model, runtime)
     facts = read_facts(path, model)
     inputs = model_inputs(registry.get(model), facts, recorded)
     prepared = Prepared(model, runtime, path, facts, inputs, None)
     artifact = f"artifacts/{path.name}"
+    if runtime == "trtexec":
+        return _trtexec_plan(board, prepared, artifact, timing, tool)
     given = ["--warmup", str(timing.warmup_queries), "--min-queries", str(timing.min_queries)]
     given += ["--duration", repr(timing.duration_s), "--threads", str(timing.threads)]
     if runtime == "onnxruntime":
@@ -392,36 +399,81 @@ def plan(
         )
         files = {"board/runner.py": board_files() / "runner.py", artifact: path, f"inputs/{model}/feeds.npz": feeds}
         command = [board.python, "board/runner.py", "--model", artifact, "--feeds", f"inputs/{model}/feeds.npz"]
-        command += [
-            "--carried",
-            json.dumps(queries.carried),
-            "--providers",
-            ",".join(providers or ("CPUExecutionProvider",)),
-        ]
+        command += ["--carried", json.dumps(queries.carried)]
+        command += ["--providers", ",".join(providers or ("CPUExecutionProvider",))]
         label = f"{board.destination}:{board.folder}/board/runner.py"
     else:
         cpp_harness.write_inputs(model, inputs.source, folder)
         files = {artifact: path, **{f"inputs/{model}/{p.name}": p for p in sorted(folder.iterdir())}}
-        command = [binary, "--model", artifact, "--inputs", f"inputs/{model}/inputs.txt"]
-        label = f"{board.destination}:{board.folder}/{binary}"
-    command += given
+        command = [tool, "--model", artifact, "--inputs", f"inputs/{model}/inputs.txt"]
+        label = f"{board.destination}:{board.folder}/{tool}"
 
-    def result(child: dict) -> TimedRun:
+    def result(child: dict, written: dict) -> TimedRun:
         if child["returncode"] != 0:
             raise HarnessError(f"{label} failed: {telling_line(child['stderr'])}")
+        lifetime = (child["started"], child["ended"])
         timed = cpp_harness.parse(
-            child["stdout"],
-            PurePosixPath(label),
-            len(inputs.feeds),
-            timing.min_queries,
-            (child["started"], child["ended"]),
+            child["stdout"], PurePosixPath(label), len(inputs.feeds), timing.min_queries, lifetime
         )
         ran = timed.facts["harness"]
         if runtime != "onnxruntime":
             return timed
         return dataclasses.replace(timed, facts={"providers": str(ran.pop("providers")).split(","), "runner": ran})
 
-    return Plan(prepared, files, command, result)
+    return Plan(prepared, files, command + given, result)
+
+
+def _trtexec_plan(board: Board, prepared: Prepared, artifact: str, timing: TimingSettings, trt) -> Plan:
+    """trtexec on the board: its engine built there before the windows, then run."""
+    engine, times = f"inputs/{prepared.model}/model.engine", f"inputs/{prepared.model}/times.json"
+
+    def result(child: dict, written: dict) -> TimedRun:
+        def text() -> str:
+            if times not in written:
+                raise TrtexecError(
+                    f"trtexec wrote no timing file {times} on {board.destination}: its version may lack --exportTimes"
+                )
+            return written[times]
+
+        lifetime = (child["started_wall"], child["started"], child["ended"])
+        lines = [(stamp, line) for stamp, line in child["lines"]]
+        return trt.result(artifact, child["returncode"], lines, lifetime, text, f"{board.destination}:{times}")
+
+    return Plan(
+        prepared,
+        {artifact: prepared.path},
+        trt.run_command(artifact, engine, times, timing),
+        result,
+        before=trt.engine_command(artifact, engine),
+        stamped=True,
+        written=(times,) if trt.export_times else (),
+    )
+
+
+def _built(board: Board, plan: Plan) -> None:
+    """``plan.before`` run on the board (the folder of what it writes made first)."""
+    board._shell(["mkdir", "-p", f"inputs/{plan.prepared.model}"], "making the engine's folder")
+    done = board.run(plan.before, f"building an engine of {plan.prepared.model}", trtexec.BUILD_LIMIT_S)
+    if done["returncode"] != 0:
+        what = f"build an engine from {plan.prepared.path.name} on {board.destination}"
+        raise trtexec.failure_of(done["returncode"], what, done["stdout"] + done["stderr"])
+
+
+def trtexec_on_board(board: Board, path: Path | None, fp16: bool) -> trtexec.Trtexec:
+    """The board's trtexec: ``--trtexec PATH`` there, else on its PATH, else where JetPack installs it."""
+    where = [shlex.quote(str(path))] if path else ['"$(command -v trtexec)"', *map(shlex.quote, trtexec.DEFAULT_PATHS)]
+    found = board.run(
+        ["sh", "-c", " ".join(f"[ -x {w} ] && echo {w} && exit 0;" for w in where) + " exit 1"], "finding trtexec"
+    )
+    if found["returncode"] != 0:
+        place = str(path) if path else f"on its PATH nor at {', '.join(trtexec.DEFAULT_PATHS)}"
+        raise TrtexecError(
+            f"{board.destination} has no trtexec {place}: it ships with TensorRT on JetPack and DRIVE OS; give its "
+            "path there with --trtexec, or its folder in --remote-env PATH=..."
+        )
+    program = found["stdout"].strip().splitlines()[-1]
+    helped = board.run([program, "--help"], "asking trtexec what it can do", trtexec.HELP_LIMIT_S)
+    return trtexec.driven(PurePosixPath(program), helped["stdout"] + helped["stderr"], fp16)
 
 
 def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, progress) -> Measured:
@@ -429,6 +481,7 @@ def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, prog
     model, runtime = plan.prepared.model, plan.prepared.runtime
     limit, _ = timing.child_limit
     job = {"do": "measure", "idle_s": timing.idle_s, "command": plan.command, "limit_s": limit}
+    job.update(stamped=plan.stamped, files=list(plan.written))
     command = meter.board_command()
     if command:
         job["meter"] = {"command": command, "first_line_s": meter.first_line_s, "tail_s": meter.tail_s}
@@ -443,7 +496,7 @@ def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, prog
     started = time.monotonic()
     record = board.job(job, f"the run of {model}", timing.idle_s + limit + JOB_LIMIT_S, lambda e: progress(events[e]))
     board.run_s += time.monotonic() - started
-    timed = plan.result(record["child"])
+    timed = plan.result(record["child"], record["files"])
     idle = Window.from_dict("idle", record["windows"]["idle"])
     if command:
         samples = meter.from_lines([(t, line) for t, line in record["meter"]["lines"]])
@@ -478,6 +531,8 @@ class Work:
     artifacts: Path
     timing: TimingSettings
     recorded: dict  # model -> RecordedClip
+    trtexec: Path | None = None  # --trtexec, a path on the board
+    fp16: bool = False
 
 
 def _profile_board(connection: Connection, route: Route, work: Work, progress) -> list[dict]:
@@ -490,7 +545,12 @@ def _profile_board(connection: Connection, route: Route, work: Work, progress) -
     check_windows(meter, work.timing)
     if work.runtime == "onnxruntime":
         check_runner(board, board.host["versions"]["python"])
-    binary = harness_on_board(board, work.runtime, progress) if work.runtime in cpp_harness.BINARIES else None
+    if work.runtime in cpp_harness.BINARIES:
+        tool = harness_on_board(board, work.runtime, progress)
+    elif work.runtime == "trtexec":
+        tool = trtexec_on_board(board, work.trtexec, work.fp16)
+    else:
+        tool = None
     profiles = []
     with tempfile.TemporaryDirectory(prefix="sg2vec-edge-board-") as scratch:
         plans = []
@@ -499,11 +559,14 @@ def _profile_board(connection: Connection, route: Route, work: Work, progress) -
             plans.append(
                 plan(
                     board, name, work.runtime, work.artifacts, work.timing, Path(scratch) / name,
-                    work.recorded.get(name), work.providers, binary,
+                    work.recorded.get(name), work.providers, tool,
                 )
             )  # fmt: skip
         for each in plans:
             board.sync(each.files)
+            if each.before:  # an engine built from the file just copied, outside the windows
+                progress(f"{where}: building a TensorRT engine from {each.prepared.path.name} with trtexec (not timed)")
+                _built(board, each)
         progress(f"{where}: {reason}")
         for each in plans:
             measured = measure(board, each, meter, work.timing, progress)

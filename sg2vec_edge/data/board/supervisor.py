@@ -72,7 +72,7 @@ class Lines(object):
     """A child whose output lines are stamped with the monotonic clock as they arrive,
     read through a pseudo-terminal, where C stdio writes each line as it is made."""
 
-    def __init__(self, command, cwd=None):
+    def __init__(self, command):
         self.lines = []
         self.command = command
         reader, writer = pty.openpty()
@@ -81,7 +81,7 @@ class Lines(object):
         termios.tcsetattr(writer, termios.TCSANOW, attributes)
         self.started = time.monotonic()
         try:
-            self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=writer, stderr=writer, cwd=cwd)
+            self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=writer, stderr=writer)
         except OSError as exc:
             os.close(reader)
             raise Failed("cannot run {} on the board: {}".format(command[0], exc.strerror or exc))
@@ -134,13 +134,11 @@ class Lines(object):
         self.thread.join(5)
 
 
-def run(command, limit_s, cwd=None):
+def run(command, limit_s):
     """``command`` to its end within ``limit_s``: its exit status and output."""
     started = time.monotonic()
     try:
-        process = subprocess.Popen(
-            command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=cwd
-        )
+        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     except OSError as exc:
         raise Failed("cannot run {} on the board: {}".format(command[0], exc.strerror or exc))
     try:
@@ -217,13 +215,18 @@ def measure(job):
     try:
         emit({"schema": SCHEMA, "event": "idle"})
         idle = window(job["idle_s"])
+        for name in job.get("files", []):  # what the run writes: never an earlier run's
+            if os.path.isfile(name):
+                os.remove(name)
         emit({"schema": SCHEMA, "event": "run"})
         if job.get("stamped"):
-            child = Lines(job["command"], job.get("cwd"))
+            started_wall = time.time()
+            child = Lines(job["command"])
             returncode = child.wait(job["limit_s"])
             ran = {"returncode": returncode, "lines": child.lines, "started": child.started, "ended": child.ended}
+            ran["started_wall"] = started_wall
         else:
-            ran = run(job["command"], job["limit_s"], job.get("cwd"))
+            ran = run(job["command"], job["limit_s"])
         ended_wall = time.time()
         result = {"schema": SCHEMA, "windows": {"idle": idle}, "child": ran}
         if lines:
@@ -233,9 +236,8 @@ def measure(job):
             result["meter"] = {"log": read_log(meter["log"], ended_wall, meter["grace_s"])}
         result["files"] = {}
         for name in job.get("files", []):
-            path = os.path.join(job.get("cwd") or ".", name)
-            if os.path.isfile(path):
-                with open(path, "rb") as handle:
+            if os.path.isfile(name):
+                with open(name, "rb") as handle:
                     result["files"][name] = decoded(handle.read())
         return result
     finally:
@@ -251,7 +253,7 @@ def probe(job):
 
 
 def execute(job):
-    return dict(run(job["command"], job["limit_s"], job.get("cwd")), schema=SCHEMA)
+    return dict(run(job["command"], job["limit_s"]), schema=SCHEMA)
 
 
 def read_text(path):

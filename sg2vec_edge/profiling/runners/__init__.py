@@ -56,14 +56,19 @@ class Runner(Protocol):
     ) -> Callable[[], TimedRun]: ...
 
 
-def prepare_runner(
-    name: str, providers: tuple[str, ...], trtexec_path: Path | None, fp16: bool, progress: Callable[[str], None]
-) -> Runner:
-    """Build or find what ``name`` needs, so that nothing is missing after a model was measured."""
+def check_options(name: str, providers: tuple[str, ...], fp16: bool) -> None:
+    """The options of one runtime given only with it."""
     if providers and name != "onnxruntime":
         raise UserError("--providers chooses ONNX Runtime's execution providers: it needs --runtime onnxruntime")
     if fp16 and name != "trtexec":
         raise UserError("--fp16 builds a TensorRT engine in half precision: it needs --runtime trtexec")
+
+
+def prepare_runner(
+    name: str, providers: tuple[str, ...], trtexec_path: Path | None, fp16: bool, progress: Callable[[str], None]
+) -> Runner:
+    """Build or find what ``name`` needs, so that nothing is missing after a model was measured."""
+    check_options(name, providers, fp16)
     if name in cpp_harness.BINARIES:
         return cpp_harness.HarnessRunner(name, cpp_harness.build(name, progress))
     if name == "trtexec":

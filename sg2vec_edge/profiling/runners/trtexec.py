@@ -14,6 +14,7 @@ import signal
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from ...errors import TrtexecError, UserError, telling_line
 from ...meters.energy import Window
@@ -67,7 +68,7 @@ def failure(output: str) -> str:
     return telling_line(output, ("No importer registered", "ERROR:", "[E]"))
 
 
-def _failed(returncode: int, what: str, output: str) -> TrtexecError:
+def failure_of(returncode: int, what: str, output: str) -> TrtexecError:
     """The one line of a trtexec that exited with ``returncode`` (negative: killed by that signal)."""
     killed = f" (killed by {signal.Signals(-returncode).name})" if returncode < 0 else ""
     return TrtexecError(f"trtexec could not {what}{killed}: {failure(output)}")
@@ -137,81 +138,100 @@ class Trtexec:
     load_engine: bool  # it can load a saved engine (TensorRT 5.1 and later)
     skip_inference: bool  # --skipInference (TensorRT 8.4 and later): a build that runs nothing
 
-    def _build(self, arguments: list[str], what: str) -> None:
-        done = children.run([str(self.path), *arguments], BUILD_LIMIT_S, BUILD_LIMIT, TrtexecError, merge=True)
-        if done.returncode != 0:
-            raise _failed(done.returncode, what, done.output)
+    def engine_command(self, onnx, engine) -> list[str] | None:
+        """The command that builds the engine ``engine`` from ``onnx``, outside the
+        windows (None: this TensorRT cannot load a saved engine, so its run builds it)."""
+        if not self.load_engine:
+            return None
+        if self.skip_inference:
+            quiet = ["--skipInference"]
+        elif self.export_times:  # TensorRT 6 to 8.3: the shortest run they allow
+            quiet = ["--iterations=1", "--duration=0", "--warmUp=0"]
+        else:  # TensorRT 5.1
+            quiet = ["--iterations=1", "--avgRuns=1"]
+        return [str(self.path), f"--onnx={onnx}", f"--saveEngine={engine}", *self._precision, *quiet]
 
-    def prepare(self, onnx: Path, facts: dict, inputs, timing: TimingSettings, folder: Path, progress):
-        """Build the engine now (outside the windows); return the timed run. trtexec
-        feeds its own inputs (``inputs`` is not used)."""
-        engine = folder / "model.engine"
-        precision = ["--fp16"] if self.fp16 else []
-        ran = {"path": str(self.path), "fp16": self.fp16}
-        if self.load_engine:
-            progress(f"building a TensorRT engine from {onnx} with trtexec (not timed)")
-            if self.skip_inference:
-                quiet = ["--skipInference"]
-            elif self.export_times:  # TensorRT 6 to 8.3: the shortest run they allow
-                quiet = ["--iterations=1", "--duration=0", "--warmUp=0"]
-            else:  # TensorRT 5.1
-                quiet = ["--iterations=1", "--avgRuns=1"]
-            self._build(
-                [f"--onnx={onnx}", f"--saveEngine={engine}", *precision, *quiet], f"build an engine from {onnx}"
-            )
-            model = [f"--loadEngine={engine}"]
-        else:
-            model = [f"--onnx={onnx}", *precision]  # TensorRT 4 cannot load a saved engine
-        times = folder / "times.json"
+    @property
+    def _precision(self) -> list[str]:
+        return ["--fp16"] if self.fp16 else []
+
+    def run_command(self, onnx, engine, times, timing: TimingSettings) -> list[str]:
+        """The timed run's command: of the saved engine, or of ``onnx`` on TensorRT 4;
+        per-query times into ``times`` where it can write them."""
+        model = [f"--loadEngine={engine}"] if self.load_engine else [f"--onnx={onnx}", *self._precision]
         if self.export_times:
             repeat = [f"--warmUp={WARMUP_MS}", f"--duration={math.ceil(timing.duration_s)}", f"--exportTimes={times}"]
             repeat.append(f"--iterations={timing.min_queries}")
         else:  # no duration option: enough runs of RUNS_PER_AVERAGE for --min-queries
             runs = max(1, math.ceil(timing.min_queries / RUNS_PER_AVERAGE))
             repeat = [f"--iterations={runs}", f"--avgRuns={RUNS_PER_AVERAGE}"]
+        return [str(self.path), *model, *repeat]
+
+    def prepare(self, onnx: Path, facts: dict, inputs, timing: TimingSettings, folder: Path, progress):
+        """Build the engine now (outside the windows); return the timed run. trtexec
+        feeds its own inputs (``inputs`` is not used)."""
+        engine, times = folder / "model.engine", folder / "times.json"
+        build = self.engine_command(onnx, engine)
+        if build:
+            progress(f"building a TensorRT engine from {onnx} with trtexec (not timed)")
+            done = children.run(build, BUILD_LIMIT_S, BUILD_LIMIT, TrtexecError, merge=True)
+            if done.returncode != 0:
+                raise failure_of(done.returncode, f"build an engine from {onnx}", done.output)
+        command = self.run_command(onnx, engine, times, timing)
 
         def timed() -> TimedRun:
             wall, started = time.time(), time.monotonic()
-            child = children.StampedLines([str(self.path), *model, *repeat], TrtexecError)
+            child = children.StampedLines(command, TrtexecError)
             returncode = child.wait(*timing.child_limit, TrtexecError)
-            output = child.output
-            if returncode != 0:
-                raise _failed(returncode, f"run {onnx}", output)
-            lifetime_ms = (child.ended - started) * 1000
-            ran["version"] = version_of(output)
-            if self.export_times:
-                latencies, computes = parse_times(_read(times), str(times), lifetime_ms)
-                measurement = Measurement(tuple(round(ms * 1e6) for ms in latencies))
-                ran.update(
-                    timing="per query: host latency (H2D + compute + D2H) from --exportTimes",
-                    gpu_compute_ms_mean=sum(computes) / len(computes),
-                    warmup_ms=WARMUP_MS,
-                )
-                timed_s = sum(latencies) / 1000
-            else:
-                averages, count, kind = parse_averages(output, lifetime_ms)
-                measurement = RunAverages(averages, count)
-                ran.update(timing=f"per-run averages of {count} queries ({kind}), {len(averages)} of them")
-                timed_s = sum(averages) * count / 1000
-            edges, how = timed_span(child.lines, started, child.ended)
-            window = Window("run", wall + edges[0] - started, wall + edges[1] - started, *edges)
-            ran["window"] = f"{how} ({window.duration_s:.2f} s); the timed queries' latencies add up to {timed_s:.2f} s"
-            no_power = ""
-            if not self.load_engine:
-                no_power = (
-                    "TensorRT 4's trtexec builds the engine inside its run, so the run window's power is not the "
-                    "model's: no power or energy recorded (apply a meter log with 'sg2vec-edge energy' at your risk)"
-                )
-            elif edges == (started, child.ended):
-                no_power = (
-                    f"trtexec did not say when its timed queries ran ({how}), and its process also loads the engine "
-                    "and warms up: no power or energy recorded (apply a meter log with 'sg2vec-edge energy' at your "
-                    "risk)"
-                )
-            described = {"source": "trtexec's own random data (static shapes: the same work for any values)"}
-            return TimedRun((), measurement, window, {"trtexec": ran, "inputs": described}, no_power)
+            lifetime = (wall, started, child.ended)
+            return self.result(onnx, returncode, child.lines, lifetime, lambda: _read(times), str(times))
 
         return timed
+
+    def result(
+        self, onnx, returncode: int, lines: list, lifetime: tuple, times: Callable[[], str], times_name: str
+    ) -> TimedRun:
+        """The timed run of a trtexec that exited with ``returncode`` having printed
+        ``lines`` (each stamped as it came) over ``lifetime`` (its start on the wall
+        clock, its start and end on the monotonic clock of the machine it ran on);
+        ``times()``: the text of its --exportTimes file ``times_name``."""
+        wall, started, ended = lifetime
+        output = "\n".join(line for _, line in lines)
+        if returncode != 0:
+            raise failure_of(returncode, f"run {onnx}", output)
+        ran = {"path": str(self.path), "fp16": self.fp16, "version": version_of(output)}
+        lifetime_ms = (ended - started) * 1000
+        if self.export_times:
+            latencies, computes = parse_times(times(), times_name, lifetime_ms)
+            measurement = Measurement(tuple(round(ms * 1e6) for ms in latencies))
+            ran.update(
+                timing="per query: host latency (H2D + compute + D2H) from --exportTimes",
+                gpu_compute_ms_mean=sum(computes) / len(computes),
+                warmup_ms=WARMUP_MS,
+            )
+            timed_s = sum(latencies) / 1000
+        else:
+            averages, count, kind = parse_averages(output, lifetime_ms)
+            measurement = RunAverages(averages, count)
+            ran.update(timing=f"per-run averages of {count} queries ({kind}), {len(averages)} of them")
+            timed_s = sum(averages) * count / 1000
+        edges, how = timed_span(lines, started, ended)
+        window = Window("run", wall + edges[0] - started, wall + edges[1] - started, *edges)
+        ran["window"] = f"{how} ({window.duration_s:.2f} s); the timed queries' latencies add up to {timed_s:.2f} s"
+        no_power = ""
+        if not self.load_engine:
+            no_power = (
+                "TensorRT 4's trtexec builds the engine inside its run, so the run window's power is not the "
+                "model's: no power or energy recorded (apply a meter log with 'sg2vec-edge energy' at your risk)"
+            )
+        elif edges == (started, ended):
+            no_power = (
+                f"trtexec did not say when its timed queries ran ({how}), and its process also loads the engine "
+                "and warms up: no power or energy recorded (apply a meter log with 'sg2vec-edge energy' at your "
+                "risk)"
+            )
+        described = {"source": "trtexec's own random data (static shapes: the same work for any values)"}
+        return TimedRun((), measurement, window, {"trtexec": ran, "inputs": described}, no_power)
 
 
 def timed_span(lines: list[tuple[float, str]], started: float, ended: float) -> tuple[tuple[float, float], str]:
@@ -261,6 +281,11 @@ def find(path: Path | None, fp16: bool) -> Trtexec:
     text = children.run(
         [str(found), "--help"], HELP_LIMIT_S, "the most a --help is given", TrtexecError, merge=True
     ).output
+    return driven(found, text, fp16)
+
+
+def driven(found, text: str, fp16: bool) -> Trtexec:
+    """The trtexec at ``found`` (here, or a board's), driven as its ``--help`` text says it can be."""
     if "--onnx" not in text:
         raise TrtexecError(f"{found} --help does not list --onnx: it is not a trtexec that reads ONNX files")
     return Trtexec(found, fp16, "--exportTimes" in text, "--loadEngine" in text, "--skipInference" in text)
