@@ -77,18 +77,22 @@ def start_sshd(folder: Path, alias: str, client_key: Path, cache: Path) -> Sshd:
         "KbdInteractiveAuthentication no\nPermitRootLogin prohibit-password\n"
         f"Subsystem sftp {SFTP_SERVER}\nAcceptEnv XDG_CACHE_HOME\nLogLevel ERROR\n"
     )
-    process = subprocess.Popen(
-        [SSHD, "-D", "-e", "-f", str(config)],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.DEVNULL,
-        stderr=open(folder / f"{alias}-sshd.log", "wb"),
-        start_new_session=True,
-    )
+    with open(folder / f"{alias}-sshd.log", "wb") as log:
+        process = subprocess.Popen(
+            [SSHD, "-D", "-e", "-f", str(config)],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=log,
+            start_new_session=True,
+        )
     deadline = time.monotonic() + 10
     while True:
         with contextlib.suppress(OSError), socket.create_connection(("127.0.0.1", port), timeout=1):
             break
         if process.poll() is not None or time.monotonic() > deadline:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
             raise RuntimeError((folder / f"{alias}-sshd.log").read_text())
         time.sleep(0.02)
     known_hosts = folder / "known_hosts"

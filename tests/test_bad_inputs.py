@@ -291,6 +291,61 @@ CASES = [
     ),
     ("--max-nodes 0", {}, ["export", "--max-nodes", "0"], "must be at least 1"),
     ("--pooling-ratio 2", {}, ["export", "--pooling-ratio", "2"], "must be in (0, 1]"),
+    # profile --remote: options refused before any connection
+    (
+        "remote: an env without its value",
+        {},
+        ["profile", "--target", "host", "--remote", "board", "--remote-env", "PATH"],
+        "--remote-env takes NAME=VALUE",
+    ),
+    (
+        "remote: an env of a bad name",
+        {},
+        ["profile", "--target", "host", "--remote", "board", "--remote-env", "MY-PATH=/x"],
+        "--remote-env takes NAME=VALUE",
+    ),
+    (
+        "remote: ssh options without --remote",
+        {"ssh_config": "Host x\n"},
+        ["profile", "--target", "host", "--ssh-config", "ssh_config"],
+        "--ssh-config says how to reach a board: it needs --remote DEST",
+    ),
+    (
+        "remote: an ssh option as the destination",
+        {},
+        ["profile", "--target", "host", "--remote=-oProxyCommand=touch pwned"],
+        "is not an ssh destination",
+    ),
+    (
+        "remote: one board twice",
+        {},
+        ["profile", "--target", "host", "--remote", "b", "--remote", "b"],
+        "names a board twice",
+    ),
+    (
+        "remote: a PyTorch runtime",
+        {},
+        ["profile", "--target", "host", "--remote", "b", "--runtime", "eager"],
+        "--runtime eager runs PyTorch, which stays on the workstation",
+    ),
+    (
+        "remote: pinned CPUs",
+        {},
+        ["profile", "--target", "host", "--remote", "b", "--cpus", "0"],
+        "--cpus pins this machine's CPUs",
+    ),
+    (
+        "remote: the ssh config is a folder",
+        {"cfg/x": "x"},
+        ["profile", "--target", "host", "--remote", "b", "--ssh-config", "cfg"],
+        "--ssh-config cfg is not a file",
+    ),
+    (
+        "remote: fp16 without trtexec",
+        {},
+        ["profile", "--target", "host", "--remote", "b", "--fp16"],
+        "--fp16 builds a TensorRT engine in half precision: it needs --runtime trtexec",
+    ),
     # profile: damaged or swapped artifacts, bad clips, meters and folders; all before measuring
     (
         "truncated onnx",

@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 import tokenize
 from pathlib import Path
@@ -25,6 +26,7 @@ from boards import board_python, client_key, have_sshd, start_sshd
 from conftest import QUICK, REPO, WARM_UP, assert_user_error, run_cli, stand_in_tegrastats, stand_in_trtexec
 
 from sg2vec_edge.models import registry
+from sg2vec_edge.profiling import remote
 from sg2vec_edge.profiling.inputs import model_inputs
 from sg2vec_edge.profiling.runners import cpp_harness
 from sg2vec_edge.profiling.runners.python import make_query
@@ -94,12 +96,22 @@ def written(out: Path) -> list[dict]:
 
 
 def board_processes(lab) -> list[str]:
-    """Every process of the runs: on the boards (the supervisor, the runner, tegrastats
-    from the lab's folder) and here (sg2vec-edge, ssh), all but this one."""
-    found = subprocess.run(["ps", "-ww", "-eo", "pid=,args="], capture_output=True, text=True).stdout.splitlines()
-    marks = (str(lab["folder"]), "board/supervisor.py", "board/runner.py")
-    servers = {os.getpid(), *(s.process.pid for s in lab["servers"].values())}  # the listeners stay
-    return [line for line in found if any(m in line for m in marks) and int(line.split()[0]) not in servers]
+    """Every process of the runs, on the boards (the supervisor, the runner, tegrastats:
+    each started from, or working in, the lab's folder) and here (sg2vec-edge, ssh),
+    all but this one and the servers' listeners."""
+    skip = {os.getpid(), *(s.process.pid for s in lab["servers"].values())}
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) in skip:
+            continue
+        try:
+            command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            folder = os.readlink(entry / "cwd")
+        except OSError:
+            continue  # ended meanwhile, or not ours to look at
+        if str(lab["folder"]) in command or folder.startswith(str(lab["folder"])):
+            found.append(f"{entry.name} {command}")
+    return found
 
 
 def no_board_processes(lab, within_s: float = 10.0) -> list[str]:
@@ -131,9 +143,9 @@ def test_a_board_profile_holds_the_boards_power_windows_and_what_was_copied(lab,
     assert remote["destination"] == "board-a" and profile["target_label"] == "orin-nano (board-a)"
     assert remote["copied"]["artifacts/sg2vec.onnx"]["sha256"] == file_sha256(default_export[0] / "sg2vec.onnx")
     assert remote["copied"]["board/runner.py"]["sha256"] == file_sha256(BOARD / "runner.py")
-    (command,) = remote["commands"]
-    assert "board/runner.py --model artifacts/sg2vec.onnx" in command["command"]
-    assert command["meter"] == "tegrastats --interval 100"
+    command = remote["commands"]
+    assert "board/runner.py --model artifacts/sg2vec.onnx" in command["run"] and command["before"] is None
+    assert command["meter"]["command"] == ["tegrastats", "--interval", "100"]
     assert profile["host"]["versions"]["onnxruntime"] and profile["host"]["machine"] == os.uname().machine
     assert profile["providers"] == ["CPUExecutionProvider"]
     assert "orin-nano (board-a) AIT (ms)" in result.stdout  # the table
@@ -141,7 +153,63 @@ def test_a_board_profile_holds_the_boards_power_windows_and_what_was_copied(lab,
 
 
 @needs_sshd
-def test_two_boards_at_once_side_by_side_and_nothing_copied_the_second_time(lab, default_export, tmp_path):
+def test_an_external_meters_log_written_on_the_board(lab, default_export, tmp_path):
+    """A meter logging at 20 Hz on the board (3 W, then 7.5 W once the idle window is
+    over), its rows on the board's wall clock, read back after the run."""
+    log, stop, loaded = tmp_path / "meter.csv", threading.Event(), threading.Event()
+
+    def meter():
+        with open(log, "w") as handle:
+            handle.write("timestamp,power\n")
+            while not stop.is_set():
+                handle.write(f"{time.time():.3f},{7.5 if loaded.is_set() else 3.0}\n")
+                handle.flush()
+                time.sleep(0.05)
+
+    writer = threading.Thread(target=meter)
+    writer.start()
+    try:
+        out = tmp_path / "profiles"
+        result = profile_remote(lab, default_export[0], out, "--model", "sg2vec", "--meter", f"csv:{log}",
+                                at={WARM_UP: loaded.set})  # fmt: skip
+    finally:
+        stop.set()
+        writer.join()
+    assert result.returncode == 0, result.stderr
+    (profile,) = written(out)
+    assert profile["meter"]["kind"] == "csv" and profile["meter"]["path"] == str(log)
+    assert profile["power_w"]["run"] == pytest.approx(7.5, rel=1e-9)
+    assert 3.0 - 1e-3 <= profile["power_w"]["idle"] <= 3.0 + 0.5 * 0.06 * 4.5
+
+
+@needs_sshd
+def test_the_boards_ina3221_monitors_polled_there(lab, default_export, tmp_path):
+    """A JetPack 4 board's sysfs (the iio layout: mW by rail name), read on the board."""
+    device = tmp_path / "sys" / "ina3221x" / "6-0040" / "iio:device0"
+    device.mkdir(parents=True)
+    for channel, (name, mw) in enumerate([("POM_5V_IN", 2793), ("POM_5V_GPU", 76), ("POM_5V_CPU", 1222)]):
+        (device / f"rail_name_{channel}").write_text(name + "\n")
+        (device / f"in_power{channel}_input").write_text(f"{mw}\n")
+    out = tmp_path / "profiles"
+    result = profile_remote(lab, default_export[0], out, "--target", "nano", "--model", "sg2vec", "--meter",
+                            "ina3221", "--ina3221-root", str(tmp_path / "sys"))  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    (profile,) = written(out)
+    assert profile["meter"]["rails"] == ["POM_5V_IN"]
+    assert profile["power_w"]["idle"] == pytest.approx(2.793) and profile["power_w"]["run"] == pytest.approx(2.793)
+    (device / "in_power0_input").unlink()  # a board whose module-input rail is gone: refused before measuring
+    result = profile_remote(lab, default_export[0], out, "--target", "nano", "--meter", "ina3221", "--ina3221-root",
+                            str(tmp_path / "sys"))  # fmt: skip
+    assert_user_error(result, "the INA3221 sysfs output has no module-input rail (POM_5V_IN)")
+    assert "idle window" not in result.stdout
+
+
+@needs_sshd
+def test_two_boards_at_once_side_by_side_and_nothing_copied_the_second_time(lab, default_export, tmp_path, monkeypatch):
+    """Each supervisor also gives up on this end after 2 s without a heartbeat: the
+    measurements, longer than that, need the heartbeats to get through."""
+    monkeypatch.setattr(remote, "LIFELINE_S", 2.0)
+    monkeypatch.setattr(remote, "HEARTBEAT_S", 0.3)
     runs = []
     for out in (tmp_path / "first", tmp_path / "second"):
         result = profile_remote(lab, default_export[0], out, "--model", "sg2vec", "--meter", "none",
@@ -426,13 +494,35 @@ def test_the_supervisor_ends_everything_it_started_when_its_input_ends(tmp_path)
     while not (marker.exists() and marker.read_text().strip()) and time.monotonic() < deadline:
         time.sleep(0.05)
     child = int(marker.read_text())
-    group = os.getpgid(process.pid)
-    assert group == process.pid  # it leads its own group, which holds the meter and the runtime
+    meter = subprocess.run(["pgrep", "-f", str(bin_dir / "tegrastats")], capture_output=True, text=True).stdout.split()
+    assert len(meter) == 1
     process.stdin.close()
-    process.wait(timeout=10)
+    assert process.wait(timeout=10) == -signal.SIGKILL
     deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and subprocess.run(["pgrep", "-g", str(group)], capture_output=True).stdout:
+    while time.monotonic() < deadline and not all(_gone(pid) for pid in (child, int(meter[0]))):
         time.sleep(0.05)
-    assert subprocess.run(["pgrep", "-g", str(group)], capture_output=True).stdout == b""
-    with pytest.raises(ProcessLookupError):
-        os.kill(child, 0)
+    assert _gone(child) and _gone(int(meter[0]))
+
+
+def _gone(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie of another parent
+
+
+def test_the_supervisor_ends_everything_when_the_heartbeats_stop(tmp_path):
+    """A dropped link sends no end of file: the supervisor's lifeline runs out instead."""
+    marker = tmp_path / "child-pid"
+    job = {
+        "do": "exec",
+        "limit_s": 600,
+        "lifeline_s": 1.0,
+        "command": ["sh", "-c", f"echo $$ > {marker}; exec sleep 600"],
+    }
+    process = _supervise(sys.executable, job, tmp_path, stand_in_tegrastats(tmp_path))
+    started = time.monotonic()
+    assert process.wait(timeout=10) == -signal.SIGKILL  # its input still open, but silent
+    assert 1.0 <= time.monotonic() - started < 5
+    assert _gone(int(marker.read_text()))

@@ -27,6 +27,7 @@ from ..runtimes.onnx_runtime import provider_names
 from ..scenegraph.padding import DEFAULT_MAX_NODES
 from ..targets import load_target
 from ..util.files import check_writable, path_kind
+from ..util.ssh import checked_destination
 from .arguments import (
     add_meter_options,
     add_models,
@@ -270,6 +271,12 @@ def _route(args) -> remote.Route | None:
         )
     if args.cpus:
         raise UserError("--cpus pins this machine's CPUs, not a board's: leave it out with --remote")
+    for destination in args.remote:
+        checked_destination(destination)
+    if (args.remote_python or "").startswith("-"):
+        raise UserError(
+            f"--remote-python '{args.remote_python}' is not a program: give the board's Python, e.g. python3"
+        )
     if len(set(args.remote)) != len(args.remote):
         raise UserError("--remote names a board twice: give each once")
     if args.ssh_config is not None and path_kind(args.ssh_config, "--ssh-config") != "file":

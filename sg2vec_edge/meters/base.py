@@ -23,10 +23,6 @@ from .energy import Samples
 class Meter:
     name = "meter"
     covers: tuple[str, ...] = ()  # the devices ("cpu", "gpu") whose power its channels include
-    # A meter that samples on a board (``board_command``): how long its first line may
-    # take, and how long to wait for a line past the last window.
-    first_line_s = 5.0
-    tail_s = 1.0
 
     def unavailable(self) -> str | None:
         return None
@@ -42,16 +38,19 @@ class Meter:
     def stop(self) -> Samples:
         raise NotImplementedError
 
-    def board_command(self) -> list[str] | None:
-        """The command that samples this meter on a board (``profile --remote``), one
-        line per sample, which ``from_lines`` reads; None: it samples only where it runs."""
+    def on_board(self) -> dict | None:
+        """How a board's supervisor samples this meter (``profile --remote``), or None
+        where it samples only on the machine that runs sg2vec-edge: ``{"command": [...],
+        "first_line_s": S, "tail_s": S}``, a program that prints a line per sample (its
+        first line awaited before the idle window, and a line past the run's end after
+        it); or ``{"log": PATH, "grace_s": S}``, an external meter's log written on the board."""
         return None
 
     def check_first_line(self, line: str) -> None:
-        """Raise when the first line of ``board_command`` shows it cannot measure."""
+        """Raise when the first line of an ``on_board`` command shows it cannot measure."""
 
-    def from_lines(self, lines: list[tuple[float, str]]) -> Samples:
-        """The samples of ``board_command``'s lines, each with the time it was read."""
+    def from_board(self, record: dict) -> Samples:
+        """The samples of what the board's supervisor recorded of ``on_board``."""
         raise NotImplementedError
 
     def channels(self, samples: Samples) -> list[str]:

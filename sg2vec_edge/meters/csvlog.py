@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import csv
 import re
+import tempfile
 import time
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
@@ -360,6 +361,17 @@ class CsvMeter(Meter):
                 if time.monotonic() >= deadline:
                     raise
             time.sleep(0.05)
+
+    def on_board(self) -> dict:
+        return {"log": str(self.path), "grace_s": self.grace_s}
+
+    def from_board(self, record: dict) -> Samples:
+        """The log as the board read it, with the board's wall clock as the windows have it."""
+        with tempfile.TemporaryDirectory(prefix="sg2vec-edge-log-") as folder:
+            copy = Path(folder) / (self.path.name or "log.csv")
+            copy.write_text(record["log"])
+            self.fmt = self.fmt or detect_format(copy)
+            return parse_log(copy, self.fmt, self.offset_s, self.start_s)
 
     def describe(self, samples: Samples) -> dict:
         return {

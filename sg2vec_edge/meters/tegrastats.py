@@ -57,16 +57,22 @@ class TegrastatsMeter(Meter):
     def sample_period_s(self) -> float:
         return self.interval_ms / 1000.0
 
-    def board_command(self) -> list[str]:
-        return [self.command, "--interval", str(self.interval_ms)]
-
     @property
     def first_line_s(self) -> float:
+        """How long its first line may take."""
         return FIRST_LINE_S + 3 * self.interval_ms / 1000.0
 
     @property
     def tail_s(self) -> float:
+        """How long to wait for a line past the end of the last window."""
         return 1.0 + 3 * self.interval_ms / 1000.0
+
+    def on_board(self) -> dict:
+        command = [self.command, "--interval", str(self.interval_ms)]
+        return {"command": command, "first_line_s": self.first_line_s, "tail_s": self.tail_s}
+
+    def from_board(self, record: dict) -> Samples:
+        return self.from_lines([(stamp, line) for stamp, line in record["lines"]])
 
     def check_first_line(self, line: str) -> None:
         """A first line that names the rails to count, so that a tegrastats that shows
@@ -79,6 +85,7 @@ class TegrastatsMeter(Meter):
         select_rails(list(first), self.rails, self.total_rails, "tegrastats")
 
     def from_lines(self, lines: list[tuple[float, str]]) -> Samples:
+        """The samples of tegrastats' lines, each with the time it was read."""
         with_rails = [(t, r) for t, r in ((t, parse_rails(line)) for t, line in lines) if r]
         names = list(with_rails[0][1])
         rows = [(t, r) for t, r in with_rails if all(n in r for n in names)]

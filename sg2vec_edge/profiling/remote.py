@@ -20,6 +20,7 @@ import os
 import queue
 import re
 import shlex
+import signal
 import tempfile
 import threading
 import time
@@ -52,6 +53,9 @@ RUNNER_PYTHON = (3, 6)  # JetPack 4
 _ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 COPY_LIMIT_S = 1800  # an artifact of a few MB over a slow link
 JOB_LIMIT_S = 120  # a job that is not a measurement or a build (facts, a probe)
+# A line to each supervisor this often; it gives up on this end after LIFELINE_S
+# without one, as a dropped link sends no end of file.
+HEARTBEAT_S, LIFELINE_S = 5.0, 20.0
 BOARD_SCHEMA = "sg2vec-edge.board/1"  # what the supervisor's lines say they are
 
 # Each file's sha256 on the board, or null: Python 3.5's standard library only.
@@ -99,14 +103,14 @@ class Board:
     ssh_config: str | None = None
     host: dict = field(default_factory=dict)
     copied: dict = field(default_factory=dict)  # name -> sha256, bytes, whether this run copied it
-    commands: list = field(default_factory=list)  # the board-side command lines of the measurements
-    transfer_s: float = 0.0
-    run_s: float = 0.0
+    commands: dict = field(default_factory=dict)  # model -> the board-side command lines of its measurement
+    transfer_s: float = 0.0  # copying to it, this run
+    run_s: dict = field(default_factory=dict)  # model -> its measurement's time, the SSH session's whole
 
     def line(self, words: list[str]) -> str:
         """A shell command line that runs ``words`` in the board's folder, with ``--remote-env``."""
         env = ["env", *(f"{k}={v}" for k, v in self.env.items())] if self.env else []
-        return f"cd {shlex.quote(self.folder)} && exec {quoted([*env, *words])}"
+        return f"cd -- {shlex.quote(self.folder)} && exec {quoted([*env, *words])}"
 
     def job(self, job: dict, what: str, limit_s: float, on_event: Callable[[str], None] = lambda event: None) -> dict:
         """``job`` done by the board's supervisor: its result. Its standard input stays
@@ -116,10 +120,12 @@ class Board:
             process = self.connection.start(self.line([self.python, "board/supervisor.py"]), stderr)
             records: queue.Queue = queue.Queue()
             threading.Thread(target=_read_lines, args=(process.stdout, records), daemon=True).start()
+            beating = threading.Event()
             try:
                 with contextlib.suppress(BrokenPipeError):
-                    process.stdin.write((json.dumps(job) + "\n").encode())
+                    process.stdin.write((json.dumps({**job, "lifeline_s": LIFELINE_S}) + "\n").encode())
                     process.stdin.flush()
+                threading.Thread(target=_heartbeat, args=(process.stdin, beating), daemon=True).start()
                 deadline = time.monotonic() + limit_s
                 while True:
                     try:
@@ -140,6 +146,7 @@ class Board:
                     else:
                         return record
             finally:
+                beating.set()
                 with contextlib.suppress(OSError):
                     process.stdin.close()
                 _end(process)
@@ -150,9 +157,10 @@ class Board:
                 f"the connection to {self.destination} was lost during {what} ({telling_line(said)}); "
                 "what ran on the board was stopped with it"
             )
+        hint = ": check --remote-python and --remote-env PATH" if process.returncode == 127 else ": report a bug"
         raise RemoteError(
             f"the board-side supervisor on {self.destination} ended during {what} without a result "
-            f"({telling_line(said)}): check that {self.python} there is Python 3.5 or later"
+            f"({telling_line(said)}){hint}"
         )
 
     def run(self, words: list[str], what: str, limit_s: float = JOB_LIMIT_S) -> dict:
@@ -174,14 +182,10 @@ class Board:
             ) from None
         stale = sorted(name for name in files if there.get(name) != local[name])
         if stale:
-            incoming = f".incoming-{os.getpid()}-{threading.get_ident()}"
             parents = sorted({str(PurePosixPath(name).parent) for name in stale})
-            self._shell(["mkdir", "-p", *(f"{incoming}/{p}" for p in parents), *parents], "making its folders")
-            for parent in parents:
-                group = [files[name] for name in stale if str(PurePosixPath(name).parent) == parent]
-                self.connection.copy(group, f"{self.folder}/{incoming}/{parent}", COPY_LIMIT_S)
-            moves = " && ".join(quoted(["mv", "-f", f"{incoming}/{name}", name]) for name in stale)
-            self._shell_line(f"{moves} && rm -rf {shlex.quote(incoming)}", "putting the copied files in place")
+            self._shell(["mkdir", "-p", "--", *parents], "making its folders")
+            for name in stale:  # each whole under a name of its own, then renamed into place
+                self.connection.send(files[name], self.folder, name, COPY_LIMIT_S)
         for name, path in files.items():
             before = self.copied.get(name, {}).get("sha256") == local[name] and self.copied[name]["copied"]
             self.copied[name] = {"sha256": local[name], "bytes": path.stat().st_size, "copied": name in stale or before}
@@ -191,23 +195,36 @@ class Board:
         self._shell_line(quoted(words), what)
 
     def _shell_line(self, line: str, what: str) -> None:
-        done = self.connection.run(f"cd {shlex.quote(self.folder)} && {line}")
+        done = self.connection.run(f"cd -- {shlex.quote(self.folder)} && {line}")
         if done.returncode != 0:
             raise RemoteError(f"{self.destination}: {what} in {self.folder} failed: {telling_line(done.stderr)}")
 
-    def record(self) -> dict:
-        """The profile's ``remote`` block."""
+    def record(self, plan: "Plan") -> dict:
+        """The ``remote`` block of ``plan``'s profile: what its model needed there (and what
+        every model does: the supervisor, runner and harness sources), how it ran."""
+        model = plan.prepared.model
+        needed = {*plan.files, *(name for name in self.copied if name.startswith(("board/", "cpp/")))}
         return {
             "destination": self.destination,
             "ssh_config": self.ssh_config,
             "folder": self.folder,
             "python": self.python,
             "env": dict(self.env),
-            "copied": dict(self.copied),
-            "commands": list(self.commands),
+            "copied": {name: self.copied[name] for name in sorted(needed)},
+            "commands": self.commands[model],
             "transfer_s": self.transfer_s,
-            "run_s": self.run_s,
+            "run_s": self.run_s[model],
         }
+
+
+def _heartbeat(stdin, stop: threading.Event) -> None:
+    """A line to the supervisor every HEARTBEAT_S: its sign that this end is still there."""
+    while not stop.wait(HEARTBEAT_S):
+        try:
+            stdin.write(b"\n")
+            stdin.flush()
+        except (OSError, ValueError):  # the session ended, or its pipe was closed here
+            return
 
 
 def _read_lines(stream, records: queue.Queue) -> None:
@@ -237,40 +254,60 @@ def _version(text: str) -> tuple[int, ...] | None:
     return tuple(int(v) for v in found.groups()) if found else None
 
 
+# What the first command on a board prints, each line marked so that what its login
+# shell prints too is left aside: its login folder, its cache folder, its Python's version.
+_MARK = "sg2vec-edge:"
+_WHERE = (
+    f'printf "{_MARK}%s\\n" "$PWD" "${{XDG_CACHE_HOME:-$HOME/.cache}}"; printf "{_MARK}"; '
+    'exec "$@" -c "import sys; print(sys.version.split()[0])"'
+)
+
+
+def _on_board_path(path: str, login: str) -> str:
+    """``path`` as the board's commands see it from its folder: relative ones (``venv/bin/python3``,
+    ``~/x``) taken from the login folder, as a user typing them there means them."""
+    if path.startswith("~/"):
+        return f"{login}/{path[2:]}"
+    if "/" in path and not path.startswith("/"):
+        return f"{login}/{path}"
+    return path
+
+
 def open_board(connection: Connection, route: "Route", progress) -> Board:
     """Connect, find the board's folder and Python, put the supervisor there and read
     what the board is."""
-    destination, folder, env, python = connection.destination, route.folder, route.env, route.python
-    ssh_config = route.ssh_config
+    destination, env = connection.destination, route.env
     try:
         progress(f"{destination}: connecting over SSH")
         connection.open()
-        probe = quoted(
-            ["env", *(f"{k}={v}" for k, v in env.items()), python, "-c", "import sys; print(sys.version.split()[0])"]
-        )
-        done = connection.run(f'printf "%s\\n" "${{XDG_CACHE_HOME:-$HOME/.cache}}"; {probe}')
-        lines = done.stdout.strip().splitlines()
-        version = _version(lines[-1]) if len(lines) >= 2 else None
+        env_words = ["env", *(f"{k}={v}" for k, v in env.items())]
+        done = connection.run(f"sh -c {shlex.quote(_WHERE)} sh {quoted([*env_words, route.python])}")
+        marked = [line[len(_MARK) :] for line in done.stdout.splitlines() if line.startswith(_MARK)]
+        if len(marked) != 3:
+            raise RemoteError(f"{destination} did not run a POSIX shell command ({telling_line(done.stderr)})")
+        login, cache, said = marked
+        version = _version(said)
+        python = _on_board_path(route.python, login)
         if version is None:
             raise RemoteError(
-                f"{destination} has no Python '{python}' ({telling_line(done.stderr)}): install python3 on the board "
-                "(apt-get install python3), or name its Python with --remote-python"
+                f"{destination} has no Python '{route.python}' ({telling_line(done.stderr)}): install python3 on the "
+                "board (apt-get install python3), or name its Python with --remote-python"
             )
         if version[:2] < SUPERVISOR_PYTHON:
             raise RemoteError(
-                f"{python} on {destination} is Python {lines[-1]}: the board side needs Python 3.5 or later; "
+                f"{route.python} on {destination} is Python {said}: the board side needs Python 3.5 or later; "
                 "name another with --remote-python"
             )
-        if not folder:
-            folder = f"{lines[0]}/{CACHE_FOLDER}"
-        board = Board(destination, connection, folder, env, python, str(ssh_config) if ssh_config else None)
-        made = connection.run(quoted(["mkdir", "-p", folder]))
-        if made.returncode != 0:
+        wanted = _on_board_path(route.folder, login) if route.folder else f"{cache}/{CACHE_FOLDER}"
+        made = connection.run(f"mkdir -p -- {shlex.quote(wanted)} && cd -- {shlex.quote(wanted)} && pwd -P")
+        if made.returncode != 0 or not made.stdout.strip():
             raise RemoteError(
-                f"{destination}: cannot make the folder {folder} ({telling_line(made.stderr)}): give another --remote-dir"
+                f"{destination}: cannot make the folder {wanted} ({telling_line(made.stderr)}): give another --remote-dir"
             )
+        folder = made.stdout.strip().splitlines()[-1]
+        board = Board(destination, connection, folder, env, python, str(route.ssh_config) if route.ssh_config else None)
         board.sync({f"board/{name}": board_files() / name for name in ("supervisor.py",)})
-        board.host = _host(board.job({"do": "facts"}, "reading what the board is", JOB_LIMIT_S), lines[-1])
+        board.host = _host(board.job({"do": "facts"}, "reading what the board is", JOB_LIMIT_S), said)
         return board
     except BaseException:
         connection.close()
@@ -290,16 +327,15 @@ def meter_reason(board: Board, meter: Meter) -> str | None:
     runs there, and its first line must say what it samples."""
     if isinstance(meter, NullMeter):
         return None
-    command = meter.board_command()
-    if command is None:
+    sampled = meter.on_board()
+    if sampled is None:
         return f"it samples only on the machine that runs sg2vec-edge, not on {board.destination}"
     try:
         probe = board.job(
-            {"do": "probe", "meter": {"command": command, "first_line_s": meter.first_line_s}},
-            f"starting {meter.name}",
-            meter.first_line_s + JOB_LIMIT_S,
+            {"do": "probe", "meter": sampled}, f"starting {meter.name}", sampled.get("first_line_s", 0) + JOB_LIMIT_S
         )
-        meter.check_first_line(probe["lines"][0][1])
+        if probe["lines"]:
+            meter.check_first_line(probe["lines"][0][1])
     except (RemoteError, MeterDataError) as exc:
         if board.connection.lost():
             raise
@@ -350,20 +386,29 @@ def harness_on_board(board: Board, runtime: str, progress) -> str:
     return done["stdout"].strip().splitlines()[-1]
 
 
-def check_runner(board: Board, version: str) -> None:
-    """The board's Python runs the ONNX Runtime runner: 3.6 or later, with NumPy and ONNX Runtime."""
+def check_runner(board: Board, version: str, providers: tuple[str, ...]) -> None:
+    """The board's Python runs the ONNX Runtime runner: 3.6 or later, with NumPy and ONNX
+    Runtime, which has ``providers``."""
     if _version(version)[:2] < RUNNER_PYTHON:
         raise RemoteError(
             f"{board.python} on {board.destination} is Python {version}: the ONNX Runtime runner needs 3.6 or later "
             "(JetPack 4's); give --remote-python, or time the board with --runtime trtexec"
         )
-    done = board.run([board.python, "-c", "import numpy, onnxruntime"], "importing ONNX Runtime")
+    providers_there = "import json, numpy, onnxruntime; print(json.dumps(onnxruntime.get_available_providers()))"
+    done = board.run([board.python, "-c", providers_there], "importing ONNX Runtime")
     if done["returncode"] != 0:
         missing = re.search(r"No module named '?([\w.]+)", done["stderr"])
         name = missing.group(1) if missing else "numpy or onnxruntime"
         raise RemoteError(
             f"{board.python} on {board.destination} cannot import {name}: install it there (pip3 install numpy "
             "onnxruntime, or NVIDIA's onnxruntime-gpu wheel for JetPack), or give --remote-python"
+        )
+    available = json.loads(done["stdout"].strip().splitlines()[-1])
+    missing = [p for p in providers if p not in available]
+    if missing:
+        raise RemoteError(
+            f"ONNX Runtime on {board.destination} has no {', '.join(missing)}: it has {', '.join(available)} (a Jetson "
+            "needs NVIDIA's onnxruntime-gpu wheel for CUDA and TensorRT)"
         )
 
 
@@ -409,11 +454,17 @@ def plan(
         label = f"{board.destination}:{board.folder}/{tool}"
 
     def result(child: dict, written: dict) -> TimedRun:
-        if child["returncode"] != 0:
-            raise HarnessError(f"{label} failed: {telling_line(child['stderr'])}")
+        returncode = child["returncode"]
+        if returncode != 0:
+            killed = f" (killed by {signal.Signals(-returncode).name})" if returncode < 0 else ""
+            raise HarnessError(f"{label} failed{killed}: {telling_line(child['stderr'])}")
         lifetime = (child["started"], child["ended"])
+        if runtime == "onnxruntime":
+            fix, name = "report a bug", "the ONNX Runtime runner"
+        else:
+            fix, name = f"remove {PurePosixPath(label).parent} to rebuild it", "the C++ harness"
         timed = cpp_harness.parse(
-            child["stdout"], PurePosixPath(label), len(inputs.feeds), timing.min_queries, lifetime
+            child["stdout"], PurePosixPath(label), len(inputs.feeds), timing.min_queries, lifetime, fix, name
         )
         ran = timed.facts["harness"]
         if runtime != "onnxruntime":
@@ -479,29 +530,25 @@ def trtexec_on_board(board: Board, path: Path | None, fp16: bool) -> trtexec.Trt
 def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, progress) -> Measured:
     """``plan``'s windows on the board: the meter, the idle window, the timed run."""
     model, runtime = plan.prepared.model, plan.prepared.runtime
-    limit, _ = timing.child_limit
-    job = {"do": "measure", "idle_s": timing.idle_s, "command": plan.command, "limit_s": limit}
+    limit, why = timing.child_limit
+    job = {"do": "measure", "idle_s": timing.idle_s, "command": plan.command, "limit_s": limit, "limit_why": why}
     job.update(stamped=plan.stamped, files=list(plan.written))
-    command = meter.board_command()
-    if command:
-        job["meter"] = {"command": command, "first_line_s": meter.first_line_s, "tail_s": meter.tail_s}
+    sampled = meter.on_board()
+    if sampled:
+        job["meter"] = sampled
     events = {
         "idle": f"{board.destination}: {model}: idle window, {timing.idle_s:g} s",
         "run": f"{board.destination}: {model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
         f"{timing.min_queries} queries and {timing.duration_s:g} s",
     }
-    board.commands.append(
-        {"model": model, "command": quoted(plan.command), "meter": quoted(command) if command else None}
-    )
+    board.commands[model] = {"run": quoted(plan.command), "before": quoted(plan.before) if plan.before else None}
+    board.commands[model]["meter"] = sampled
     started = time.monotonic()
     record = board.job(job, f"the run of {model}", timing.idle_s + limit + JOB_LIMIT_S, lambda e: progress(events[e]))
-    board.run_s += time.monotonic() - started
+    board.run_s[model] = time.monotonic() - started
     timed = plan.result(record["child"], record["files"])
     idle = Window.from_dict("idle", record["windows"]["idle"])
-    if command:
-        samples = meter.from_lines([(t, line) for t, line in record["meter"]["lines"]])
-    else:
-        samples = NullMeter().stop()
+    samples = meter.from_board(record["meter"]) if sampled else NullMeter().stop()
     return Measured({"idle": idle, "run": timed.window}, timed, samples)
 
 
@@ -535,16 +582,18 @@ class Work:
     fp16: bool = False
 
 
-def _profile_board(connection: Connection, route: Route, work: Work, progress) -> list[dict]:
-    """Every model of ``work`` measured on one board, in order: their profiles."""
+def _profile_board(connection: Connection, route: Route, work: Work, progress, claim) -> list[dict]:
+    """Every model of ``work`` measured on one board, in order: their profiles.
+    ``claim(board)`` refuses a board that another destination of the run also reaches."""
     board = open_board(connection, route, progress)
+    claim(board)
     where = connection.destination
     meter, reason = choose(
         work.meter, work.target.power.meters, work.meter_options, work.device, lambda m: meter_reason(board, m), where
     )
     check_windows(meter, work.timing)
     if work.runtime == "onnxruntime":
-        check_runner(board, board.host["versions"]["python"])
+        check_runner(board, board.host["versions"]["python"], work.providers)
     if work.runtime in cpp_harness.BINARIES:
         tool = harness_on_board(board, work.runtime, progress)
     elif work.runtime == "trtexec":
@@ -572,8 +621,8 @@ def _profile_board(connection: Connection, route: Route, work: Work, progress) -
             measured = measure(board, each, meter, work.timing, progress)
             host = dict(board.host, versions=dict(board.host["versions"], **_versions(measured.timed.facts)))
             profiles.append(profile_of(each.prepared, measured, work.target, meter, reason, work.timing, host))
-    for profile in profiles:
-        profile["remote"] = board.record()
+    for profile, each in zip(profiles, plans):
+        profile["remote"] = board.record(each)
         profile["target_label"] = f"{work.target.name} ({where})"
     return profiles
 
@@ -587,6 +636,21 @@ def _versions(facts: dict) -> dict:
     return versions
 
 
+def _ended_as_ctrl_c():
+    """SIGTERM and SIGHUP (a kill, a closed terminal) as Ctrl-C while the boards run, so that
+    their sessions are ended in order; as they were afterwards (``close()``)."""
+    stack = contextlib.ExitStack()
+    if threading.current_thread() is not threading.main_thread():
+        return stack
+
+    def interrupt(number, frame):
+        raise KeyboardInterrupt
+
+    for number in (signal.SIGTERM, signal.SIGHUP):
+        stack.callback(signal.signal, number, signal.signal(number, interrupt))
+    return stack
+
+
 def profile_boards(route: Route, work: Work, progress) -> list[dict]:
     """``work`` on every board of ``route`` at once, each board's models one after
     another: every profile, boards in the order given, or the first error. An error on
@@ -596,6 +660,17 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
     results: dict[int, list] = {}
     errors: list[BaseException] = []
     lock = threading.Lock()
+    claimed: dict[tuple, str] = {}
+
+    def claim(board: Board) -> None:
+        """One board's folder under two names would be measured twice at once, each run the other's load."""
+        key = (board.host.get("machine_id") or board.host.get("hostname"), board.folder)
+        with lock:
+            other = claimed.setdefault(key, board.destination)
+        if other != board.destination:
+            raise RemoteError(
+                f"{other} and {board.destination} are one board (machine id {key[0]}, folder {key[1]}): give it once"
+            )
 
     def close_all() -> None:
         for connection in connections:
@@ -603,13 +678,14 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
 
     def work_on(index: int) -> None:
         try:
-            results[index] = _profile_board(connections[index], route, work, progress)
+            results[index] = _profile_board(connections[index], route, work, progress, claim)
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread
             with lock:
                 errors.append(exc)
             close_all()
 
     threads = [threading.Thread(target=work_on, args=(i,), daemon=True) for i in range(len(connections))]
+    ended = _ended_as_ctrl_c()
     try:
         for thread in threads:
             thread.start()
@@ -623,6 +699,7 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
         raise
     finally:
         close_all()
+        ended.close()
     if errors:
         raise errors[0]
     return [profile for i in range(len(connections)) for profile in results[i]]

@@ -1,4 +1,4 @@
-"""The system's OpenSSH client (``ssh``, ``scp``), so that the user's keys, agent,
+"""The system's OpenSSH client, so that the user's keys, agent,
 known_hosts, jump hosts and ``~/.ssh/config`` apply: one connection per board for a
 whole run (a ControlMaster whose socket is in a private folder, removed at the end),
 in BatchMode, so that nothing ever waits at a password or host-key prompt, with
@@ -48,6 +48,13 @@ def _cause(destination: str, stderr: str) -> RemoteError:
     return RemoteError(f"ssh to {destination} failed ({said}): try 'ssh {destination} true' by hand")
 
 
+def checked_destination(destination: str) -> str:
+    """``destination`` if ssh can take it as one (never as an option: no leading '-')."""
+    if not destination or destination.startswith("-") or not destination.isprintable() or " " in destination:
+        raise RemoteError(f"--remote '{destination}' is not an ssh destination: give user@host or a Host alias")
+    return destination
+
+
 def quoted(words: list[str]) -> str:
     """A command line for the board's shell, every word quoted."""
     return " ".join(shlex.quote(str(w)) for w in words)
@@ -59,23 +66,25 @@ class Connection:
     (and with it every session of the board)."""
 
     def __init__(self, destination: str, config: Path | None = None):
-        if not destination or destination.startswith("-") or any(c.isspace() for c in destination):
-            raise RemoteError(f"--remote '{destination}' is not an ssh destination: give user@host or a Host alias")
-        self.destination = destination
+        self.destination = checked_destination(destination)
         self.config = config
-        self.folder = Path(tempfile.mkdtemp(prefix="sg2vec-edge-ssh-"))  # mode 0700: only this user's sockets
+        # Mode 0700: only this user's sockets; in /tmp where $TMPDIR is too long for a
+        # socket's path (about 100 bytes).
+        short = None if len(tempfile.gettempdir()) < 40 else "/tmp"
+        self.folder = Path(tempfile.mkdtemp(prefix="sg2vec-edge-ssh-", dir=short))
         self.socket = self.folder / "control"
         self.master: subprocess.Popen | None = None
 
     def options(self) -> list[str]:
         config = ["-F", str(self.config)] if self.config else []
-        return [*config, "-o", "BatchMode=yes", "-o", f"ControlPath={self.socket}"]
+        # A user's config may ask for a terminal, a command of its own or forwardings: not here.
+        quiet = ["-o", "RequestTTY=no", "-o", "RemoteCommand=none", "-o", "ClearAllForwardings=yes"]
+        return [*config, "-o", "BatchMode=yes", *quiet, "-o", f"ControlPath={self.socket}"]
 
     def open(self) -> None:
         """Connect, or raise the one line that says why not."""
-        for tool in ("ssh", "scp"):
-            if shutil.which(tool) is None:
-                raise RemoteError(f"profiling over SSH needs OpenSSH's {tool}: apt-get install openssh-client")
+        if shutil.which("ssh") is None:
+            raise RemoteError("profiling over SSH needs OpenSSH's ssh: apt-get install openssh-client")
         log = self.folder / "master.log"
         with open(log, "wb") as stderr:
             self.master = subprocess.Popen(
@@ -116,7 +125,7 @@ class Connection:
 
     def command(self, remote: str) -> list[str]:
         """The local command line that runs ``remote`` (a shell command line) on the board."""
-        return ["ssh", *self.options(), "-o", "ControlMaster=no", self.destination, remote]
+        return ["ssh", *self.options(), "-T", "-o", "ControlMaster=no", self.destination, remote]
 
     def run(self, remote: str, limit_s: float = COMMAND_LIMIT_S) -> children.Done:
         return children.run(
@@ -129,16 +138,24 @@ class Connection:
             self.command(remote), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=stderr, start_new_session=True
         )
 
-    def copy(self, files: list[Path], folder: str, limit_s: float) -> None:
-        """``files`` into the board's ``folder`` (which exists), over the master connection."""
-        done = children.run(
-            ["scp", "-q", *self.options(), *map(str, files), f"{self.destination}:{folder}/"],
-            limit_s,
-            "the most a copy to the board is given",
-            RemoteError,
-        )
+    def send(self, file: Path, folder: str, name: str, limit_s: float) -> None:
+        """``file`` to ``name`` in the board's ``folder``, streamed through the connection
+        (no scp: its remote path would go through the board's shell, and old scp
+        clients and IPv6 destinations differ), written whole before it takes the name."""
+        partial = f"{name}.partial-{os.getpid()}"
+        remote = f"cd -- {shlex.quote(folder)} && cat > {shlex.quote(partial)} && mv -f -- {quoted([partial, name])}"
+        with open(file, "rb") as source:
+            try:
+                done = subprocess.run(
+                    self.command(remote), stdin=source, capture_output=True, timeout=limit_s, start_new_session=True
+                )
+            except subprocess.TimeoutExpired:
+                raise RemoteError(
+                    f"copying {file.name} to {self.destination} did not finish within {limit_s:g} s: check the link"
+                ) from None
         if done.returncode != 0:
-            raise RemoteError(f"copying to {self.destination}:{folder} failed: {telling_line(done.stderr)}")
+            said = telling_line(done.stderr.decode("utf-8", errors="replace"))
+            raise RemoteError(f"copying {file.name} to {self.destination}:{folder} failed: {said}")
 
     def lost(self) -> bool:
         return self.master is None or self.master.poll() is not None

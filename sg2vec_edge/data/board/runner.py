@@ -54,7 +54,14 @@ def session(model, providers, threads):
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.intra_op_num_threads = threads
     options.log_severity_level = 3
-    made = ort.InferenceSession(model, options, providers=providers)
+    try:
+        made = ort.InferenceSession(model, options, providers=providers)
+    except Exception as exc:  # ONNX Runtime's own errors have no common class before 1.x
+        fail(
+            "the board's ONNX Runtime {} cannot load {}: {}".format(
+                ort.__version__, model, (str(exc).splitlines() or [type(exc).__name__])[0]
+            )
+        )
     dropped = [p for p in providers if p not in made.get_providers()]
     if dropped:
         fail(

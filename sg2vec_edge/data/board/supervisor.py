@@ -13,9 +13,11 @@ signalled, and when its standard input reaches its end, which is when the SSH se
 that started it goes away (Ctrl-C on the workstation, a dropped connection).
 """
 
+import glob
 import json
 import os
 import pty
+import select
 import signal
 import subprocess
 import sys
@@ -32,15 +34,30 @@ def emit(record):
     sys.stdout.flush()
 
 
+# The workstation writes a line every few seconds while it waits (a heartbeat): the job
+# says how long without one means the connection is gone (a pulled cable sends no end
+# of file).
+LIFELINE = {"s": 20.0}
+STARTED = set()  # every child's process group (each child leads one, with what it starts)
+
+
+def end_children():
+    for group in list(STARTED):
+        try:
+            os.killpg(group, signal.SIGKILL)
+        except OSError:
+            pass  # ended already
+
+
 def end_group(*_):
-    """Kill every process of this group, this one with them: the job was abandoned."""
+    """Kill every process this started, and this one: the job was abandoned."""
+    end_children()
     os.killpg(os.getpgrp(), signal.SIGKILL)
 
 
 def finish():
-    """End what is left of this group (its children have ended or been stopped) and exit 0."""
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    os.killpg(os.getpgrp(), signal.SIGTERM)
+    """End what is left of the children's groups (they have ended or been stopped) and exit 0."""
+    end_children()
     os._exit(0)
 
 
@@ -49,15 +66,27 @@ DONE = threading.Event()
 
 
 def watch_input():
-    """The workstation keeps this standard input open while it wants the job done."""
+    """The workstation keeps this standard input open, and writes to it, while it wants the job done."""
     while True:
         try:
-            if not os.read(0, 4096):
+            if not select.select([0], [], [], LIFELINE["s"])[0] or not os.read(0, 4096):
                 break
         except OSError:
             break
     if not DONE.is_set():
         end_group()
+
+
+def signal_group(process, number):
+    try:
+        os.killpg(process.pid, number)
+    except OSError:
+        pass  # ended already
+
+
+def tracked(process):
+    STARTED.add(process.pid)
+    return process
 
 
 class Failed(Exception):
@@ -81,7 +110,11 @@ class Lines(object):
         termios.tcsetattr(writer, termios.TCSANOW, attributes)
         self.started = time.monotonic()
         try:
-            self.process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=writer, stderr=writer)
+            self.process = tracked(
+                subprocess.Popen(
+                    command, stdin=subprocess.DEVNULL, stdout=writer, stderr=writer, start_new_session=True
+                )
+            )
         except OSError as exc:
             os.close(reader)
             raise Failed("cannot run {} on the board: {}".format(command[0], exc.strerror or exc))
@@ -108,47 +141,85 @@ class Lines(object):
             self.lines.append([time.monotonic(), decoded(pending)])
         os.close(reader)
 
-    def wait(self, limit_s):
+    def wait(self, limit_s, why=""):
         try:
             returncode = self.process.wait(timeout=limit_s)
         except subprocess.TimeoutExpired:
             self.stop()
-            raise Failed(
-                "{} did not finish within {:g} s on the board and was stopped".format(
-                    os.path.basename(self.command[0]), limit_s
-                )
-            )
+            raise Failed(past_limit(self.command, limit_s, why))
         self.ended = time.monotonic()
         self.thread.join(5)
         return returncode
 
+    def alive(self):
+        return self.process.poll() is None
+
     def stop(self):
+        """The child's whole group: SIGTERM, then SIGKILL after STOP_GRACE_S."""
         if self.process.poll() is None:
-            self.process.terminate()
+            signal_group(self.process, signal.SIGTERM)
             try:
                 self.process.wait(timeout=STOP_GRACE_S)
             except subprocess.TimeoutExpired:
-                self.process.kill()
-                self.process.wait()
+                pass
+        signal_group(self.process, signal.SIGKILL)
+        self.process.wait()
         self.ended = time.monotonic()
         self.thread.join(5)
 
 
-def run(command, limit_s):
-    """``command`` to its end within ``limit_s``: its exit status and output."""
+class Poll(object):
+    """Files read every ``interval_s`` (sysfs power monitors), each reading a line: the
+    files' texts as JSON (null where unreadable), stamped with the monotonic clock."""
+
+    def __init__(self, spec):
+        self.lines = []
+        self.root, self.interval_s = spec["root"], spec["interval_s"]
+        self.files = sorted(set(f for p in spec["files"] for f in glob.glob(os.path.join(self.root, p))))
+        self.stopped = threading.Event()
+        self.read()
+        self.thread = threading.Thread(target=self._loop)
+        self.thread.daemon = True
+        self.thread.start()
+
+    def read(self):
+        texts = dict((os.path.relpath(f, self.root), read_text(f)) for f in self.files)
+        self.lines.append([time.monotonic(), json.dumps(texts, sort_keys=True)])
+
+    def _loop(self):
+        while not self.stopped.wait(self.interval_s):
+            self.read()
+
+    def alive(self):
+        return not self.stopped.is_set()
+
+    def stop(self):
+        self.stopped.set()
+        self.thread.join(5)
+        self.read()  # a reading at the very end, so the last window is covered
+
+
+def run(command, limit_s, why=""):
+    """``command`` to its end within ``limit_s`` (``why`` that long): its exit status and output."""
     started = time.monotonic()
     try:
-        process = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        process = tracked(
+            subprocess.Popen(
+                command,
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
+                start_new_session=True,
+            )
+        )
     except OSError as exc:
         raise Failed("cannot run {} on the board: {}".format(command[0], exc.strerror or exc))
     try:
         stdout, stderr = process.communicate(timeout=limit_s)
     except subprocess.TimeoutExpired:
-        process.kill()
+        signal_group(process, signal.SIGKILL)  # its children too, which would hold its pipes open
         process.communicate()
-        raise Failed(
-            "{} did not finish within {:g} s on the board and was stopped".format(os.path.basename(command[0]), limit_s)
-        )
+        raise Failed(past_limit(command, limit_s, why))
     return {
         "returncode": process.returncode,
         "stdout": decoded(stdout),
@@ -158,6 +229,12 @@ def run(command, limit_s):
     }
 
 
+def past_limit(command, limit_s, why):
+    return "{} did not finish within {:g} s on the board and was stopped{}".format(
+        os.path.basename(command[0]), limit_s, " ({})".format(why) if why else ""
+    )
+
+
 def window(sleep_s):
     start, start_monotonic = time.time(), time.monotonic()
     time.sleep(sleep_s)
@@ -165,11 +242,11 @@ def window(sleep_s):
 
 
 def start_meter(meter):
-    """The meter's command, once it has printed its first line (so that one that
-    prints nothing fails before the idle window)."""
-    lines = Lines(meter["command"])
+    """The meter (a command, or files polled), once it has given its first line (so
+    that one that prints nothing fails before the idle window)."""
+    lines = Poll(meter["poll"]) if meter.get("poll") else Lines(meter["command"])
     deadline = time.monotonic() + meter["first_line_s"]
-    while not lines.lines and time.monotonic() < deadline and lines.process.poll() is None:
+    while not lines.lines and time.monotonic() < deadline and lines.alive():
         time.sleep(0.005)
     if not lines.lines:
         lines.stop()
@@ -184,10 +261,10 @@ def start_meter(meter):
 def stop_meter(lines, meter, ended):
     """Wait for a line past ``ended`` (so the run window is covered), then stop it."""
     deadline = time.monotonic() + meter["tail_s"]
-    while lines.lines[-1][0] <= ended and time.monotonic() < deadline and lines.process.poll() is None:
+    while lines.lines[-1][0] <= ended and time.monotonic() < deadline and lines.alive():
         time.sleep(0.005)
     lines.stop()
-    return {"lines": lines.lines, "returncode": lines.process.returncode}
+    return {"lines": lines.lines}
 
 
 def read_log(path, ended_wall, grace_s):
@@ -211,7 +288,7 @@ def measure(job):
     """A profile's windows on the board: the meter started, the idle window, the
     runtime's run (its own warm-up and timed run), the meter stopped."""
     meter = job.get("meter") or {}
-    lines = start_meter(meter) if meter.get("command") else None
+    lines = start_meter(meter) if meter.get("command") or meter.get("poll") else None
     try:
         emit({"schema": SCHEMA, "event": "idle"})
         idle = window(job["idle_s"])
@@ -222,11 +299,11 @@ def measure(job):
         if job.get("stamped"):
             started_wall = time.time()
             child = Lines(job["command"])
-            returncode = child.wait(job["limit_s"])
+            returncode = child.wait(job["limit_s"], job.get("limit_why", ""))
             ran = {"returncode": returncode, "lines": child.lines, "started": child.started, "ended": child.ended}
             ran["started_wall"] = started_wall
         else:
-            ran = run(job["command"], job["limit_s"])
+            ran = run(job["command"], job["limit_s"], job.get("limit_why", ""))
         ended_wall = time.time()
         result = {"schema": SCHEMA, "windows": {"idle": idle}, "child": ran}
         if lines:
@@ -246,8 +323,14 @@ def measure(job):
 
 
 def probe(job):
-    """The first line of the meter's command, and its exit status if it ended."""
-    lines = start_meter(job["meter"])
+    """The meter's command's first line; or, for a meter's log, that its folder is there."""
+    meter = job["meter"]
+    if meter.get("log"):
+        folder = os.path.dirname(os.path.abspath(meter["log"]))
+        if not os.path.isdir(folder):
+            raise Failed("the folder of the meter log {} does not exist on the board".format(meter["log"]))
+        return {"schema": SCHEMA, "lines": []}
+    lines = start_meter(meter)
     lines.stop()
     return {"schema": SCHEMA, "lines": lines.lines}
 
@@ -301,6 +384,7 @@ def facts(job):
     return {
         "schema": SCHEMA,
         "hostname": info[1],
+        "machine_id": read_text("/etc/machine-id"),
         "machine": info[4],
         "kernel": info[2],
         "os": pretty_name(read_text("/etc/os-release") or ""),
@@ -329,11 +413,15 @@ def main():
         signal.signal(number, end_group)
     signal.signal(signal.SIGPIPE, end_group)  # the workstation went away while this wrote
     line = sys.stdin.buffer.readline()
+    try:
+        job = json.loads(decoded(line))
+        LIFELINE["s"] = float(job.get("lifeline_s", LIFELINE["s"]))
+    except (ValueError, AttributeError, TypeError):
+        job = None
     watcher = threading.Thread(target=watch_input)
     watcher.daemon = True
     watcher.start()
     try:
-        job = json.loads(decoded(line))
         result = JOBS[job["do"]](job)
     except Failed as exc:
         result = {"schema": SCHEMA, "error": str(exc)}

@@ -276,15 +276,24 @@ def run(binary: Path, artifact: Path, inputs: Path, count: int, timing: TimingSe
     return parse(done.stdout, binary, count, timing.min_queries, (before, after))
 
 
-def parse(stdout: str, binary: Path, count: int, min_queries: int, lifetime: tuple[float, float]) -> TimedRun:
+def parse(
+    stdout: str,
+    binary: Path,
+    count: int,
+    min_queries: int,
+    lifetime: tuple[float, float],
+    fix: str = "",
+    name: str = "the C++ harness",
+) -> TimedRun:
     """The harness's JSON, every field used checked; ``lifetime`` is the child's life
-    on this process's monotonic clock, which must hold the run window it reports. Its
-    facts are what the harness says of itself: library and its version, compiler,
-    threads."""
+    on the monotonic clock of the machine it ran on, which must hold the run window it
+    reports. Its facts are what the harness says of itself: library and its version,
+    compiler, threads. ``fix``: what to do about damaged output (default: rebuild it);
+    ``name``: what printed it (the board's ONNX Runtime runner speaks the same protocol)."""
 
     def damaged(what: str) -> HarnessError:
         return HarnessError(
-            f"the C++ harness {binary} printed {what}, not its JSON: remove {binary.parent} to rebuild it"
+            f"{name} {binary} printed {what}, not its JSON: {fix or f'remove {binary.parent} to rebuild it'}"
         )
 
     try:
