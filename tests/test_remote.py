@@ -393,9 +393,25 @@ def test_a_board_that_cannot_be_reached_is_one_line(lab, default_export, tmp_pat
 
 
 @needs_sshd
+def test_one_board_under_two_names_is_refused(lab, default_export, tmp_path):
+    config = tmp_path / "ssh_config"
+    text = lab["config"].read_text()
+    block = text[text.index("Host board-a\n") : text.index("Host board-b\n")]
+    config.write_text(text + block.replace("Host board-a\n", "Host board-a-again\n"))
+    result = run_cli("profile", "--target", "orin-nano", "--artifacts", str(default_export[0]), "--out",
+                     str(tmp_path / "out"), *QUICK, *remote_args(lab, "board-a", "board-a-again"), "--meter", "none",
+                     "--ssh-config", str(config))  # fmt: skip
+    assert_user_error(result, "are one board (machine id")
+    assert not (tmp_path / "out").exists() and no_board_processes(lab) == []
+
+
+@needs_sshd
 def test_a_board_python_without_onnxruntime_says_what_to_install(lab, default_export, tmp_path):
     result = profile_remote(lab, default_export[0], tmp_path / "out", "--meter", "none", python=lab["bare_python"])
     assert_user_error(result, "cannot import onnxruntime: install it there (pip3 install numpy onnxruntime")
+    result = profile_remote(lab, default_export[0], tmp_path / "out", "--meter", "none", "--providers", "cuda,cpu")
+    assert_user_error(result, "ONNX Runtime on board-a has no CUDAExecutionProvider: it has")
+    assert "idle window" not in result.stdout
     assert no_board_processes(lab) == []
 
 

@@ -7,10 +7,11 @@ events of a measurement as they happen, then one result. Every time is the board
 own: ``time.monotonic()`` (CLOCK_MONOTONIC, which C++'s steady_clock also reads on
 Linux) to measure, ``time.time()`` to place an external meter's log.
 
-Nothing it starts outlives it: it leads a process group holding every child (the
-meter, the runtime), and ends that whole group when the job ends, when it is
-signalled, and when its standard input reaches its end, which is when the SSH session
-that started it goes away (Ctrl-C on the workstation, a dropped connection).
+Nothing it starts outlives it: each child (the meter, the runtime) leads a process
+group of its own, which it ends whole when the job ends, on a time limit, when it is
+signalled, when its standard input reaches its end (the SSH session that started it
+went away: Ctrl-C on the workstation, a closed connection), and when the workstation's
+heartbeat, a line every few seconds, stops (a link that dropped without a word).
 """
 
 import glob
