@@ -34,6 +34,7 @@ from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.runtimes.artifacts import read_facts, tensor_names
 from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
 from sg2vec_edge.util.files import file_sha256
+from sg2vec_edge.util.ssh import receiving
 
 BOARD = REPO / "sg2vec_edge" / "data" / "board"
 DATA = Path(__file__).parent / "data" / "tegrastats"
@@ -308,6 +309,7 @@ def test_trtexec_on_a_board_with_python_36_and_no_onnxruntime(lab, default_expor
     assert profile["windows"]["run"]["duration_s"] == pytest.approx(0.5, abs=1e-6)
     assert profile["power_w"]["run"] == pytest.approx(12.479, rel=1e-9)
     assert profile["host"]["python"] == "3.6.15" and profile["trtexec"]["path"] == str(bin_dir / "trtexec")
+    assert profile["host"]["versions"]["tensorrt"] == profile["trtexec"]["version"] == "8.2.1"
     build, run = (fixture / "calls").read_text().splitlines()[1:]
     assert "--onnx=artifacts/sg2vec.onnx" in build and "--saveEngine=inputs/sg2vec/model.engine" in build
     assert "--loadEngine=inputs/sg2vec/model.engine" in run and "--exportTimes=inputs/sg2vec/times.json" in run
@@ -542,3 +544,33 @@ def test_the_supervisor_ends_everything_when_the_heartbeats_stop(tmp_path):
     assert process.wait(timeout=10) == -signal.SIGKILL  # its input still open, but silent
     assert 1.0 <= time.monotonic() - started < 5
     assert _gone(int(marker.read_text()))
+
+
+@pytest.mark.parametrize("sent", [0, 1000, 4095, 4096])
+def test_a_copy_cut_short_leaves_no_file_and_a_whole_one_takes_its_name(tmp_path, sent):
+    """The board's side of a copy, given what a session that ended mid-copy delivers."""
+    (tmp_path / "artifacts").mkdir()
+    (tmp_path / "artifacts" / "sg2vec.onnx").write_bytes(b"old")
+    data = os.urandom(4096)
+    done = subprocess.run(["sh", "-c", receiving(str(tmp_path), "artifacts/sg2vec.onnx", len(data))], input=data[:sent])
+    kept = (tmp_path / "artifacts" / "sg2vec.onnx").read_bytes()
+    assert (done.returncode, kept) == ((0, data) if sent == len(data) else (1, b"old"))
+    assert [p.name for p in (tmp_path / "artifacts").iterdir()] == ["sg2vec.onnx"]  # no part left
+
+
+@needs_sshd
+def test_the_connection_ends_with_this_process_however_it_ends(lab):
+    """SIGKILL can not be caught: the master's lifeline (its input, a pipe from the
+    process that opened it) ends it anyway."""
+    opener = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from sg2vec_edge.util.ssh import Connection; "
+         f"c = Connection('board-a', {str(lab['config'])!r}); c.open(); print(c.master.pid, flush=True); time.sleep(600)"],
+        stdout=subprocess.PIPE, text=True, cwd=REPO,
+    )  # fmt: skip
+    master = int(opener.stdout.readline())
+    opener.kill()
+    opener.wait()
+    deadline = time.monotonic() + 10
+    while not _gone(master) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _gone(master)

@@ -273,6 +273,8 @@ def _route(args) -> remote.Route | None:
         raise UserError("--cpus pins this machine's CPUs, not a board's: leave it out with --remote")
     for destination in args.remote:
         checked_destination(destination)
+    if args.remote_dir is not None and (not args.remote_dir or not args.remote_dir.isprintable()):
+        raise UserError(f"--remote-dir {args.remote_dir!r} is not a folder's name: give one without control characters")
     if (args.remote_python or "").startswith("-"):
         raise UserError(
             f"--remote-python '{args.remote_python}' is not a program: give the board's Python, e.g. python3"

@@ -370,8 +370,11 @@ class CsvMeter(Meter):
         with tempfile.TemporaryDirectory(prefix="sg2vec-edge-log-") as folder:
             copy = Path(folder) / (self.path.name or "log.csv")
             copy.write_text(record["log"])
-            self.fmt = self.fmt or detect_format(copy)
-            return parse_log(copy, self.fmt, self.offset_s, self.start_s)
+            try:
+                self.fmt = self.fmt or detect_format(copy)
+                return parse_log(copy, self.fmt, self.offset_s, self.start_s)
+            except UserError as exc:  # it names the copy: name the log
+                raise type(exc)(str(exc).replace(str(copy), f"{self.path} (read from the board)")) from None
 
     def describe(self, samples: Samples) -> dict:
         return {

@@ -80,7 +80,8 @@ class TegrastatsMeter(Meter):
         first = parse_rails(line)
         if not first:
             raise MeterDataError(
-                "tegrastats prints no power rails (it shows them only to root): run the profile as root, e.g. with sudo"
+                f"tegrastats prints no power rails (it shows them only to root; its first line: '{line.strip()[:80]}'): "
+                "run the profile as root, e.g. with sudo"
             )
         select_rails(list(first), self.rails, self.total_rails, "tegrastats")
 

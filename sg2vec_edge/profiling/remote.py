@@ -20,6 +20,7 @@ import os
 import queue
 import re
 import shlex
+import shutil
 import signal
 import tempfile
 import threading
@@ -197,7 +198,10 @@ class Board:
     def _shell_line(self, line: str, what: str) -> None:
         done = self.connection.run(f"cd -- {shlex.quote(self.folder)} && {line}")
         if done.returncode != 0:
-            raise RemoteError(f"{self.destination}: {what} in {self.folder} failed: {telling_line(done.stderr)}")
+            raise RemoteError(
+                f"{self.destination}: {what} in {self.folder} failed ({telling_line(done.stderr)}): give another "
+                "--remote-dir"
+            )
 
     def record(self, plan: "Plan") -> dict:
         """The ``remote`` block of ``plan``'s profile: what its model needed there (and what
@@ -257,10 +261,18 @@ def _version(text: str) -> tuple[int, ...] | None:
 # What the first command on a board prints, each line marked so that what its login
 # shell prints too is left aside: its login folder, its cache folder, its Python's version.
 _MARK = "sg2vec-edge:"
-_WHERE = (
-    f'printf "{_MARK}%s\\n" "$PWD" "${{XDG_CACHE_HOME:-$HOME/.cache}}"; printf "{_MARK}"; '
-    'exec "$@" -c "import sys; print(sys.version.split()[0])"'
-)
+_WHERE = f'printf "{_MARK}%s\\n" "$PWD" "${{XDG_CACHE_HOME:-$HOME/.cache}}"'
+_VERSION = f'printf "{_MARK}"; exec "$@" -c "import sys; print(sys.version.split()[0])"'
+
+
+def _marked(done, count: int, destination: str) -> list[str]:
+    """The ``count`` marked lines of what a first command printed."""
+    marked = [line[len(_MARK) :] for line in done.stdout.splitlines() if line.startswith(_MARK)]
+    if len(marked) != count:
+        raise RemoteError(
+            f"{destination} did not run a POSIX shell command ({telling_line(done.stderr)}): check its login shell"
+        )
+    return marked
 
 
 def _on_board_path(path: str, login: str) -> str:
@@ -280,14 +292,13 @@ def open_board(connection: Connection, route: "Route", progress) -> Board:
     try:
         progress(f"{destination}: connecting over SSH")
         connection.open()
-        env_words = ["env", *(f"{k}={v}" for k, v in env.items())]
-        done = connection.run(f"sh -c {shlex.quote(_WHERE)} sh {quoted([*env_words, route.python])}")
-        marked = [line[len(_MARK) :] for line in done.stdout.splitlines() if line.startswith(_MARK)]
-        if len(marked) != 3:
-            raise RemoteError(f"{destination} did not run a POSIX shell command ({telling_line(done.stderr)})")
-        login, cache, said = marked
-        version = _version(said)
+        where = _marked(connection.run(f"sh -c {shlex.quote(_WHERE)}"), 2, destination)
+        login, cache = where
         python = _on_board_path(route.python, login)
+        env_words = ["env", *(f"{k}={v}" for k, v in env.items())]
+        done = connection.run(f"sh -c {shlex.quote(_VERSION)} sh {quoted([*env_words, python])}")
+        (said,) = _marked(done, 1, destination)
+        version = _version(said)
         if version is None:
             raise RemoteError(
                 f"{destination} has no Python '{route.python}' ({telling_line(done.stderr)}): install python3 on the "
@@ -330,6 +341,8 @@ def meter_reason(board: Board, meter: Meter) -> str | None:
     sampled = meter.on_board()
     if sampled is None:
         return f"it samples only on the machine that runs sg2vec-edge, not on {board.destination}"
+    if sampled.get("log") and not sampled["log"].startswith("/"):
+        return f"give the log's path on {board.destination} from its root, not '{sampled['log']}'"
     try:
         probe = board.job(
             {"do": "probe", "meter": sampled}, f"starting {meter.name}", sampled.get("first_line_s", 0) + JOB_LIMIT_S
@@ -548,6 +561,13 @@ def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, prog
     board.run_s[model] = time.monotonic() - started
     timed = plan.result(record["child"], record["files"])
     idle = Window.from_dict("idle", record["windows"]["idle"])
+    exited = (record.get("meter") or {}).get("exited")
+    if exited is not None:
+        last = record["meter"]["lines"][-1][1][:80] if record["meter"]["lines"] else ""
+        raise MeterDataError(
+            f"{meter.name} on {board.destination} exited during the windows (status {exited}; its last line: "
+            f"'{last}'): check that it runs there"
+        )
     samples = meter.from_board(record["meter"]) if sampled else NullMeter().stop()
     return Measured({"idle": idle, "run": timed.window}, timed, samples)
 
@@ -582,9 +602,10 @@ class Work:
     fp16: bool = False
 
 
-def _profile_board(connection: Connection, route: Route, work: Work, progress, claim) -> list[dict]:
-    """Every model of ``work`` measured on one board, in order: their profiles.
-    ``claim(board)`` refuses a board that another destination of the run also reaches."""
+def _profile_board(connection: Connection, route: Route, work: Work, progress, claim, scratch: Path) -> list[dict]:
+    """Every model of ``work`` measured on one board, in order: their profiles, its
+    inputs made in ``scratch``. ``claim(board)`` refuses a board that another destination
+    of the run also reaches."""
     board = open_board(connection, route, progress)
     claim(board)
     where = connection.destination
@@ -601,26 +622,25 @@ def _profile_board(connection: Connection, route: Route, work: Work, progress, c
     else:
         tool = None
     profiles = []
-    with tempfile.TemporaryDirectory(prefix="sg2vec-edge-board-") as scratch:
-        plans = []
-        for name in work.names:
-            (Path(scratch) / name).mkdir()
-            plans.append(
-                plan(
-                    board, name, work.runtime, work.artifacts, work.timing, Path(scratch) / name,
-                    work.recorded.get(name), work.providers, tool,
-                )
-            )  # fmt: skip
-        for each in plans:
-            board.sync(each.files)
-            if each.before:  # an engine built from the file just copied, outside the windows
-                progress(f"{where}: building a TensorRT engine from {each.prepared.path.name} with trtexec (not timed)")
-                _built(board, each)
-        progress(f"{where}: {reason}")
-        for each in plans:
-            measured = measure(board, each, meter, work.timing, progress)
-            host = dict(board.host, versions=dict(board.host["versions"], **_versions(measured.timed.facts)))
-            profiles.append(profile_of(each.prepared, measured, work.target, meter, reason, work.timing, host))
+    plans = []
+    for name in work.names:
+        (scratch / name).mkdir()
+        plans.append(
+            plan(
+                board, name, work.runtime, work.artifacts, work.timing, scratch / name,
+                work.recorded.get(name), work.providers, tool,
+            )
+        )  # fmt: skip
+    for each in plans:
+        board.sync(each.files)
+        if each.before:  # an engine built from the file just copied, outside the windows
+            progress(f"{where}: building a TensorRT engine from {each.prepared.path.name} with trtexec (not timed)")
+            _built(board, each)
+    progress(f"{where}: {reason}")
+    for each in plans:
+        measured = measure(board, each, meter, work.timing, progress)
+        host = dict(board.host, versions=dict(board.host["versions"], **_versions(measured.timed.facts)))
+        profiles.append(profile_of(each.prepared, measured, work.target, meter, reason, work.timing, host))
     for profile, each in zip(profiles, plans):
         profile["remote"] = board.record(each)
         profile["target_label"] = f"{work.target.name} ({where})"
@@ -633,6 +653,8 @@ def _versions(facts: dict) -> dict:
     versions = {ran["library"]: ran.get("library_version")} if ran.get("library") else {}
     if ran.get("numpy_version"):
         versions["numpy"] = ran["numpy_version"]
+    if (facts.get("trtexec") or {}).get("version"):
+        versions["tensorrt"] = facts["trtexec"]["version"]
     return versions
 
 
@@ -678,7 +700,9 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
 
     def work_on(index: int) -> None:
         try:
-            results[index] = _profile_board(connections[index], route, work, progress, claim)
+            scratch = Path(folder) / str(index)
+            scratch.mkdir()
+            results[index] = _profile_board(connections[index], route, work, progress, claim, scratch)
         except BaseException as exc:  # noqa: BLE001 - handed to the main thread
             with lock:
                 errors.append(exc)
@@ -686,6 +710,8 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
 
     threads = [threading.Thread(target=work_on, args=(i,), daemon=True) for i in range(len(connections))]
     ended = _ended_as_ctrl_c()
+    # The inputs made here, in a folder this thread removes whatever happens to the boards' threads.
+    folder = tempfile.mkdtemp(prefix="sg2vec-edge-board-")
     try:
         for thread in threads:
             thread.start()
@@ -700,6 +726,7 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
     finally:
         close_all()
         ended.close()
+        shutil.rmtree(folder, ignore_errors=True)
     if errors:
         raise errors[0]
     return [profile for i in range(len(connections)) for profile in results[i]]

@@ -40,19 +40,39 @@ _FAILURES = (
 )
 
 
-def _cause(destination: str, stderr: str) -> RemoteError:
+def _cause(destination: str, stderr: str, config: Path | None) -> RemoteError:
     for marker, cause, fix in _FAILURES:
         if marker in stderr:
             return RemoteError(f"{destination} {cause}: {fix}")
     said = telling_line(stderr)
-    return RemoteError(f"ssh to {destination} failed ({said}): try 'ssh {destination} true' by hand")
+    by_hand = quoted(["ssh", *(["-F", str(config)] if config else []), destination, "true"])
+    return RemoteError(f"ssh to {destination} failed ({said}): try '{by_hand}' by hand")
 
 
 def checked_destination(destination: str) -> str:
-    """``destination`` if ssh can take it as one (never as an option: no leading '-')."""
-    if not destination or destination.startswith("-") or not destination.isprintable() or " " in destination:
+    """``destination`` if ssh can take it as one (never as an option: no leading '-'; a
+    user, if any, and a host)."""
+    user, _, host = destination.rpartition("@")
+    if (
+        not host
+        or destination.startswith("-")
+        or ("@" in destination and not user)
+        or not destination.isprintable()
+        or " " in destination
+    ):
         raise RemoteError(f"--remote '{destination}' is not an ssh destination: give user@host or a Host alias")
     return destination
+
+
+def receiving(folder: str, name: str, size: int) -> str:
+    """The board's side of a copy: its input into ``name`` in ``folder``, under a name of
+    its own until it is whole. A session that ends mid-copy ends cat's input too, so the
+    size tells a whole file from a part, which is removed."""
+    partial = shlex.quote(f"{name}.partial-{os.getpid()}")
+    return (
+        f'cd -- {shlex.quote(folder)} && {{ cat > {partial} && [ "$(wc -c < {partial})" -eq {size} ] && '
+        f"mv -f -- {partial} {shlex.quote(name)}; }} || {{ rm -f -- {partial}; exit 1; }}"
+    )
 
 
 def quoted(words: list[str]) -> str:
@@ -101,10 +121,13 @@ class Connection:
                     f"ServerAliveInterval={ALIVE_INTERVAL_S}",
                     "-o",
                     f"ServerAliveCountMax={ALIVE_COUNT}",
-                    "-N",
+                    "-T",
                     self.destination,
+                    # Its input is a pipe from this process: when this process ends, however it
+                    # ends, cat reads the end of it and the master's own session closes.
+                    "cat > /dev/null",
                 ],
-                stdin=subprocess.DEVNULL,
+                stdin=subprocess.PIPE,
                 stdout=subprocess.DEVNULL,
                 stderr=stderr,
                 start_new_session=True,  # Ctrl-C reaches this process, which then closes it in order
@@ -112,7 +135,7 @@ class Connection:
         deadline = time.monotonic() + CONNECT_TIMEOUT_S + 10
         while time.monotonic() < deadline:
             if self.master.poll() is not None:
-                raise _cause(self.destination, log.read_text(errors="replace"))
+                raise _cause(self.destination, log.read_text(errors="replace"), self.config)
             check = subprocess.run(
                 ["ssh", *self.options(), "-O", "check", self.destination],
                 stdin=subprocess.DEVNULL,
@@ -142,8 +165,7 @@ class Connection:
         """``file`` to ``name`` in the board's ``folder``, streamed through the connection
         (no scp: its remote path would go through the board's shell, and old scp
         clients and IPv6 destinations differ), written whole before it takes the name."""
-        partial = f"{name}.partial-{os.getpid()}"
-        remote = f"cd -- {shlex.quote(folder)} && cat > {shlex.quote(partial)} && mv -f -- {quoted([partial, name])}"
+        remote = receiving(folder, name, file.stat().st_size)
         with open(file, "rb") as source:
             try:
                 done = subprocess.run(
@@ -154,14 +176,22 @@ class Connection:
                     f"copying {file.name} to {self.destination} did not finish within {limit_s:g} s: check the link"
                 ) from None
         if done.returncode != 0:
+            if done.returncode == 255 or self.lost():
+                raise RemoteError(f"the connection to {self.destination} was lost while copying {file.name}: try again")
             said = telling_line(done.stderr.decode("utf-8", errors="replace"))
-            raise RemoteError(f"copying {file.name} to {self.destination}:{folder} failed: {said}")
+            raise RemoteError(
+                f"copying {file.name} to {self.destination}:{folder} failed ({said}): free space on the board, or give "
+                "another --remote-dir"
+            )
 
     def lost(self) -> bool:
         return self.master is None or self.master.poll() is not None
 
     def close(self) -> None:
         """End the master, and with it every session on the board; remove the socket's folder."""
+        if self.master and self.master.stdin:
+            with contextlib.suppress(OSError):
+                self.master.stdin.close()
         if self.master and self.master.poll() is None:
             with contextlib.suppress(OSError, subprocess.SubprocessError):
                 subprocess.run(

@@ -118,7 +118,7 @@ class Lines(object):
             )
         except OSError as exc:
             os.close(reader)
-            raise Failed("cannot run {} on the board: {}".format(command[0], exc.strerror or exc))
+            raise Failed(cannot_run(command, exc))
         finally:
             os.close(writer)
         self.thread = threading.Thread(target=self._read, args=(reader,))
@@ -214,7 +214,7 @@ def run(command, limit_s, why=""):
             )
         )
     except OSError as exc:
-        raise Failed("cannot run {} on the board: {}".format(command[0], exc.strerror or exc))
+        raise Failed(cannot_run(command, exc))
     try:
         stdout, stderr = process.communicate(timeout=limit_s)
     except subprocess.TimeoutExpired:
@@ -228,6 +228,12 @@ def run(command, limit_s, why=""):
         "started": started,
         "ended": time.monotonic(),
     }
+
+
+def cannot_run(command, exc):
+    return "cannot run {} on the board ({}): install it there, or give its folder with --remote-env PATH=...".format(
+        command[0], exc.strerror or exc
+    )
 
 
 def past_limit(command, limit_s, why):
@@ -249,6 +255,12 @@ def start_meter(meter):
     deadline = time.monotonic() + meter["first_line_s"]
     while not lines.lines and time.monotonic() < deadline and lines.alive():
         time.sleep(0.005)
+    if not lines.lines and not lines.alive():
+        raise Failed(
+            "{} exited at once on the board (status {}) without a line: check that it runs there".format(
+                meter["command"][0], lines.process.returncode
+            )
+        )
     if not lines.lines:
         lines.stop()
         raise Failed(
@@ -264,8 +276,9 @@ def stop_meter(lines, meter, ended):
     deadline = time.monotonic() + meter["tail_s"]
     while lines.lines[-1][0] <= ended and time.monotonic() < deadline and lines.alive():
         time.sleep(0.005)
+    exited = None if lines.alive() else lines.process.returncode  # it ended by itself, before being stopped
     lines.stop()
-    return {"lines": lines.lines}
+    return {"lines": lines.lines, "exited": exited}
 
 
 def read_log(path, ended_wall, grace_s):
@@ -282,7 +295,11 @@ def read_log(path, ended_wall, grace_s):
         with open(path, "rb") as handle:
             return decoded(handle.read())
     except OSError as exc:
-        raise Failed("cannot read the meter log {} on the board: {}".format(path, exc.strerror))
+        raise Failed(
+            "cannot read the meter log {} on the board ({}): start the external meter's logging there first".format(
+                path, exc.strerror
+            )
+        )
 
 
 def measure(job):
