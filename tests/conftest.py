@@ -278,6 +278,38 @@ def running_rapl(root: Path, max_range_uj: int):
         writer.join()
 
 
+@contextlib.contextmanager
+def logging_meter(log: Path, interval_s: float, idle_w: float = 3.0, loaded_w: float = 7.5):
+    """An external meter writing a generic CSV log (wall-clock time, watts) at ``log``
+    every ``interval_s``: ``idle_w`` until the event yielded is set, then ``loaded_w``."""
+    stop, loaded = threading.Event(), threading.Event()
+
+    def meter():
+        with open(log, "w") as handle:
+            handle.write("timestamp,power\n")
+            while not stop.is_set():
+                handle.write(f"{time.time():.3f},{loaded_w if loaded.is_set() else idle_w}\n")
+                handle.flush()
+                time.sleep(interval_s)
+
+    writer = threading.Thread(target=meter)
+    writer.start()
+    try:
+        yield loaded
+    finally:
+        stop.set()
+        writer.join()
+
+
+def gone(pid: int) -> bool:
+    """Whether process ``pid`` has ended (a zombie of another parent counts as ended)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"
+
+
 def with_path(bin_dir: Path) -> str:
     return f"{bin_dir}{os.pathsep}{os.environ['PATH']}"
 

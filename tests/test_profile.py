@@ -8,12 +8,11 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, WARM_UP, assert_user_error, export, profile_cli, run_cli
+from conftest import REPO, WARM_UP, assert_user_error, export, logging_meter, profile_cli, run_cli
 
 DATA = Path(__file__).parent / "data" / "tegrastats"
 
@@ -200,25 +199,10 @@ def test_a_live_external_meter_log(artifacts, tmp_path):
     """An external meter logging at 20 Hz while the profile runs: 3 W until the idle
     window ends, then 7.5 W; its wall-clock rows placed against the windows."""
     log = tmp_path / "meter.csv"
-    stop, loaded = threading.Event(), threading.Event()
-
-    def meter():
-        with open(log, "w") as handle:
-            handle.write("timestamp,power\n")
-            while not stop.is_set():
-                handle.write(f"{time.time():.3f},{7.5 if loaded.is_set() else 3.0}\n")
-                handle.flush()
-                time.sleep(INTERVAL_S)
-
-    writer = threading.Thread(target=meter)
-    writer.start()
-    try:
+    with logging_meter(log, INTERVAL_S) as loaded:
         out = tmp_path / "profiles"
         args = ("--target", "host", "--model", "sg2vec", "--meter", f"csv:{log}", *STEP_WARMUP)
         result = profile_cli(artifacts, out, *args, at={WARM_UP: loaded.set})
-    finally:
-        stop.set()
-        writer.join()
     assert result.returncode == 0, result.stderr
     (profile,) = profiles_in(out)
     assert profile["meter"]["kind"] == "csv" and profile["meter"]["format"] == "generic"

@@ -15,7 +15,6 @@ import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 import tokenize
 from pathlib import Path
@@ -23,7 +22,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 from boards import board_python, client_key, have_sshd, start_sshd
-from conftest import QUICK, REPO, WARM_UP, assert_user_error, run_cli, stand_in_tegrastats, stand_in_trtexec
+from conftest import (
+    QUICK,
+    REPO,
+    WARM_UP,
+    assert_user_error,
+    gone,
+    logging_meter,
+    run_cli,
+    stand_in_tegrastats,
+    stand_in_trtexec,
+)
 
 from sg2vec_edge.models import registry
 from sg2vec_edge.profiling import remote
@@ -157,25 +166,10 @@ def test_a_board_profile_holds_the_boards_power_windows_and_what_was_copied(lab,
 def test_an_external_meters_log_written_on_the_board(lab, default_export, tmp_path):
     """A meter logging at 20 Hz on the board (3 W, then 7.5 W once the idle window is
     over), its rows on the board's wall clock, read back after the run."""
-    log, stop, loaded = tmp_path / "meter.csv", threading.Event(), threading.Event()
-
-    def meter():
-        with open(log, "w") as handle:
-            handle.write("timestamp,power\n")
-            while not stop.is_set():
-                handle.write(f"{time.time():.3f},{7.5 if loaded.is_set() else 3.0}\n")
-                handle.flush()
-                time.sleep(0.05)
-
-    writer = threading.Thread(target=meter)
-    writer.start()
-    try:
-        out = tmp_path / "profiles"
+    log, out = tmp_path / "meter.csv", tmp_path / "profiles"
+    with logging_meter(log, 0.05) as loaded:
         result = profile_remote(lab, default_export[0], out, "--model", "sg2vec", "--meter", f"csv:{log}",
                                 at={WARM_UP: loaded.set})  # fmt: skip
-    finally:
-        stop.set()
-        writer.join()
     assert result.returncode == 0, result.stderr
     (profile,) = written(out)
     assert profile["meter"]["kind"] == "csv" and profile["meter"]["path"] == str(log)
@@ -517,17 +511,9 @@ def test_the_supervisor_ends_everything_it_started_when_its_input_ends(tmp_path)
     process.stdin.close()
     assert process.wait(timeout=10) == -signal.SIGKILL
     deadline = time.monotonic() + 5
-    while time.monotonic() < deadline and not all(_gone(pid) for pid in (child, int(meter[0]))):
+    while time.monotonic() < deadline and not all(gone(pid) for pid in (child, int(meter[0]))):
         time.sleep(0.05)
-    assert _gone(child) and _gone(int(meter[0]))
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie of another parent
+    assert gone(child) and gone(int(meter[0]))
 
 
 def test_the_supervisor_ends_everything_when_the_heartbeats_stop(tmp_path):
@@ -543,7 +529,7 @@ def test_the_supervisor_ends_everything_when_the_heartbeats_stop(tmp_path):
     started = time.monotonic()
     assert process.wait(timeout=10) == -signal.SIGKILL  # its input still open, but silent
     assert 1.0 <= time.monotonic() - started < 5
-    assert _gone(int(marker.read_text()))
+    assert gone(int(marker.read_text()))
 
 
 @pytest.mark.parametrize("sent", [0, 1000, 4095, 4096])
@@ -571,6 +557,6 @@ def test_the_connection_ends_with_this_process_however_it_ends(lab):
     opener.kill()
     opener.wait()
     deadline = time.monotonic() + 10
-    while not _gone(master) and time.monotonic() < deadline:
+    while not gone(master) and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert _gone(master)
+    assert gone(master)

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import QUICK, assert_user_error, profile_cli, stand_in_trtexec, with_path
+from conftest import QUICK, assert_user_error, gone, profile_cli, stand_in_trtexec, with_path
 
 from sg2vec_edge.errors import TrtexecError
 from sg2vec_edge.profiling import timing
@@ -186,14 +186,6 @@ def test_the_run_window_is_the_timed_queries_not_the_engine_load_and_warm_up(sta
     assert [w for w in profile["warnings"] if w.startswith("trtexec did not say when its timed queries ran")]
 
 
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    return Path(f"/proc/{pid}/stat").read_text().split()[2] == "Z"  # a zombie of another parent
-
-
 @pytest.mark.parametrize("step", ["build", "run"])
 def test_a_trtexec_that_hangs_is_stopped_with_its_children_at_its_limit(
     stand_in, default_export, tmp_path, monkeypatch, step
@@ -206,7 +198,7 @@ def test_a_trtexec_that_hangs_is_stopped_with_its_children_at_its_limit(
     limit = "2 s (the most an engine build" if step == "build" else "11 s (10 times --duration 1 s, plus 1 s"
     assert_user_error(result, f"trtexec did not finish within {limit}")
     assert time.monotonic() - started < 40
-    assert all(_gone(int(pid)) for pid in (stand_in[1] / "pids").read_text().split())
+    assert all(gone(int(pid)) for pid in (stand_in[1] / "pids").read_text().split())
     assert not (tmp_path / "out").exists()
 
 
@@ -238,7 +230,7 @@ def test_ctrl_c_stops_trtexec_and_its_children(stand_in, default_export, tmp_pat
     process.send_signal(signal.SIGINT)
     _, stderr = process.communicate(timeout=60)
     assert process.returncode == 130 and "Traceback" not in stderr, stderr
-    assert all(_gone(pid) for pid in pids)
+    assert all(gone(pid) for pid in pids)
     assert not (tmp_path / "out").exists()
 
 
