@@ -410,7 +410,6 @@ def facts(job):
         "cpu_count": os.cpu_count(),
         "memory_bytes": memory,
         "tegra_release": tegra.splitlines()[0] if tegra else None,
-        "drive_os_release": read_text("/etc/nvidia/drive-release") or read_text("/etc/drive-release"),
         "cpu_governor": read_text(os.path.join(root, "cpu0", "cpufreq", "scaling_governor")),
         "cpu_clocks": clocks or None,
         "nvpmodel": command_output(["nvpmodel", "-q"]),
