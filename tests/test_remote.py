@@ -317,6 +317,7 @@ def _started(lab, artifacts: Path, out: Path, *args: str) -> subprocess.Popen:
          "--out", str(out), "--model", "sg2vec", "--meter", "tegrastats", "--duration", "60", "--idle", "1",
          *remote_args(lab, "board-a"), *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # a hang ended with SIGABRT shows where every thread was
     )  # fmt: skip
     for line in process.stdout:
         if WARM_UP in line:
@@ -329,12 +330,21 @@ def _started(lab, artifacts: Path, out: Path, *args: str) -> subprocess.Popen:
     return process
 
 
+def _ended(process: subprocess.Popen, within_s: float) -> str:
+    """Its standard error once it has ended; if it has not within ``within_s``, where it hangs."""
+    try:
+        return process.communicate(timeout=within_s)[1]
+    except subprocess.TimeoutExpired:
+        process.send_signal(signal.SIGABRT)
+        raise AssertionError(f"still running after {within_s} s:\n{process.communicate()[1]}") from None
+
+
 @needs_sshd
 def test_ctrl_c_stops_everything_on_the_board_and_writes_no_profile(lab, default_export, tmp_path):
     out = tmp_path / "profiles"
     process = _started(lab, default_export[0], out)
     process.send_signal(signal.SIGINT)
-    _, stderr = process.communicate(timeout=30)
+    stderr = _ended(process, 30)
     assert process.returncode == 130
     assert stderr.strip().splitlines() == ["sg2vec-edge: interrupted; nothing half-written was left behind"]
     assert no_board_processes(lab) == []
@@ -347,7 +357,7 @@ def test_a_connection_killed_mid_run_stops_the_board_and_says_so(lab, default_ex
     process = _started(lab, default_export[0], out)
     for pid in lab["servers"]["board-a"].connection_pids():
         os.kill(pid, signal.SIGKILL)  # the board's end of the connection
-    _, stderr = process.communicate(timeout=60)
+    stderr = _ended(process, 60)
     assert process.returncode == 2
     (line,) = stderr.strip().splitlines()
     assert "the connection to board-a was lost during the run of sg2vec" in line

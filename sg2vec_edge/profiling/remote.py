@@ -721,7 +721,7 @@ def profile_boards(route: Route, work: Work, progress) -> list[dict]:
     except BaseException:
         close_all()
         for thread in threads:
-            thread.join()
+            thread.join(timeout=30)  # their sessions ended: they end at once (and are daemons if not)
         raise
     finally:
         close_all()

@@ -94,6 +94,7 @@ class Connection:
         self.folder = Path(tempfile.mkdtemp(prefix="sg2vec-edge-ssh-", dir=short))
         self.socket = self.folder / "control"
         self.master: subprocess.Popen | None = None
+        self.sessions: list[subprocess.Popen] = []  # those of ``start``, ended with the connection
 
     def options(self) -> list[str]:
         config = ["-F", str(self.config)] if self.config else []
@@ -157,9 +158,11 @@ class Connection:
 
     def start(self, remote: str, stderr) -> subprocess.Popen:
         """``remote`` running, its standard input and output piped here, its errors into the file ``stderr``."""
-        return subprocess.Popen(
+        session = subprocess.Popen(
             self.command(remote), stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=stderr, start_new_session=True
         )
+        self.sessions = [s for s in self.sessions if s.poll() is None] + [session]
+        return session
 
     def send(self, file: Path, folder: str, name: str, limit_s: float) -> None:
         """``file`` to ``name`` in the board's ``folder``, streamed through the connection
@@ -188,7 +191,13 @@ class Connection:
         return self.master is None or self.master.poll() is not None
 
     def close(self) -> None:
-        """End the master, and with it every session on the board; remove the socket's folder."""
+        """End the master, and with it every session on the board, and every local ssh of
+        a session (whatever waits on its output then sees its end at once); remove the
+        socket's folder."""
+        for session in self.sessions:
+            if session.poll() is None:  # not reaped: its pid is still its own
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(session.pid, 9)
         if self.master and self.master.stdin:
             with contextlib.suppress(OSError):
                 self.master.stdin.close()
