@@ -207,8 +207,8 @@ def test_two_boards_at_once_side_by_side_and_nothing_copied_the_second_time(lab,
     monkeypatch.setattr(remote, "HEARTBEAT_S", 0.3)
     runs = []
     for out in (tmp_path / "first", tmp_path / "second"):
-        result = profile_remote(lab, default_export[0], out, "--model", "sg2vec", "--meter", "none",
-                                boards=("board-a", "board-b"))  # fmt: skip
+        result = profile_remote(lab, default_export[0], out, "--model", "sg2vec", "--meter", "none", "--idle", "0.3",
+                                "--duration", "0.5", boards=("board-a", "board-b"))  # fmt: skip
         assert result.returncode == 0, result.stderr
         runs.append({p["remote"]["destination"]: p for p in written(out)})
     first, second = runs
@@ -310,10 +310,19 @@ def test_trtexec_on_a_board_with_python_36_and_no_onnxruntime(lab, default_expor
     assert no_board_processes(lab) == []
 
 
+# sg2vec-edge as a terminal starts it: Ctrl-C raises KeyboardInterrupt. (A shell's
+# background job, as a CI script may run the tests, inherits SIGINT ignored, and Python
+# keeps an ignored SIGINT ignored.)
+AS_AT_A_TERMINAL = (
+    "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "sys.argv[0] = 'sg2vec-edge'; runpy.run_module('sg2vec_edge', run_name='__main__')"
+)
+
+
 def _started(lab, artifacts: Path, out: Path, *args: str) -> subprocess.Popen:
     """``profile --remote board-a`` in a new interpreter, once it is measuring on the board."""
     process = subprocess.Popen(
-        [sys.executable, "-m", "sg2vec_edge", "profile", "--target", "orin-nano", "--artifacts", str(artifacts),
+        [sys.executable, "-c", AS_AT_A_TERMINAL, "profile", "--target", "orin-nano", "--artifacts", str(artifacts),
          "--out", str(out), "--model", "sg2vec", "--meter", "tegrastats", "--duration", "60", "--idle", "1",
          *remote_args(lab, "board-a"), *args],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
