@@ -446,8 +446,6 @@ def plan(
     artifact = f"artifacts/{path.name}"
     if runtime == "trtexec":
         return _trtexec_plan(board, prepared, artifact, timing, tool)
-    given = ["--warmup", str(timing.warmup_queries), "--min-queries", str(timing.min_queries)]
-    given += ["--duration", repr(timing.duration_s), "--threads", str(timing.threads)]
     if runtime == "onnxruntime":
         queries = registry.get(model).queries
         start = queries.start_state(facts)
@@ -484,7 +482,7 @@ def plan(
             return timed
         return dataclasses.replace(timed, facts={"providers": str(ran.pop("providers")).split(","), "runner": ran})
 
-    return Plan(prepared, files, command + given, result)
+    return Plan(prepared, files, command + cpp_harness.timing_options(timing), result)
 
 
 def _trtexec_plan(board: Board, prepared: Prepared, artifact: str, timing: TimingSettings, trt) -> Plan:

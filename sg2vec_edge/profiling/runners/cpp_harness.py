@@ -257,11 +257,17 @@ def _whole_list(value) -> bool:
     return isinstance(value, list) and all(isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value)
 
 
+def timing_options(timing: TimingSettings) -> list[str]:
+    """The protocol's timing options, as the harness (and the board's ONNX Runtime runner) take them."""
+    return [
+        "--warmup", str(timing.warmup_queries), "--min-queries", str(timing.min_queries),
+        "--duration", repr(timing.duration_s), "--threads", str(timing.threads),
+    ]  # fmt: skip
+
+
 def run(binary: Path, artifact: Path, inputs: Path, count: int, timing: TimingSettings) -> TimedRun:
     """Run the harness on ``artifact`` with ``count`` inputs and the profile's timing settings."""
-    command = [str(binary), "--model", str(artifact), "--inputs", str(inputs), "--warmup", str(timing.warmup_queries)]
-    command += ["--min-queries", str(timing.min_queries), "--duration", repr(timing.duration_s)]
-    command += ["--threads", str(timing.threads)]
+    command = [str(binary), "--model", str(artifact), "--inputs", str(inputs), *timing_options(timing)]
     before = time.monotonic()
     done = children.run(command, *timing.child_limit, HarnessError)
     after = time.monotonic()
