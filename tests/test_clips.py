@@ -59,7 +59,7 @@ def test_an_existing_folder_is_never_written_into(tmp_path):
 
 
 def test_extract_names_the_max_nodes_a_crowded_dataset_needs(tmp_path):
-    crowd = [{"type": "pedestrian", "x": float(i), "y": 0.5 * i - 5} for i in range(20)]  # all within 25 ft
+    crowd = [{"type": "pedestrian", "x": 5.0 + i, "y": 0.5 * i - 5} for i in range(20)]  # all ahead, in view
     (tmp_path / "det.json").write_text(json.dumps({"clips": [{"name": "c", "label": 0, "frames": [crowd] * 3}]}))
     result = run_cli("extract", str(tmp_path / "det.json"), "--out", str(tmp_path / "ds"))
     assert result.returncode == 0, result.stderr

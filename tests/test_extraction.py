@@ -8,25 +8,33 @@ from __future__ import annotations
 import json
 import math
 import os
+from collections import Counter
 
 import numpy as np
 import pytest
+import reference_sg_rules
 from conftest import assert_user_error, run_cli, run_in_new_interpreter
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from sg2vec_edge.datasets.detections import homography, to_ground
 from sg2vec_edge.errors import DetectionsError, UserError
-from sg2vec_edge.scenegraph.extraction import RoadObject, distance, frame_graph
+from sg2vec_edge.scenegraph.extraction import FEET_PER_METRE, RoadObject, frame_graph, to_ego_frame
 
-CAR, PED, LANE, ROAD = 0, 3, 4, 7
+# The vocabulary's ids, written out rather than imported: the test holds the code to them.
+CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
 IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)
 IN_D_FRONT_OF, IN_S_FRONT_OF, AT_D_REAR_OF, AT_S_REAR_OF, TO_LEFT_OF, TO_RIGHT_OF = range(6, 12)
-EGO, FIRST = 4, 5  # the ego's node, and the first road user's
+PROXIMITY = {NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE}
+ROAD_NODE, EGO, FIRST = 0, 4, 5  # the road's node, the ego's, and the first road user's
+
+
+def edges_list(graph) -> list[tuple[int, int, int]]:
+    return [(int(s), int(d), int(r)) for (s, d), r in zip(graph.edge_index.T, graph.edge_type)]
 
 
 def edges(graph) -> set[tuple[int, int, int]]:
-    return {(int(s), int(d), int(r)) for (s, d), r in zip(graph.edge_index.T, graph.edge_type)}
+    return set(edges_list(graph))
 
 
 def between(graph, a: int, b: int) -> set[int]:
@@ -49,50 +57,64 @@ def test_the_skeleton_is_road_three_lanes_and_the_ego_in_the_middle_one():
         (10.0, VERY_NEAR),
         (10.01, NEAR),
         (16.0, NEAR),
-        (16.01, VISIBLE),
-        (25.0, VISIBLE),
     ],
 )
-def test_proximity_takes_the_first_threshold_the_distance_meets_both_ways(d, relation):
-    graph = frame_graph([RoadObject(PED, -d, 0.0)])  # behind the ego, so no directional relation (a pedestrian)
-    assert between(graph, FIRST, EGO) == {relation}
-    assert between(graph, EGO, FIRST) == {relation}
+def test_proximity_by_the_centre_distance_takes_the_first_threshold_it_meets_both_ways(d, relation):
+    graph = frame_graph([RoadObject(CAR, d, 0.0, lane=0)])  # straight ahead, in the ego's lane
+    assert between(graph, FIRST, EGO) == {relation, IN_D_FRONT_OF}
+    assert between(graph, EGO, FIRST) == {relation, AT_D_REAR_OF}
 
 
-def test_a_road_user_beyond_25_ft_is_left_out():
-    assert frame_graph([RoadObject(CAR, 25.01, 0.0)]).num_nodes == 5
-    assert frame_graph([RoadObject(CAR, 25.0, 0.0)]).num_nodes == 6
+def test_beyond_16_ft_a_car_is_a_node_with_lanes_and_no_relation_to_the_ego():
+    graph = frame_graph([RoadObject(CAR, 16.01, 0.0, lane=0), RoadObject(CAR, 400.0, 13.0, lane=1)])
+    assert graph.num_nodes == 7
+    assert {(s, d) for s, d, r in edges(graph) if r != IS_IN} == set()
 
 
 @pytest.mark.parametrize(
-    "angle, relation",
+    "x, y, kept",
     [
-        (0, AT_D_REAR_OF),
-        (45, AT_D_REAR_OF),
-        (46, AT_S_REAR_OF),
-        (90, AT_S_REAR_OF),
-        (-90, AT_S_REAR_OF),
-        (91, IN_S_FRONT_OF),
-        (135, IN_S_FRONT_OF),
-        (136, IN_D_FRONT_OF),
-        (180, IN_D_FRONT_OF),
-        (-170, IN_D_FRONT_OF),
+        (100.0, 0.0, True),
+        (-1.0, 0.0, False),
+        (0.0, 12.0, False),
+        (1000.0, 1000 * math.tan(math.radians(79.5)), True),
+        (1000.0, 1000 * math.tan(math.radians(80.5)), False),
+        (1.0, 5.0, False),
+        (1.0, 0.5, True),
     ],
 )
-def test_directional_sectors_by_the_bearing_from_the_egos_heading(angle, relation):
-    d = 12.0  # very_near, within the near threshold
-    x, y = d * math.cos(math.radians(angle)), d * math.sin(math.radians(angle))
-    graph = frame_graph([RoadObject(CAR, x, y, lane=0)])
-    directional = {r for r in between(graph, EGO, FIRST) if r >= IN_D_FRONT_OF and r not in (TO_LEFT_OF, TO_RIGHT_OF)}
-    assert directional == {relation}
-    assert relation in between(graph, FIRST, EGO)
+def test_road_users_in_the_public_codes_view_cone_are_nodes_at_any_distance(x, y, kept):
+    # acos(x / (1 + d)) <= 80 degrees: (1, 5) is 78.7 degrees off, but 5.1 ft away, so outside.
+    assert frame_graph([RoadObject(PED, x, y)]).num_nodes == 5 + kept
 
 
-def test_directional_relations_only_for_cars_within_the_near_threshold():
-    far_car = frame_graph([RoadObject(CAR, 16.5, 0.0)])
-    assert between(far_car, EGO, FIRST) == {VISIBLE}
-    pedestrian = frame_graph([RoadObject(PED, 5.0, 0.0)])
-    assert between(pedestrian, EGO, FIRST) == {SUPER_NEAR}
+@pytest.mark.parametrize(
+    "x, y, heading, ego_to_car, car_to_ego",
+    [
+        (10.0, -5.0, 0.0, AT_D_REAR_OF, IN_D_FRONT_OF),  # ahead on the left, same heading
+        (3.0, 5.0, 0.0, AT_S_REAR_OF, IN_S_FRONT_OF),  # just ahead on the right
+        (10.0, 0.0, math.pi, AT_D_REAR_OF, AT_D_REAR_OF),  # ahead, heading towards the ego
+        # On the sectors' bounds, taken as the public code takes them: 45 degrees to the left
+        # (45) and to the right (315) of the heading fall in different sectors, as does 225.
+        (8.0, -8.0, 0.0, AT_D_REAR_OF, IN_D_FRONT_OF),
+        (8.0, 8.0, math.pi / 2, AT_S_REAR_OF, IN_D_FRONT_OF),
+        (10.0, 2.0, -math.pi / 2, AT_D_REAR_OF, AT_S_REAR_OF),  # heading left: the ego is 79 degrees off its heading
+    ],
+)
+def test_directional_relations_each_from_its_own_actors_heading(x, y, heading, ego_to_car, car_to_ego):
+    graph = frame_graph([RoadObject(CAR, x, y, lane=0, heading=heading)])
+    assert between(graph, EGO, FIRST) - PROXIMITY == {ego_to_car}
+    assert between(graph, FIRST, EGO) - PROXIMITY == {car_to_ego}
+
+
+def test_left_and_right_both_ways_by_lane_index_within_16_ft_else_by_y():
+    graph = frame_graph(
+        [RoadObject(CAR, 10.0, -3.0, lane=-1), RoadObject(CAR, 10.0, 12.0), RoadObject(CAR, 30.0, 13.0, lane=1)]
+    )
+    # Mid lane change, 3 ft off but already in the lane to the left: by its lane index.
+    assert between(graph, FIRST, EGO) >= {TO_LEFT_OF} and between(graph, EGO, FIRST) >= {TO_RIGHT_OF}
+    assert between(graph, FIRST + 1, EGO) >= {TO_RIGHT_OF} and between(graph, EGO, FIRST + 1) >= {TO_LEFT_OF}
+    assert between(graph, FIRST + 2, EGO) == set()  # 32.7 ft away
 
 
 @pytest.mark.parametrize(
@@ -100,38 +122,94 @@ def test_directional_relations_only_for_cars_within_the_near_threshold():
     [(-13.0, {1}), (-9.0, {1, 2}), (-6.0, {2}), (0.0, {2}), (6.0, {2}), (6.5, {2, 3}), (9.0, {2, 3}), (9.5, {3})],
 )
 def test_lanes_by_lateral_offset_with_two_during_a_lane_change(y, lanes):
-    graph = frame_graph([RoadObject(CAR, -20.0, y)])
+    graph = frame_graph([RoadObject(CAR, 60.0, y)])
     assert {d for s, d, r in edges(graph) if s == FIRST and r == IS_IN} == lanes
 
 
-def test_lateral_relations_come_from_lane_indices_where_known_else_from_y():
-    by_y = frame_graph([RoadObject(CAR, -20.0, -12.0), RoadObject(CAR, -20.0, 12.0), RoadObject(CAR, -20.0, 3.0)])
-    assert TO_LEFT_OF in between(by_y, FIRST, EGO)
-    assert TO_RIGHT_OF in between(by_y, FIRST + 1, EGO)
-    assert not {TO_LEFT_OF, TO_RIGHT_OF} & between(by_y, FIRST + 2, EGO)
-    # Mid lane change the car is 3 ft off but already in the lane to the right.
-    by_lane = frame_graph([RoadObject(CAR, -20.0, 3.0, lane=1)])
-    assert TO_RIGHT_OF in between(by_lane, FIRST, EGO)
+def test_only_pairs_with_the_ego_and_pairs_of_pedestrians_are_related():
+    graph = frame_graph(
+        [
+            RoadObject(CAR, 10.0, 0.0),
+            RoadObject(CAR, 12.0, 1.0),
+            RoadObject(PED, 30.0, 8.0),
+            RoadObject(PED, 70.0, 8.0),
+            RoadObject(MOTO, 5.0, 0.0),
+            RoadObject(SIGN, -40.0, 30.0),
+        ]
+    )
+    pairs = {(s, d) for s, d, r in edges(graph) if r != IS_IN}
+    assert pairs == {
+        (EGO, FIRST),
+        (FIRST, EGO),
+        (EGO, FIRST + 1),
+        (FIRST + 1, EGO),
+        (FIRST + 2, FIRST + 3),
+        (FIRST + 3, FIRST + 2),
+    }
+    assert between(graph, FIRST + 2, FIRST + 3) == {NEAR}  # 40 ft apart: the public code's 50 ft for pedestrians
+    assert between(graph, FIRST + 5, ROAD_NODE) == {IS_IN}  # a sign is on the road, wherever it stands
 
 
-def test_proximity_between_two_road_users_not_only_with_the_ego():
-    graph = frame_graph([RoadObject(PED, -20.0, 0.0), RoadObject(PED, -20.0, 3.0)])
-    assert between(graph, FIRST, FIRST + 1) == {NEAR_COLL}
-    assert between(graph, FIRST + 1, FIRST) == {NEAR_COLL}
+WORLD_TYPES = {
+    CAR: "Tesla model3",
+    PED: "Pedestrian 7",
+    MOTO: "Yamaha yzf",
+    BICYCLE: "Gazelle omafiets",
+    LIGHT: "Traffic Light",
+    SIGN: "Stop Sign",
+}
 
 
-def test_footprints_give_the_gap_between_vehicles():
-    ego = RoadObject(CAR, 0.0, 0.0, 0, 16.0, 6.0)
-    ahead = RoadObject(CAR, 21.0, 0.0, 0, 16.0, 6.0)  # bumpers 5 ft apart
-    assert distance(ego, ahead) == pytest.approx(5.0)
-    beside = RoadObject(CAR, 0.0, 13.0, 1, 16.0, 6.0)  # 7 ft between the sides
-    assert distance(ego, beside) == pytest.approx(7.0)
-    touching = RoadObject(CAR, 10.0, 5.0, 1, 16.0, 6.0, heading=0.3)
-    assert distance(ego, touching) == 0.0
-    corner = RoadObject(CAR, 16.0 + 3.0, 6.0 + 4.0, 1, 16.0, 6.0)  # corners 3 ft ahead, 4 ft aside: 5 ft
-    assert distance(ego, corner) == pytest.approx(5.0)
-    graph = frame_graph([touching], ego=ego)
-    assert between(graph, FIRST, EGO) >= {NEAR_COLL}
+@settings(max_examples=300, deadline=None)
+@given(
+    ego=st.tuples(st.floats(-500, 500), st.floats(-500, 500), st.floats(-180, 180), st.integers(0, 3)),
+    actors=st.lists(
+        st.tuples(
+            st.sampled_from(sorted(WORLD_TYPES)),
+            st.floats(-8, 8),
+            st.floats(-8, 8),
+            st.floats(-180, 180),
+            st.integers(0, 3),
+        ),
+        max_size=8,
+    ),
+)
+def test_the_graph_is_the_public_codes_on_random_scenes(ego, actors):
+    """World positions in metres around an ego anywhere, headed anyhow; the oracle
+    (the public code transcribed) gets them in feet, as its thresholds are."""
+    ex, ey, eyaw, elane = ego
+    feet = FEET_PER_METRE
+    framedict = {
+        "ego": {
+            "name": "Tesla model3",
+            "location": [ex * feet, ey * feet, 0.0],
+            "rotation": [eyaw, 0, 0],
+            "lane_idx": elane,
+        },
+        "actors": {},
+        "sign": {},
+    }
+    ours = []
+    for k, (kind, dx, dy, yaw, lane) in enumerate(actors):
+        attr = {
+            "name": WORLD_TYPES[kind],
+            "location": [(ex + dx) * feet, (ey + dy) * feet, 0.0],
+            "rotation": [yaw, 0, 0],
+            "lane_idx": lane,
+        }
+        framedict["sign" if kind == SIGN else "actors"][f"{k}"] = attr
+        x, y = to_ego_frame((ex + dx, ey + dy), (ex, ey), math.radians(eyaw))
+        ours.append(RoadObject(kind, x, y, lane - elane, heading=math.radians(yaw - eyaw)))
+    ours = [o for o in ours if o.kind != SIGN] + [o for o in ours if o.kind == SIGN]  # the public code's order
+    names, want = reference_sg_rules.scene_graph(framedict)
+    graph = frame_graph(ours)
+    skeleton = ["Root Road", "lane_left", "lane_middle", "lane_right", names[1]]
+    assert graph.num_nodes == len(names)
+    named = skeleton + names[5:]
+    assert Counter((named[s], r, named[d]) for s, d, r in edges_list(graph)) == Counter(want)
+    assert graph.node_features.argmax(1).tolist()[5:] == [
+        reference_sg_rules.NAMES.index(n.split(":")[0]) if ":" in n else SIGN for n in names[5:]
+    ]
 
 
 def test_the_birds_eye_projection_inverts_a_known_homography():

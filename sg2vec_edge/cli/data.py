@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..datasets.detections import extract_dataset
 from ..datasets.public import convert_dataset
-from ..datasets.simulation import DEFAULT_RISKY, simulate_dataset
+from ..datasets.simulation import DEFAULT_HORIZON_S, DEFAULT_RISKY, FPS, HORIZONS_S, simulate_dataset
 from ..scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, fitting_max_nodes
 from .arguments import given_path, number
 
@@ -20,8 +20,16 @@ def register(commands) -> None:
         "--risky-share",
         type=number(float, 0, 1),
         default=DEFAULT_RISKY,
-        help=f"share of episodes whose ego waits for a too-small gap (default {DEFAULT_RISKY}: about 1 collision "
-        "clip in 8)",
+        help=f"share of episodes whose ego waits for a gap under 15 m rather than one of 15 to 30 m (default "
+        f"{DEFAULT_RISKY}: about 1 collision clip in 8)",
+    )
+    simulate.add_argument(
+        "--horizon",
+        type=number(float, *HORIZONS_S),
+        default=DEFAULT_HORIZON_S,
+        metavar="S",
+        help=f"seconds from a collision clip's end to its impact, rounded to whole frames of 1/{FPS} s (default "
+        f"{DEFAULT_HORIZON_S}; 0 ends it at the impact)",
     )
     simulate.add_argument("--out", type=given_path, required=True, help="the new dataset folder")
     simulate.set_defaults(run=run)
@@ -46,7 +54,7 @@ def run(args) -> int:
 
 def _simulate(args) -> int:
     started = time.monotonic()
-    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share)
+    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share, args.horizon)
     collisions = sum(c.label for c in clips)
     frames = sum(c.length for c in clips)
     print(

@@ -11,7 +11,7 @@ from ..datasets.format import read_dataset
 from ..errors import UserError
 from ..models import registry
 from ..training.evaluation import evaluate
-from ..training.protocol import Settings, first_names, format_metrics, run_files, write_run
+from ..training.protocol import Settings, first_names, format_anticipation, format_metrics, run_files, write_run
 from ..util.files import check_writable, path_kind, write_atomic
 from .arguments import add_models, given_path, number, threads
 
@@ -30,14 +30,18 @@ def register(commands) -> None:
     train.add_argument("--seed", type=number(int, 0), default=0)
     defaults = ", ".join(f"{m.name} {m.training.epochs}" for m in registry.MODELS)
     train.add_argument("--epochs", type=number(int, 1), help=f"most epochs per training (default {defaults})")
-    train.add_argument(
-        "--patience", type=number(int, 1), help="epochs without a better validation loss before stopping"
-    )
+    train.add_argument("--patience", type=number(int, 1), help="epochs without a better validation AUC before stopping")
     train.add_argument(
         "--windows-per-clip", type=number(int, 1), default=3, help="DPM windows drawn per clip per epoch"
     )
     default_threads = ", ".join(f"{m.name} {m.training.threads}" for m in registry.MODELS)
     train.add_argument("--threads", type=threads, help=f"torch threads (default {default_threads})")
+    default_rates = ", ".join(f"{m.name} {m.training.learning_rate:g}" for m in registry.MODELS)
+    train.add_argument(
+        "--learning-rate",
+        type=number(float, 0, 1, low_open=True),
+        help=f"Adam's learning rate (default the paper's: {default_rates})",
+    )
     train.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
     train.add_argument("--out", type=given_path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
     train.set_defaults(run=run)
@@ -96,10 +100,12 @@ def _train(args) -> int:
         windows_per_clip=args.windows_per_clip,
         threads=args.threads,
         skip_unusable=args.skip_unusable,
+        learning_rate=args.learning_rate,
     )
     metrics = write_run(dataset, settings, args.out, progress=print)
     name = f"{args.model} ({args.mode})" if _has_modes(args.model) else args.model
     print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
+    print("\n".join(format_anticipation(metrics["pooled"], metrics["baselines"])))
     _said(metrics, metrics_file)
     print(f"wrote {checkpoint} and {metrics_file} in {metrics['seconds']['total']:.0f} s")
     return 0
@@ -122,6 +128,7 @@ def _evaluate(args) -> int:
     print(
         f"{result['model']} ({args.artifact.name}{mode}) on {result['clips']} clips: {format_metrics(result['metrics'])}"
     )
+    print("\n".join(format_anticipation(result["metrics"], result["baselines"])))
     agreement = result["agreement"]
     if agreement:
         print(

@@ -22,7 +22,9 @@ that takes the calibration's four image points to its four ground points (x ahea
 the ego, y to its right, feet; OpenCV's ``getPerspectiveTransform``): calibrate each
 camera once, e.g. on lane marks of known spacing. A clip's own ``calibration``
 overrides the file's. An object given by ``x`` and ``y`` is already on the ground, and
-may carry ``lane``, its lane index relative to the ego's. ``label`` is 1 for a
+may carry ``lane``, its lane index relative to the ego's, and ``heading``, its heading
+in degrees from the ego's (clockwise seen from above, as y is to the right; 0 where
+absent, as for a box). ``label`` is 1 for a
 collision clip, 0 for a safe one; ``impact_frame`` and ``video`` are optional
 (``video`` relative to the JSON file; it must have one frame per entry of
 ``frames``).
@@ -44,6 +46,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -148,7 +151,10 @@ def _object(entry, transform, where: str) -> RoadObject:
     lane = entry.get("lane")
     if lane is not None and (isinstance(lane, bool) or not isinstance(lane, int)):
         raise DetectionsError(f"{where}: lane must be a whole number (relative to the ego's lane) or absent")
-    return RoadObject(kind, _number(entry["x"], f"{where}: x"), _number(entry["y"], f"{where}: y"), lane)
+    heading = math.radians(_number(entry.get("heading", 0.0), f"{where}: heading"))
+    return RoadObject(
+        kind, _number(entry["x"], f"{where}: x"), _number(entry["y"], f"{where}: y"), lane, heading=heading
+    )
 
 
 def _clip(entry, number: int, base: Path, transform, source: Path) -> Clip:

@@ -13,7 +13,8 @@ A dataset is a folder::
                         and images uint8 [T, 64, 64] (DPM frames, raw 0-255)
 
 ``label`` is 1 for a collision clip, 0 for a safe one; ``impact_frame`` the index
-of the frame of impact in a collision clip (null where unknown or safe). A clip has
+of the frame of impact in a collision clip (null where unknown or safe), past the
+clip's last frame where the clip ends before the impact (``simulate --horizon``). A clip has
 scene graphs, frames, or both (a converted public pickle may have only one). The
 whole folder is written to a temporary sibling and renamed into place, so a dataset
 is never half-written.
@@ -257,10 +258,8 @@ def _entry(folder: Path, entry, number: int) -> _Entry:
         raise DatasetError(f"{where}: 'label' must be 0 (safe) or 1 (collision), not {label}")
     frames = _field(entry, "frames", int, where)
     impact = _field(entry, "impact_frame", (int, type(None)), where)
-    if frames < 1 or (impact is not None and not (label == 1 and 0 <= impact < frames)):
-        raise DatasetError(
-            f"{where}: needs frames >= 1, and an impact_frame only in a collision clip, within its frames"
-        )
+    if frames < 1 or (impact is not None and not (label == 1 and impact >= 0)):
+        raise DatasetError(f"{where}: needs frames >= 1, and an impact_frame (0 or more) only in a collision clip")
     file = folder / _field(entry, "file", str, where)
     if folder.resolve() not in file.resolve().parents:
         raise DatasetError(f"{where}: its file {entry['file']} lies outside the dataset folder")

@@ -1,16 +1,24 @@
 """Lane-change clips from highway-env (a multi-lane highway with IDM/MOBIL traffic).
 
-Each episode is one clip. On a three-lane highway the ego is swapped for an IDM
-driver that never changes lanes on its own; after a random delay it is told to
-change into an adjacent lane. In a share ``risky_share`` of the episodes it waits
-for a gap that is too small (a car in the target lane within a random 0 to
-``RISKY_GAP_M`` of it, lengthwise) and cuts in; otherwise it waits until no car in
-the target lane is within ``SAFE_GAP_M``. Either gives up waiting after
-``LONGEST_WAIT`` frames and changes anyway. An episode whose ego crashes
-gives a collision clip, the ``length`` frames up to and including the frame of
-impact; one without a crash gives a safe clip of the same length ending the same
-few frames after the lane change began as crashes typically follow it. One frame is
-one simulation step of 1/15 s (highway-env's default rate).
+Each episode is one clip, and every episode is the same manoeuvre: on a three-lane
+highway the ego is swapped for an IDM driver that never changes lanes on its own;
+after a random delay it is told to change into an adjacent lane as soon as a car
+ahead in that lane is within a gap it drew (lengthwise, centre to centre; ahead, where
+the view cone of the scene graphs sees it): in a share
+``risky_share`` of the episodes from 0 to ``RISKY_GAP_M``, in the others from there to
+``GAP_M``, just large enough (it changes anyway after ``LONGEST_WAIT`` frames). Its
+lane change is slower than highway-env's default (``LANE_CHANGE_S``), as a driver's.
+An episode whose ego crashes within ``AFTER_CHANGE_S`` of the change is a collision
+clip, the others safe ones, so safe and collision episodes have the same traffic and a
+car as near in the target lane; only the outcome tells them apart.
+
+A collision clip ends ``horizon`` seconds before the frame of impact (which the
+dataset records, past the clip's last frame when the horizon is not 0). A safe clip
+ends at the same phase of the manoeuvre: its offset from the start of the lane change
+is drawn from the collision clips' offsets (impact minus start of change, less the
+horizon), so the end of a clip says nothing of its label. Clips are ``CLIP_FRAMES``
+long, whatever their label. One frame is one simulation step of 1/15 s (highway-env's
+default rate).
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import __version__
-from ..scenegraph.extraction import CAR, FEET_PER_METRE, VISIBLE_FT, RoadObject, frame_graph, to_ego_frame
+from ..scenegraph.extraction import CAR, FEET_PER_METRE, RoadObject, frame_graph, to_ego_frame
 from ..scenegraph.vocabulary import SG_COLLISION
 from ..util.versions import installed, source_commit
 from .format import Clip, check_new_folder, write_dataset
@@ -34,19 +42,21 @@ FPS = 15
 LANES = 3
 VEHICLES = 20
 DENSITY = 1.5
-SAFE_GAP_M = 20.0
 RISKY_GAP_M = 15.0
+GAP_M = 30.0
+# The ego's lateral time constant (highway-env's ControlledVehicle.TAU_LATERAL, 0.6 s
+# by default, which crosses a lane in about a second; drivers take several).
+LANE_CHANGE_S = 2.0
 # Clip length in frames: uniform in this range, about the paper's 34 (271-syn).
 CLIP_FRAMES = (30, 38)
-# Frames from the start of a lane change to a safe clip's end: the span in which
-# crashes followed it in trial runs (4 to 15 frames).
-AFTER_CHANGE = (4, 15)
-FIRST_CHANGE = (40, 70)  # the earliest frame a lane change may begin, from reset
-LONGEST_WAIT = 60  # frames a careful ego waits for a gap before it gives up and changes anyway
-# Objects farther than this are left out of a frame (the renderer's view; the scene
-# graph keeps only those within the rules' 25 ft).
-VIEW_FT = 150.0
-DEFAULT_RISKY = 0.55
+# The earliest frame a lane change may begin, from reset, before the horizon's frames:
+# room for a whole clip before any clip's end.
+FIRST_CHANGE = (40, 70)
+LONGEST_WAIT = 60  # frames the ego waits for its gap before it changes anyway
+AFTER_CHANGE_S = 4.0  # how long an episode runs after the change begins, unless it crashes
+DEFAULT_RISKY = 0.9
+DEFAULT_HORIZON_S = 1.0
+HORIZONS_S = (0.0, 3.0)  # the horizons simulate accepts
 
 
 @dataclass(frozen=True)
@@ -61,12 +71,32 @@ class SimFrame:
 
 
 @dataclass(frozen=True)
+class Episode:
+    """An episode's frames from ``first`` on (earlier ones can be in no clip), the
+    frame its lane change began (None if it crashed before), its frame of impact
+    (None if safe), and the length its clip is to have."""
+
+    frames: list[SimFrame]
+    first: int
+    change: int | None
+    impact: int | None
+    length: int
+    episode_seed: int
+    gap_m: float
+
+
+@dataclass(frozen=True)
 class SimClip:
+    """A clip cut from an episode; its frame indices count from its first frame, so
+    ``impact_frame`` is past its end when the clip ends before the impact, and
+    ``change_frame`` past it when the clip ends before the lane change began."""
+
     frames: list[SimFrame]
     label: int
     impact_frame: int | None
+    change_frame: int | None
     episode_seed: int
-    risky: bool
+    gap_m: float
 
 
 def versions() -> dict:
@@ -112,10 +142,8 @@ def _footprint(vehicle, ego, x: float, y: float, lane: int | None) -> RoadObject
 def _frame(road, ego) -> SimFrame:
     objects = []
     for vehicle in road.vehicles:
-        if vehicle is ego:
-            continue
-        x, y = to_ego_frame(vehicle.position, ego.position, ego.heading)
-        if math.hypot(x, y) <= VIEW_FT:
+        if vehicle is not ego:
+            x, y = to_ego_frame(vehicle.position, ego.position, ego.heading)
             objects.append(_footprint(vehicle, ego, x, y, vehicle.lane_index[2] - ego.lane_index[2]))
     lines = []
     start, end, _ = ego.lane_index
@@ -129,8 +157,8 @@ def _frame(road, ego) -> SimFrame:
     return SimFrame(_footprint(ego, ego, 0.0, 0.0, 0), tuple(objects), tuple(sorted(set(lines))), travelled)
 
 
-def simulate_episode(env, seed: int, risky_share: float) -> SimClip | None:
-    """One episode; None when it cannot give a clip (a crash before enough frames)."""
+def simulate_episode(env, seed: int, risky_share: float, horizon_frames: int = 0) -> Episode:
+    """One episode, run until its ego crashes or ``AFTER_CHANGE_S`` after its lane change began."""
     from highway_env.vehicle.behavior import IDMVehicle
 
     rng = np.random.default_rng(seed)
@@ -139,14 +167,14 @@ def simulate_episode(env, seed: int, risky_share: float) -> SimClip | None:
     road = world.road
     ego = IDMVehicle.create_from(world.vehicle)
     ego.enable_lane_change = False
+    ego.KP_LATERAL = 1 / LANE_CHANGE_S
     road.vehicles[road.vehicles.index(world.vehicle)] = ego
     world.controlled_vehicles = [ego]
     length = int(rng.integers(CLIP_FRAMES[0], CLIP_FRAMES[1] + 1))
-    first_change = int(rng.integers(*FIRST_CHANGE))
-    risky = bool(rng.random() < risky_share)
-    gap = float(rng.uniform(0, RISKY_GAP_M)) if risky else SAFE_GAP_M
+    first_change = int(rng.integers(*FIRST_CHANGE)) + horizon_frames
+    gap = float(rng.uniform(0, RISKY_GAP_M) if rng.random() < risky_share else rng.uniform(RISKY_GAP_M, GAP_M))
     direction = int(rng.choice([-1, 1]))
-    tail = int(rng.integers(AFTER_CHANGE[0], AFTER_CHANGE[1] + 1))
+    after = round(AFTER_CHANGE_S * FPS)
     frames, changed = [], None
     while True:
         step = len(frames)
@@ -154,57 +182,86 @@ def simulate_episode(env, seed: int, risky_share: float) -> SimClip | None:
             start, end, lane = ego.lane_index
             target = lane + direction if 0 <= lane + direction < LANES else lane - direction
             within_gap = any(
-                v is not ego and v.lane_index[2] == target and abs(v.position[0] - ego.position[0]) < gap
+                v is not ego and v.lane_index[2] == target and 0 < v.position[0] - ego.position[0] < gap
                 for v in road.vehicles
             )
-            if within_gap == risky or step >= first_change + LONGEST_WAIT:
+            if within_gap or step >= first_change + LONGEST_WAIT:
                 ego.target_lane_index = (start, end, target)
                 changed = step
         road.act()
         road.step(1 / FPS)
         frames.append(_frame(road, ego))
-        if ego.crashed:
-            if len(frames) < length:
-                return None
-            return SimClip(frames[-length:], 1, length - 1, seed, risky)
-        if changed is not None and len(frames) - 1 >= changed + tail:
-            return SimClip(frames[-length:], 0, None, seed, risky)
+        if ego.crashed or (changed is not None and len(frames) - 1 >= changed + after):
+            impact = len(frames) - 1 if ego.crashed else None
+            # No clip ends before the lane change less the horizon, nor begins a clip before that.
+            first = 0 if changed is None else max(0, changed - horizon_frames - CLIP_FRAMES[1])
+            return Episode(frames[first:], first, changed, impact, length, seed, gap)
 
 
-def simulate(count: int, seed: int, risky_share: float = DEFAULT_RISKY) -> list[SimClip]:
-    """``count`` clips, deterministic for ``seed``; episodes that give no clip are
-    replaced by further ones of the same seed sequence."""
+def cut(episode: Episode, end: int) -> SimClip | None:
+    """The clip of ``episode`` whose last frame is ``end`` (counted from reset), or
+    None where the episode has too few frames before it."""
+    start = end - episode.length + 1
+    if start < episode.first:
+        return None
+    shift = lambda frame: None if frame is None else frame - start  # noqa: E731
+    return SimClip(
+        episode.frames[start - episode.first : end + 1 - episode.first],
+        int(episode.impact is not None),
+        shift(episode.impact),
+        shift(episode.change),
+        episode.episode_seed,
+        episode.gap_m,
+    )
+
+
+def simulate(
+    count: int, seed: int, risky_share: float = DEFAULT_RISKY, horizon_s: float = DEFAULT_HORIZON_S
+) -> list[SimClip]:
+    """``count`` clips, deterministic for ``seed``, in the order their episodes ran;
+    a crash too early for a whole clip before the horizon gives none, and further
+    episodes of the same seed sequence replace it."""
     from tqdm import tqdm
 
+    horizon = round(horizon_s * FPS)
     env = make_env()
     seeds = np.random.SeedSequence(seed)
-    clips = []
+    kept: list[SimClip | Episode] = []  # collision clips, and safe episodes to be cut once the offsets are known
     # Off where stderr is no terminal (disable=None): a log would keep the bar above a late error.
     with tqdm(total=count, desc="simulate", unit="clip", disable=None, leave=False) as bar:
-        while len(clips) < count:
-            clip = simulate_episode(env, int(seeds.spawn(1)[0].generate_state(1)[0]), risky_share)
-            if clip is not None:
-                clips.append(clip)
-                bar.update()
-                bar.set_postfix(collisions=sum(c.label for c in clips))
+        while len(kept) < count:
+            episode = simulate_episode(env, int(seeds.spawn(1)[0].generate_state(1)[0]), risky_share, horizon)
+            if episode.impact is None:
+                kept.append(episode)
+            elif (clip := cut(episode, episode.impact - horizon)) is not None:
+                kept.append(clip)
+            else:
+                continue
+            bar.update()
+            bar.set_postfix(collisions=sum(isinstance(k, SimClip) for k in kept))
     env.close()
-    return clips
+    offsets = [c.impact_frame - c.change_frame for c in kept if isinstance(c, SimClip) and c.change_frame is not None]
+    offsets = [o for o in offsets if o >= 0] or list(range(round(AFTER_CHANGE_S * FPS) + 1))
+    draw = np.random.default_rng(seeds.spawn(1)[0])
+    return [k if isinstance(k, SimClip) else cut(k, k.change + int(draw.choice(offsets)) - horizon) for k in kept]
 
 
-def to_clip(sim: SimClip, name: str, radius: float = VISIBLE_FT):
+def to_clip(sim: SimClip, name: str):
     """A simulated clip as a dataset clip: each frame's scene graph by the extraction
     rules, and its DPM frame drawn by ``frames.render``."""
-    graphs = [frame_graph(list(f.objects), radius, f.ego) for f in sim.frames]
+    graphs = [frame_graph(list(f.objects)) for f in sim.frames]
     images = np.stack([render(f) for f in sim.frames])
     return Clip(name, sim.label, sim.impact_frame, graphs, images)
 
 
-def simulate_dataset(folder: Path, count: int, seed: int, risky_share: float = DEFAULT_RISKY) -> list[Clip]:
+def simulate_dataset(
+    folder: Path, count: int, seed: int, risky_share: float = DEFAULT_RISKY, horizon_s: float = DEFAULT_HORIZON_S
+) -> list[Clip]:
     """``count`` clips simulated with ``seed``, written as a new dataset folder with
     how they were made; the clips."""
     check_new_folder(folder)
     started = time.monotonic()
-    simulated = simulate(count, seed, risky_share)
+    simulated = simulate(count, seed, risky_share, horizon_s)
     clips = [to_clip(sim, f"sim-{seed}-{number:05d}") for number, sim in enumerate(simulated)]
     provenance = {
         "source": "highway-env lane-change episodes (sg2vec_edge.datasets.simulation)",
@@ -212,9 +269,16 @@ def simulate_dataset(folder: Path, count: int, seed: int, risky_share: float = D
         "config": config(),
         "seed": seed,
         "risky_share": risky_share,
+        "horizon_s": horizon_s,
+        "horizon_frames": round(horizon_s * FPS),
+        "lane_change_time_constant_s": LANE_CHANGE_S,
         "episode_seeds": [sim.episode_seed for sim in simulated],
+        "gaps_m": [round(sim.gap_m, 3) for sim in simulated],
+        # Counted from each clip's first frame: past its end where the clip ends before the change.
+        "lane_change_frames": [sim.change_frame for sim in simulated],
         "sg2vec_edge": {"version": __version__, "commit": source_commit()},
-        "scene_graphs": "sg2vec_edge.scenegraph.extraction rules, sg-collision-prediction vocabulary, 25 ft radius",
+        "scene_graphs": "sg2vec_edge.scenegraph.extraction: the rules of AICPS/sg-collision-prediction "
+        "(relation_extractor.py, scene_graph.py), its vocabulary, feet",
         "frames": "sg2vec_edge.datasets.frames.render: top-down ego-centred view drawn with OpenCV",
         "seconds": round(time.monotonic() - started, 1),
     }

@@ -26,7 +26,7 @@ class TrainingDefaults:
 
     learning_rate: float  # the paper's, for Adam
     epochs: int
-    patience: int  # epochs without a better validation loss before stopping
+    patience: int  # epochs without a better validation AUC before stopping
     batch: int  # clips (a graph stream) or windows per step
     threads: int  # torch threads
 

@@ -1,32 +1,35 @@
-"""Scene graphs from object lists, by the extraction rules of the sg2vec paper, in
-the sg-collision-prediction vocabulary (``vocabulary.SG_COLLISION``: F = 8, R = 12).
+"""Scene graphs from object lists, by the rules of the sg2vec paper's public code
+(AICPS/sg-collision-prediction, ``scene_graph.py`` and ``relation_extractor.py``), in
+its vocabulary (``vocabulary.SG_COLLISION``: F = 8, R = 12).
 
 Everything is in the ego frame, in feet: x ahead of the ego, y to its right, the ego
 at the origin heading along +x. A frame's graph is
 
 - node 0 the road; nodes 1-3 the relative lanes (left, middle, right), each ``isIn``
-  the road; node 4 the ego, ``isIn`` the middle lane; then the road users within
-  ``radius`` feet of the ego (the rules' 25 ft);
+  the road; node 4 the ego, ``isIn`` the middle lane; then the road users the public
+  code keeps: those in its view cone ahead (``in_view``), at any distance, and every
+  sign (``isIn`` the road);
 - each road user ``isIn`` the lanes its lateral offset y puts it in: y < -6 left,
   |y| <= 9 middle, y > 6 right, so one between 6 and 9 ft off (changing lanes) is in
   two;
-- between any two road users (the ego included), the first proximity relation whose
-  threshold their distance d meets, in both directions: near_coll d <= 4,
-  super_near <= 7, very_near <= 10, near <= 16, visible <= 25. d is the gap between
-  their footprints where both have one (a simulator knows each vehicle's length,
-  width and heading; cars that touch are 0 apart), else the distance between their
-  points (a camera's box gives one ground point);
-- between the ego and another car within the near threshold, a directional relation
-  by the bearing angle from the ego's heading, in both directions: <= 45 degrees
-  atDRearOf (the car is directly ahead), <= 90 atSRearOf, <= 135 inSFrontOf, else
-  inDFrontOf;
-- a road user in a lane left of the ego's is ``toLeftOf`` the ego, one in a lane to its
-  right ``toRightOf`` it: by lane indices where the source knows them (a simulator),
-  else by y < -6 or y > 6 (a camera).
+- between the ego and each car whose centre is within 16 ft of the ego's, in both
+  directions: the proximity relation of their distance d (near_coll d <= 4,
+  super_near <= 7, very_near <= 10, near <= 16; the first that matches); the
+  directional relation of each by the bearing of the other from its own heading
+  (``direction``), so car -> ego is in general not the relation of ego -> car; and
+  ``toLeftOf`` / ``toRightOf`` by lane index: a car in a lane left of the ego's is
+  ``toLeftOf`` the ego, which is ``toRightOf`` it;
+- between two pedestrians less than 50 ft apart, ``near`` both ways; no other pair of
+  road users is related (the public code's relation functions for them return none).
+
+Where the public code has a quantity a source lacks: a camera's object has no lane
+index, so its side comes from y (< -6 left, > 6 right), and no heading, so it heads as
+the ego does unless the source gives one.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 
@@ -39,9 +42,22 @@ from .vocabulary import SG_COLLISION
 CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
 IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)
 IN_D_FRONT_OF, IN_S_FRONT_OF, AT_D_REAR_OF, AT_S_REAR_OF, TO_LEFT_OF, TO_RIGHT_OF = range(6, 12)
+# The public code's thresholds (ft). Its ``visible`` (25 ft) lies beyond the 16 ft gate
+# that car-ego relations pass, so no relation built by these rules is ``visible``.
 PROXIMITY = ((4.0, NEAR_COLL), (7.0, SUPER_NEAR), (10.0, VERY_NEAR), (16.0, NEAR), (25.0, VISIBLE))
 NEAR_FT = 16.0
 VISIBLE_FT = 25.0
+PEDESTRIANS_NEAR_FT = 50.0
+# The public code keeps a road user whose bearing from the ego's heading is at most 80
+# degrees, computed as acos(x / (1 + d)): it divides by the sum of the two vectors'
+# lengths (the heading's is 1), not their product, which narrows the cone near the ego
+# (a road user 5 ft away is kept up to 78 degrees off, one 1 ft away up to 70).
+VIEW_DEGREES = 80.0
+# The directional relation by the bearing (degrees, from the actor's heading, in
+# [0, 360)): the public code's sectors, bounds included as it includes them.
+_SECTOR_ENDS = (45.0, 90.0, 135.0, 225.0, 270.0, 315.0)
+_SECTORS = (AT_D_REAR_OF, AT_S_REAR_OF, IN_S_FRONT_OF, IN_D_FRONT_OF, IN_S_FRONT_OF, AT_S_REAR_OF, AT_D_REAR_OF)
+LANE_FT, CENTRE_LANE_FT = 6.0, 9.0
 # Every frame's first nodes: the road, the three relative lanes (left, middle, right), the ego.
 SKELETON = (ROAD, LANE, LANE, LANE, CAR)
 EGO = 4
@@ -67,10 +83,10 @@ FEET_PER_METRE = 1 / 0.3048
 @dataclass(frozen=True)
 class RoadObject:
     """A road user in the ego frame: ``kind`` a node-type id, ``x`` ahead and ``y``
-    to the right in feet; ``lane`` its lane index relative to the ego's (-1 the lane
-    on the left, +1 on the right) where the source knows it, else None; its
-    footprint, ``length`` and ``width`` in feet and ``heading`` in radians from the
-    ego's, where known."""
+    to the right in feet (its centre); ``lane`` its lane index relative to the ego's
+    (-1 the lane on the left, +1 on the right) where the source knows it, else None;
+    ``heading`` in radians from the ego's; its footprint, ``length`` and ``width`` in
+    feet, where known (the DPM frames draw it; the scene graph needs only the centre)."""
 
     kind: int
     x: float
@@ -91,35 +107,12 @@ class RoadObject:
             [centre + along + across, centre + along - across, centre - along - across, centre - along + across]
         )
 
-
-def _separated(a: np.ndarray, b: np.ndarray) -> bool:
-    """Whether two convex polygons are disjoint: some edge normal separates them."""
-    for polygon in (a, b):
-        for k in range(len(polygon)):
-            edge = polygon[(k + 1) % len(polygon)] - polygon[k]
-            normal = np.array([-edge[1], edge[0]])
-            if (a @ normal).max() < (b @ normal).min() or (b @ normal).max() < (a @ normal).min():
-                return True
-    return False
-
-
-def _point_to_segment(p: np.ndarray, start: np.ndarray, end: np.ndarray) -> float:
-    edge = end - start
-    t = np.clip((p - start) @ edge / (edge @ edge), 0.0, 1.0)
-    return float(np.linalg.norm(p - (start + t * edge)))
-
-
-def distance(a: RoadObject, b: RoadObject) -> float:
-    """The gap between two footprints (0 when they touch or overlap), or the distance
-    between the points where either has no footprint."""
-    pa, pb = a.corners(), b.corners()
-    if pa is None or pb is None:
-        return math.hypot(a.x - b.x, a.y - b.y)
-    if not _separated(pa, pb):
-        return 0.0
-    return min(
-        _point_to_segment(p, q[k], q[(k + 1) % 4]) for p_all, q in ((pa, pb), (pb, pa)) for p in p_all for k in range(4)
-    )
+    @property
+    def side(self) -> int:
+        """The lane index relative to the ego's: the source's, else from y."""
+        if self.lane is not None:
+            return self.lane
+        return -1 if self.y < -LANE_FT else (1 if self.y > LANE_FT else 0)
 
 
 def object_type(name: str, where: str) -> int:
@@ -131,9 +124,14 @@ def object_type(name: str, where: str) -> int:
         ) from None
 
 
+def in_view(x: float, y: float) -> bool:
+    """Whether the public code keeps a road user at (x, y) as a node (``VIEW_DEGREES``)."""
+    return math.degrees(math.acos(x / (1.0 + math.hypot(x, y)))) <= VIEW_DEGREES
+
+
 def lanes_of(y: float) -> list[int]:
     """The relative lanes (0 left, 1 middle, 2 right) a lateral offset y (ft) puts an object in."""
-    return [lane for lane, inside in enumerate((y < -6, abs(y) <= 9, y > 6)) if inside]
+    return [lane for lane, inside in enumerate((y < -LANE_FT, abs(y) <= CENTRE_LANE_FT, y > LANE_FT)) if inside]
 
 
 def proximity(distance: float) -> int | None:
@@ -143,47 +141,46 @@ def proximity(distance: float) -> int | None:
     return None
 
 
-def direction(x: float, y: float) -> int:
-    """The directional relation of a car at (x, y) and the ego, by the bearing's angle
-    from the ego's heading (+x)."""
-    angle = abs(math.degrees(math.atan2(y, x)))
-    if angle <= 45:
-        return AT_D_REAR_OF
-    if angle <= 90:
-        return AT_S_REAR_OF
-    return IN_S_FRONT_OF if angle <= 135 else IN_D_FRONT_OF
+def direction(heading: float, dx: float, dy: float) -> int:
+    """The directional relation of an actor heading ``heading`` (radians) to another
+    at (dx, dy) from it: by the other's bearing from the heading."""
+    degrees = (math.degrees(heading) - math.degrees(math.atan2(dy, dx))) % 360.0
+    return _SECTORS[bisect.bisect_left(_SECTOR_ENDS, degrees)]
 
 
-def _side(obj: RoadObject) -> int:
-    if obj.lane is not None:
-        return int(np.sign(obj.lane))
-    return -1 if obj.y < -6 else (1 if obj.y > 6 else 0)
+def _car_and_ego(car: RoadObject, node: int) -> list[tuple[int, int, int]]:
+    """The public code's relations between the ego and a car, both ways."""
+    d = math.hypot(car.x, car.y)
+    if d > NEAR_FT:
+        return []
+    relation = proximity(d)
+    edges = [(EGO, node, relation), (node, EGO, relation)]
+    edges += [(EGO, node, direction(0.0, car.x, car.y)), (node, EGO, direction(car.heading, -car.x, -car.y))]
+    if car.side < 0:
+        edges += [(EGO, node, TO_RIGHT_OF), (node, EGO, TO_LEFT_OF)]
+    elif car.side > 0:
+        edges += [(EGO, node, TO_LEFT_OF), (node, EGO, TO_RIGHT_OF)]
+    return edges
 
 
-def frame_graph(objects: list[RoadObject], radius: float = VISIBLE_FT, ego: RoadObject | None = None) -> SceneGraph:
-    """One frame's scene graph from the road users around the ego (``ego``, at the
-    origin, gives its footprint where known); those farther than ``radius`` ft are
-    left out."""
-    ego = ego or RoadObject(CAR, 0.0, 0.0)
-    kept = [(o, d) for o in objects if (d := distance(ego, o)) <= radius]
-    users = [o for o, _ in kept]
+def frame_graph(objects: list[RoadObject]) -> SceneGraph:
+    """One frame's scene graph from the road users around the ego."""
+    users = [o for o in objects if o.kind == SIGN or in_view(o.x, o.y)]
     types = list(SKELETON) + [o.kind for o in users]
     edges = [(lane, 0, IS_IN) for lane in (1, 2, 3)] + [(EGO, 2, IS_IN)]
-    for i, (obj, from_ego) in enumerate(kept):
+    for i, obj in enumerate(users):
         node = EGO + 1 + i
+        if obj.kind == SIGN:
+            edges.append((node, 0, IS_IN))
+            continue
         edges.extend((node, 1 + lane, IS_IN) for lane in lanes_of(obj.y))
-        if obj.kind == CAR and from_ego <= NEAR_FT:
-            relation = direction(obj.x, obj.y)
-            edges.extend([(EGO, node, relation), (node, EGO, relation)])
-        side = _side(obj)
-        if side:
-            edges.append((node, EGO, TO_LEFT_OF if side < 0 else TO_RIGHT_OF))
-    present = [ego] + users  # node EGO + i
-    for a in range(len(present)):
-        for b in range(a + 1, len(present)):
-            relation = proximity(kept[b - 1][1] if a == 0 else distance(present[a], present[b]))
-            if relation is not None:
-                edges.extend([(EGO + a, EGO + b, relation), (EGO + b, EGO + a, relation)])
+        if obj.kind == CAR:
+            edges.extend(_car_and_ego(obj, node))
+    pedestrians = [(EGO + 1 + i, o) for i, o in enumerate(users) if o.kind == PED]
+    for k, (a, pa) in enumerate(pedestrians):
+        for b, pb in pedestrians[k + 1 :]:
+            if math.hypot(pa.x - pb.x, pa.y - pb.y) < PEDESTRIANS_NEAR_FT:
+                edges.extend([(a, b, NEAR), (b, a, NEAR)])
     features = np.zeros((len(types), SG_COLLISION.num_features), np.float32)
     features[np.arange(len(types)), types] = 1.0
     src, dst, rel = zip(*edges)

@@ -13,17 +13,21 @@ from .padding import SceneGraph, scene_graph
 
 
 def random_frame(rng: np.random.Generator, num_users: int, extra_columns: int = 0) -> SceneGraph:
-    """One frame: node 0 road, 1-3 lanes (left, middle, right), 4 ego, then road users
-    at random positions in the ego frame (x ahead, y right, feet), all of them kept."""
-    users = [
-        RoadObject(
-            int(rng.choice([CAR, CAR, CAR, MOTO, BICYCLE, PED, SIGN, LIGHT])),
-            float(rng.uniform(-30, 30)),
-            float(rng.uniform(-14, 14)),
+    """One frame: node 0 road, 1-3 lanes (left, middle, right), 4 ego, then
+    ``num_users`` road users at random positions ahead in the ego frame (x ahead, y
+    right, feet), in the view cone, so all of them are nodes."""
+    users = []
+    for _ in range(num_users):
+        x = float(rng.uniform(3, 40))
+        users.append(
+            RoadObject(
+                int(rng.choice([CAR, CAR, CAR, MOTO, BICYCLE, PED, SIGN, LIGHT])),
+                x,
+                float(rng.uniform(-1, 1) * min(14.0, x)),  # at most 45 degrees off: in view
+                heading=float(rng.uniform(-0.3, 0.3)),
+            )
         )
-        for _ in range(num_users)
-    ]
-    graph = frame_graph(users, radius=math.inf)
+    graph = frame_graph(users)
     if not extra_columns:
         return graph
     # Relative position and distance in units of the 25 ft visibility radius.

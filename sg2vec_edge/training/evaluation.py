@@ -22,6 +22,7 @@ from ..models import registry
 from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
 from ..util.files import file_sha256
+from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, scored
 from .protocol import recorded_warnings, usable_clips
 
@@ -129,7 +130,8 @@ def evaluate(
             "dataset": str(dataset.folder),
             "clips": len(clips),
             "skipped_clips": skipped,
-            "metrics": clip_metrics(predictions),
+            "metrics": clip_metrics(predictions, dataset.fps),
+            "baselines": baselines(clips, dataset.vocabulary, dataset.fps),
             "agreement": None,
         }
         if weights is not None:

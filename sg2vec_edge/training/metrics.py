@@ -7,6 +7,12 @@ code's micro-averaged two-column AUC). The average time of prediction (ATP) is, 
 each collision clip, the index of its first frame predicted as collision (its length
 if none), averaged over collision clips; also as a ratio of their mean length, and as
 frames of warning before the frame of impact where that is known.
+
+Beside them, what anticipation needs: the ROC AUC over clips of the score k frames
+before each clip's end (``by_horizon``: a collision clip that ends S seconds before
+its impact is then scored S + k seconds ahead), and p(collision) averaged over clips
+by frames before the impact (``rise``). The same functions score the zero-parameter
+rules of ``baselines``, whose scores are not probabilities: AUCs need only an order.
 """
 
 from __future__ import annotations
@@ -21,7 +27,8 @@ from ..errors import UserError
 @dataclass(frozen=True)
 class ClipPredictions:
     """A clip's label, impact frame and p(collision) per frame (NaN for a frame with
-    no prediction, as the first four frames of a DPM clip, which no window ends on)."""
+    no prediction, as the first four frames of a DPM clip, which no window ends on),
+    or a rule's score per frame."""
 
     label: int
     impact_frame: int | None
@@ -99,6 +106,87 @@ def clip_scores(clips: list[ClipPredictions]) -> dict:
     }
 
 
-def clip_metrics(clips: list[ClipPredictions]) -> dict:
-    """Frame metrics, the time of prediction and the clip-level AUCs together."""
-    return {**frame_metrics(clips), "time_of_prediction": time_of_prediction(clips), "clip_level": clip_scores(clips)}
+# Seconds before a clip's end at which clips are told apart (``by_horizon``).
+HORIZONS_S = (0.0, 0.5, 1.0, 1.5)
+DEFAULT_FPS = 15.0  # where a dataset does not say (highway-env's rate)
+
+
+def _auc(labels: list[int], scores: list[float]) -> float | None:
+    from sklearn.metrics import roc_auc_score
+
+    return float(roc_auc_score(labels, scores)) if len(set(labels)) == 2 else None
+
+
+def frame_auc(clips: list[ClipPredictions]) -> float | None:
+    labels = np.concatenate([np.full(len(c.p_collision), c.label) for c in clips])
+    scores = np.concatenate([c.p_collision for c in clips])
+    keep = ~np.isnan(scores)
+    return _auc(labels[keep].tolist(), scores[keep].tolist())
+
+
+def by_horizon(clips: list[ClipPredictions], fps: float | None) -> list[dict]:
+    """For k of ``HORIZONS_S``: the ROC AUC over clips, each scored k seconds (in
+    whole frames) before its last frame; clips without a score there are left out."""
+    rows = []
+    for seconds in HORIZONS_S:
+        k = round(seconds * (fps or DEFAULT_FPS))
+        scored_ = [(c.label, c.p_collision[-1 - k]) for c in clips if len(c.p_collision) > k]
+        scored_ = [(label, s) for label, s in scored_ if not np.isnan(s)]
+        rows.append(
+            {
+                "seconds_before_end": seconds,
+                "frames_before_end": k,
+                "clips": len(scored_),
+                "roc_auc": _auc([label for label, _ in scored_], [s for _, s in scored_]),
+            }
+        )
+    return rows
+
+
+def rise(clips: list[ClipPredictions], frames: int = 30) -> dict:
+    """Mean p(collision) over collision clips by frames before their impact (where
+    the impact frame is known), and over safe clips by frames before their end, for 0
+    to ``frames - 1`` frames: a model that anticipates rises towards the impact."""
+
+    def means(series: list[np.ndarray]) -> list[float | None]:
+        out = []
+        for k in range(frames):
+            values = [s[k] for s in series if len(s) > k and not np.isnan(s[k])]
+            out.append(float(np.mean(values)) if values else None)
+        return out
+
+    collisions = []
+    for c in clips:
+        if c.label == 1 and c.impact_frame is not None:
+            # Index j of the series is j frames before the impact, which may lie past the clip's end.
+            before = np.full(c.impact_frame + 1, np.nan)
+            before[c.impact_frame - np.arange(len(c.p_collision))] = c.p_collision
+            collisions.append(before)
+    return {
+        "collision_by_frames_before_impact": means(collisions),
+        "safe_by_frames_before_end": means([c.p_collision[::-1] for c in clips if c.label == 0]),
+    }
+
+
+def anticipation(clips: list[ClipPredictions], fps: float | None) -> dict:
+    """The AUCs a rule or a model is compared by: over frames, over clips by their
+    last frame and their highest score, and by horizon."""
+    level = clip_scores(clips)
+    return {
+        "frame_roc_auc": frame_auc(clips),
+        "clip_roc_auc_last_frame": level["roc_auc_last_frame"],
+        "clip_roc_auc_max": level["roc_auc_max"],
+        "by_horizon": by_horizon(clips, fps),
+    }
+
+
+def clip_metrics(clips: list[ClipPredictions], fps: float | None = None) -> dict:
+    """Frame metrics, the time of prediction, the clip-level AUCs, the AUC by horizon
+    and the rise towards the impact together."""
+    return {
+        **frame_metrics(clips),
+        "time_of_prediction": time_of_prediction(clips),
+        "clip_level": clip_scores(clips),
+        "by_horizon": by_horizon(clips, fps),
+        "rise": rise(clips),
+    }

@@ -5,9 +5,11 @@ the "balanced" class weights of the training frames, stratified k-fold over clip
 (never over windows: windows of one clip overlap, and splitting them leaks the test
 fold into training, as the public DPM code does). The epoch kept is chosen on a
 stratified validation split of the training folds, never on the test fold: the one
-with the lowest validation loss (the same weighted NLL; with a few collision clips in
-the split its AUC jumps from epoch to epoch), with early stopping after ``patience``
-epochs without a better one. After the folds, the same
+with the highest validation ROC AUC over frames, with early stopping after
+``patience`` epochs without a better one. (Not the lowest validation loss: on clips
+whose collision cannot be read off their last frame, the class-weighted NLL of the
+validation clips rises from the first epoch on while their AUC rises for several, so
+the loss kept the untrained model.) After the folds, the same
 procedure on all clips gives the checkpoint written out; the folds' metrics describe
 that procedure.
 
@@ -47,6 +49,7 @@ from ..models.queries import windows
 from ..scenegraph.padding import pad_graph
 from ..util.files import cannot, check_writable, create_folder, file_sha256, write_all
 from ..util.versions import installed, library_versions, source_commit
+from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, frame_metrics, scored
 
 
@@ -64,15 +67,12 @@ class Settings:
     windows_per_clip: int = 3
     threads: int | None = None
     skip_unusable: bool = False  # train on the clips the model can use, skipping the others
+    learning_rate: float | None = None  # None: the paper's (the registry entry's)
 
     def resolved(self) -> Settings:
         defaults = registry.get(self.model).training
-        given = {k: getattr(self, k) for k in ("epochs", "patience", "batch", "threads")}
+        given = {k: getattr(self, k) for k in ("epochs", "patience", "batch", "threads", "learning_rate")}
         return Settings(**{**asdict(self), **{k: getattr(defaults, k) if v is None else v for k, v in given.items()}})
-
-    @property
-    def learning_rate(self) -> float:
-        return registry.get(self.model).training.learning_rate
 
 
 # ---- sg2vec -------------------------------------------------------------------------
@@ -375,10 +375,10 @@ def _loss(predictions: list[ClipPredictions], weights: np.ndarray) -> float:
 
 
 def optimizer_for(model, settings: Settings):
-    """Adam at the model's learning rate (the paper's)."""
+    """Adam at the settings' learning rate (by default the paper's)."""
     import torch
 
-    return torch.optim.Adam(model.parameters(), lr=settings.learning_rate)
+    return torch.optim.Adam(model.parameters(), lr=settings.resolved().learning_rate)
 
 
 def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
@@ -399,7 +399,7 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
     rng = np.random.default_rng(seed)
     model = task.new_model()
     optimizer = optimizer_for(model, settings)
-    best, best_loss, best_epoch, history = None, None, 0, []
+    best, best_auc, best_epoch, history = None, None, 0, []
     # Off where stderr is no terminal (disable=None): a log or a pipe would keep every
     # redraw above the run's last line; on a terminal it is cleared as it closes.
     with tqdm(range(1, settings.epochs + 1), desc=describe, unit="epoch", leave=False, disable=None) as bar:
@@ -409,8 +409,9 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
             scores = frame_metrics(validation)
             loss = _loss(validation, class_weights)
             history.append({"epoch": epoch, "validation_loss": loss, **scores})
-            if best_loss is None or loss < best_loss:
-                best, best_loss, best_epoch = copy.deepcopy(model.state_dict()), loss, epoch
+            auc = -1.0 if scores["roc_auc"] is None else scores["roc_auc"]
+            if best_auc is None or auc > best_auc:
+                best, best_auc, best_epoch = copy.deepcopy(model.state_dict()), auc, epoch
             bar.set_postfix(val_loss=f"{loss:.3f}", val_auc=_text(scores["roc_auc"]), best=best_epoch)
             if epoch - best_epoch >= settings.patience:
                 break
@@ -466,7 +467,7 @@ def _cross_validate(dataset, settings: Settings, positions: list[int], progress)
         model, fit = _fit(task, clips, train_idx, settings, settings.seed + fold, f"fold {fold + 1}/{settings.folds}")
         predictions = task.predict(model, clips, test_idx)
         pooled.extend(predictions)
-        metrics = clip_metrics(predictions)
+        metrics = clip_metrics(predictions, dataset.fps)
         test_clips = [positions[i] for i in test_idx]  # as the dataset folder numbers them
         folds.append({"fold": fold, "test_clips": test_clips, "fit": fit, "metrics": metrics})
         progress(
@@ -475,10 +476,12 @@ def _cross_validate(dataset, settings: Settings, positions: list[int], progress)
     cv_seconds = time.monotonic() - started
     model, final = _fit(task, clips, np.arange(len(clips)), settings, settings.seed + settings.folds, "all clips")
     metrics = {
-        "settings": {**asdict(settings), "learning_rate": settings.learning_rate},
+        "settings": asdict(settings),
         "sg2vec_config": task.config.as_dict() if task.config else None,
         "folds": folds,
-        "pooled": clip_metrics(pooled),
+        "pooled": clip_metrics(pooled, dataset.fps),
+        # The rules on the same clips, the pooled test clips being all of them.
+        "baselines": baselines(clips, dataset.vocabulary, dataset.fps),
         "fold_mean": _summary(folds),
         "final": final,
         "seconds": {"cross_validation": round(cv_seconds, 1), "total": round(time.monotonic() - started, 1)},
@@ -498,6 +501,35 @@ def format_metrics(metrics: dict) -> str:
     )
 
 
+def format_anticipation(metrics: dict, rules: dict | None) -> list[str]:
+    """Lines of the AUCs a model is read by (over frames, over clips by the last frame
+    and by the highest score, and k seconds before each clip's end), the
+    zero-parameter rules' beside them."""
+    level = metrics["clip_level"]
+
+    def line(name: str, frame, last, highest, horizons) -> str:
+        ahead = ", ".join(f"{h['seconds_before_end']:g} s {_text(h['roc_auc'])}" for h in horizons)
+        return (
+            f"{name}: frame AUC {_text(frame)}, clip AUC {_text(last)} (last frame) {_text(highest)} (highest); "
+            f"clip AUC before the end: {ahead}"
+        )
+
+    lines = [
+        line("  model", metrics["roc_auc"], level["roc_auc_last_frame"], level["roc_auc_max"], metrics["by_horizon"])
+    ]
+    for rule, scores in (rules or {}).items():
+        lines.append(
+            line(
+                f"  rule {rule}",
+                scores["frame_roc_auc"],
+                scores["clip_roc_auc_last_frame"],
+                scores["clip_roc_auc_max"],
+                scores["by_horizon"],
+            )
+        )
+    return lines
+
+
 def command_line(settings: Settings, data: Path, out: Path) -> str:
     """The ``train`` command of a run as the metrics file records it: the options given
     (``settings`` before defaults are resolved), its folders by name only, so that the
@@ -512,6 +544,7 @@ def command_line(settings: Settings, data: Path, out: Path) -> str:
         "patience": settings.patience,
         "windows-per-clip": settings.windows_per_clip,
         "threads": settings.threads,
+        "learning-rate": settings.learning_rate,
         "out": Path(out).resolve().name,
     }
     flags = " --skip-unusable" if settings.skip_unusable else ""
