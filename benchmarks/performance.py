@@ -541,7 +541,7 @@ def render(results: dict) -> str:
         f"{', '.join(f'{n}: {k:,}' for n, k in c['nodes'].items())}; 99.9% have at most {c['covering_99_9']} nodes, "
         f"so N_max {c['suggested_n_max']} is suggested (the default is {c['default_n_max']}).",
         "",
-        f"sg2vec, N_max={DEFAULT_MAX_NODES}, {s['frames']} simulated frames: {sum(s['macs'].values()):,} "
+        f"sg2vec, N_max={c['default_n_max']}, {s['frames']} simulated frames: {sum(s['macs'].values()):,} "
         f"multiply-accumulates ({', '.join(f'{k} {v:,}' for k, v in s['macs'].items())}); floor {s['floor']}.",
         "",
         "| sg2vec | AIT (ms) | / floor | torch_geometric / this |",
@@ -588,10 +588,10 @@ def render(results: dict) -> str:
             f"{100 * (b['median'] - 1):+.2f}% (median; 95% interval "
             f"{100 * (b['interval_95'][0] - 1):+.2f}% to {100 * (b['interval_95'][1] - 1):+.2f}%)."
         )
-    p, default = results["padding"]["times"], f"sg2vec N_max={DEFAULT_MAX_NODES}"
+    p, default = results["padding"]["times"], f"sg2vec N_max={c['default_n_max']}"
     lines += [
         "",
-        f"| N_max | simulated frames held | sg2vec AIT (ms) | / floor | products only / floor | / N_max={DEFAULT_MAX_NODES} |",
+        f"| N_max | simulated frames held | sg2vec AIT (ms) | / floor | products only / floor | / N_max={c['default_n_max']} |",
         "|---|---|---|---|---|---|",
     ]
     for n in N_MAX_SWEEP:

@@ -479,6 +479,37 @@ CASES = [
         ["profile", "--target", "host", "--runtime", "trtexec", "--trtexec", "gone", "--artifacts", "a", *QUICK],
         "no trtexec gone",
     ),
+    # simulate's horizon and train's learning rate: numbers in their range
+    (
+        "a horizon past 3 s",
+        {},
+        ["simulate", "--clips", "1", "--horizon", "3.5", "--out", "ds"],
+        "must be in [0, 3], got 3.5",
+    ),
+    (
+        "a negative horizon",
+        {},
+        ["simulate", "--clips", "1", "--horizon", "-0.5", "--out", "ds"],
+        "must be in [0, 3], got -0.5",
+    ),
+    ("a horizon of nan", {}, ["simulate", "--clips", "1", "--horizon", "nan", "--out", "ds"], "finite number"),
+    (
+        "a learning rate of 0",
+        {},
+        ["train", "--model", "sg2vec", "--data", "ds", "--learning-rate", "0", "--out", "r"],
+        "must be in (0, 1], got 0",
+    ),
+    # detections: a heading that is not a number
+    (
+        "a detection's heading is a word",
+        {
+            "d.json": json.dumps(
+                {"clips": [{"label": 0, "frames": [[{"type": "car", "x": 9, "y": 0, "heading": "north"}]]}]}
+            )
+        },
+        ["extract", "d.json", "--out", "ds"],
+        "frame 0 object 0: heading",
+    ),
     # paths the OS refuses: one line at the option, for every command that takes a path
     *[
         (
@@ -529,7 +560,7 @@ CASES = [
         "an ONNX file whose facts say n_max 8",
         {"export/sg2vec.onnx": "FACTS n_max=8"},
         ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
-        "its metadata says n_max is 8, its node_features tensor holds 16",
+        "its metadata says n_max is 8, its node_features tensor holds 56",
     ),
     (
         "an ONNX file whose facts lack weights",
@@ -1464,7 +1495,7 @@ def test_a_new_dataset_folder_has_the_permissions_of_a_new_folder(tmp_path):
 
 @pytest.mark.needs_root
 def test_a_late_error_of_simulate_is_the_only_line_on_stderr(tmp_path):
-    with tmpfs("100k") as mountpoint:  # room for the probe, not for 24 clips of about 5 KB
-        result = run_in_new_interpreter("simulate", "--clips", "24", "--seed", "1", "--out", str(mountpoint / "ds"))
+    with tmpfs("68k") as mountpoint:  # room for the 64 KB probe, not for 20 clips of a 4 KB page or more each
+        result = run_in_new_interpreter("simulate", "--clips", "20", "--seed", "1", "--out", str(mountpoint / "ds"))
         assert_user_error(result, f"cannot write the dataset {mountpoint / 'ds'}: No space left on device")
         assert snapshot(mountpoint) == {}

@@ -59,13 +59,13 @@ def test_an_existing_folder_is_never_written_into(tmp_path):
 
 
 def test_extract_names_the_max_nodes_a_crowded_dataset_needs(tmp_path):
-    crowd = [{"type": "pedestrian", "x": 5.0 + i, "y": 0.5 * i - 5} for i in range(20)]  # all ahead, in view
+    crowd = [{"type": "pedestrian", "x": 5.0 + i, "y": 0.1 * i - 2} for i in range(55)]  # all ahead, in view
     (tmp_path / "det.json").write_text(json.dumps({"clips": [{"name": "c", "label": 0, "frames": [crowd] * 3}]}))
     result = run_cli("extract", str(tmp_path / "det.json"), "--out", str(tmp_path / "ds"))
     assert result.returncode == 0, result.stderr
-    # 25 nodes in every frame: twice that, to a multiple of 8.
+    # 60 nodes in every frame: twice that, to a multiple of 8.
     assert (
-        "25 to 25 nodes, 99.9% of the frames at most 25: export sg2vec with --max-nodes 56 (the default 16 holds "
+        "60 to 60 nodes, 99.9% of the frames at most 60: export sg2vec with --max-nodes 120 (the default 56 holds "
         "0.0% of the frames)" in result.stdout
     )
 
@@ -74,7 +74,10 @@ def test_extract_names_the_max_nodes_a_crowded_dataset_needs(tmp_path):
     "change, message",
     [
         (lambda index: index["clips"][0].update(label=2), "'label' must be 0 (safe) or 1"),
-        (lambda index: index["clips"][1].update(impact_frame=3), "an impact_frame only in a collision clip"),
+        (
+            lambda index: index["clips"][1].update(impact_frame=3),
+            "an impact_frame (0 or more) only in a collision clip",
+        ),
         (lambda index: index["clips"][0].update(frames=9), "must hold 9 counts"),
         (lambda index: index["clips"][0].update(file="../../etc/passwd"), "outside the dataset folder"),
         (lambda index: index.update(schema="other/1"), "is not a sg2vec-edge.dataset/1 index"),
@@ -180,7 +183,7 @@ def test_extract_makes_a_dataset_from_boxes_and_a_video(tmp_path):
         "ground_points": [[8, -2], [8, 2], [40, 6], [40, -6]],
     }
     box_on = {"type": "car", "box": [70, 150, 130, 200]}  # bottom centre (100, 200): on the ground at (8, -2)
-    frames = [[box_on], [box_on, {"type": "pedestrian", "x": -3.0, "y": 2.0}]] + [[]] * 4
+    frames = [[box_on], [box_on, {"type": "pedestrian", "x": 3.0, "y": 2.0}]] + [[]] * 4
     clip = {"name": "mine", "label": 1, "impact_frame": 5, "video": "clip.avi", "frames": frames}
     (tmp_path / "det.json").write_text(json.dumps({"fps": 10, "calibration": calibration, "clips": [clip]}))
     result = run_cli("extract", str(tmp_path / "det.json"), "--out", str(tmp_path / "ds"))
@@ -189,7 +192,7 @@ def test_extract_makes_a_dataset_from_boxes_and_a_video(tmp_path):
     assert got.images.shape == (6, 64, 64) and got.images.dtype == np.uint8
     assert abs(int(got.images[5].mean()) - (30 + 20 * 5)) <= 3  # decoded, grayscale, resized
     assert [g.num_nodes for g in got.graphs] == [6, 7, 5, 5, 5, 5]
-    assert "scene graphs of 5 to 7 nodes, 99.9% of the frames at most 7: the default N_max 16 holds them all" in (
+    assert "scene graphs of 5 to 7 nodes, 99.9% of the frames at most 7: the default N_max 56 holds them all" in (
         result.stdout
     )
     car = got.graphs[0]

@@ -157,12 +157,12 @@ def test_profile_times_a_recorded_clip(tmp_path, generator_class, pyg_exports):
 
 def test_a_recorded_frame_larger_than_n_max_is_a_user_error(tmp_path, generator_class, pyg_exports):
     path = tmp_path / "big.pkl"
-    frames = [random_frame(np.random.default_rng(i), 40) for i in range(2)]  # 45 nodes each
+    frames = [random_frame(np.random.default_rng(i), 55) for i in range(2)]  # 60 nodes each
     write_scene_graph_dataset(path, generator_class, protocol=2, clip=frames)
     result = profile_cli(
         pyg_exports[8], tmp_path / "p", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", str(path)
     )
-    assert_user_error(result, "N_max=16")
+    assert_user_error(result, "N_max=56")
     assert not (tmp_path / "p").exists() or not list((tmp_path / "p").glob("*.json"))
 
 

@@ -19,6 +19,7 @@ from conftest import REPO, run_cli
 
 from sg2vec_edge.cli import build_parser
 from sg2vec_edge.data import bundled
+from sg2vec_edge.models import registry
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.report.table import render
 from sg2vec_edge.targets import known_targets, load_target
@@ -128,6 +129,84 @@ def test_the_readme_shows_the_tables_paper_rows_as_the_table_prints_them(tmp_pat
     readme = (REPO / "README.md").read_text()
     for line in printed[:4]:  # the header, its rule and the paper's two rows
         assert line in readme, line
+
+
+def _auc(value) -> str:
+    return "-" if value is None else f"{value:.3f}"
+
+
+def anticipation_row(data: str, scored_by: str, scores: dict) -> str:
+    """A row of the anticipation tables: a model's metrics (``clip_metrics``) or a
+    rule's (``baselines``), as README.md and docs/training.md print it."""
+    if "clip_level" in scores:  # a model's
+        frame, level = scores["roc_auc"], scores["clip_level"]
+        last, highest = level["roc_auc_last_frame"], level["roc_auc_max"]
+        atp = scores["time_of_prediction"]["frames_before_impact"]
+        warned = "-" if atp is None else f"{atp:.1f}"
+    else:
+        frame, last, highest = scores["frame_roc_auc"], scores["clip_roc_auc_last_frame"], scores["clip_roc_auc_max"]
+        warned = "-"
+    earlier = " / ".join(_auc(h["roc_auc"]) for h in scores["by_horizon"][1:])
+    return f"| {data} | {scored_by} | {_auc(frame)} | {_auc(last)} | {_auc(highest)} | {earlier} | {warned} |"
+
+
+def rise_rows(label: str, metrics: dict, horizon: int, steps=(0, 8, 15, 22, 30)) -> list[str]:
+    """Mean p(collision) of collision clips ``horizon + k`` frames before their impact,
+    and of safe clips ``k`` frames before their end, for k in ``steps``."""
+    rise = metrics["rise"]
+    collision = [rise["collision_by_frames_before_impact"][horizon + k] for k in steps]
+    safe = [rise["safe_by_frames_before_end"][k] for k in steps]
+    return [
+        f"| {label}, collision clips | " + " | ".join(_auc(v) for v in collision) + " |",
+        f"| {label}, safe clips | " + " | ".join(_auc(v) for v in safe) + " |",
+    ]
+
+
+def held_out_rows() -> list[str]:
+    """The rows of the held-out and cross-validated tables, from the bundled files."""
+    rows = []
+    for model, label in (("sg2vec", "sg2vec"), ("dpm", "DPM")):
+        held = json.loads((bundled("weights") / f"{model}-held-out.json").read_text())
+        metrics = json.loads((bundled("weights") / f"{model}-metrics.json").read_text())
+        data = f"held out: {held['clips']} clips, seed {held['seed']}"
+        rows.append(anticipation_row(data, label, held["metrics"]))
+        rows.extend(rise_rows(label, held["metrics"], held["horizon_frames"]))
+        rows.append(
+            anticipation_row(
+                f"{metrics['settings']['folds']}-fold, {metrics['dataset']['clips']} clips", label, metrics["pooled"]
+            )
+        )
+        for rule, scores in (held["baselines"] or {}).items():
+            rows.append(anticipation_row(data, f"rule: {rule}", scores))
+        for rule, scores in (metrics["baselines"] or {}).items():
+            rows.append(
+                anticipation_row(
+                    f"{metrics['settings']['folds']}-fold, {metrics['dataset']['clips']} clips", f"rule: {rule}", scores
+                )
+            )
+    return rows
+
+
+def training_lines() -> list[str]:
+    """docs/training.md's fold-to-fold spread and validation curves, from the metrics files."""
+    lines = []
+    for model in ("sg2vec", "dpm"):
+        metrics = json.loads((bundled("weights") / f"{model}-metrics.json").read_text())
+        spread = metrics["fold_mean"]["roc_auc"]
+        lines.append(f"{spread['mean']:.3f} +- {spread['std']:.3f}")
+        final = metrics["final"]
+        epochs = [
+            f"**{h['roc_auc']:.3f}**" if h["epoch"] == final["best_epoch"] else f"{h['roc_auc']:.3f}"
+            for h in final["history"]
+        ]
+        lines.append(f"- {registry.get(model).label}: " + ", ".join(epochs))
+    return lines
+
+
+def test_the_anticipation_figures_are_the_bundled_files():
+    pages = (REPO / "README.md").read_text() + (REPO / "docs" / "training.md").read_text()
+    for row in held_out_rows() + training_lines():
+        assert row in pages, row
 
 
 def test_the_training_figures_are_the_metrics_files():

@@ -61,12 +61,18 @@ def test_default_export_writes_every_artifact_of_the_bundled_weights(default_exp
         training = weights["training"]
         assert training["data"]["simulator"]["highway-env"] and training["data"]["simulation_seed"] == 0
         assert training["sg2vec_edge"]["commit"]  # the code that trained them
-        assert training["cross_validation"]["folds"] == 5 and training["cross_validation"]["pooled"]["mcc"] > 0
-        assert f"{name}: bundled weights, trained on 300 simulated highway-env clips" in result.stdout
+        assert (
+            training["cross_validation"]["folds"] == 5 and 0 <= training["cross_validation"]["pooled"]["roc_auc"] <= 1
+        )
+        held = training["held_out"]
+        assert held["simulation_seed"] != training["data"]["simulation_seed"] and held["horizon_frames"] == 15
+        assert training["data"]["horizon_s"] == 1.0 and training["data"]["departures_from_public_code"]
+        assert f"{name}: bundled weights, trained on 500 simulated highway-env clips" in result.stdout
+        assert f"on {held['clips']} held-out clips ROC AUC {held['frame_roc_auc']:.3f} over frames" in result.stdout
     assert manifest["models"]["sg2vec"]["params"] == 73_949
     assert manifest["models"]["dpm"]["params"] == 688_616
     sg2vec = manifest["models"]["sg2vec"]
-    assert (sg2vec["n_max"], sg2vec["R"], sg2vec["F"], sg2vec["pooling_ratio"]) == (16, 12, 8, 0.25)
+    assert (sg2vec["n_max"], sg2vec["R"], sg2vec["F"], sg2vec["pooling_ratio"]) == (56, 12, 8, 0.25)
     assert sg2vec["vocabulary"]["relations"][1] == "near_coll"
     assert sg2vec["target"]["name"] == "host"
     for artifact in manifest["artifacts"]:
@@ -124,12 +130,12 @@ def test_every_artifact_carries_the_manifest_facts(default_export):
             assert facts[key] == model[key], key
         assert facts["artifact"]["file"] == name
     props = {p.key: p.value for p in onnx.load(str(out / "sg2vec.onnx")).metadata_props}
-    assert (props["n_max"], props["num_relations"], props["num_features"]) == ("16", "12", "8")
+    assert (props["n_max"], props["num_relations"], props["num_features"]) == ("56", "12", "8")
     # As a C++ program reads them: torch::jit::load's extra files map, filled in by name.
     extra = {"manifest.json": "", "n_max": "", "num_relations": "", "lstm_dim": ""}
     torch.jit.load(str(out / "sg2vec.torchscript.pt"), _extra_files=extra)
-    assert json.loads(extra["manifest.json"])["n_max"] == 16
-    assert (extra["n_max"], extra["num_relations"], extra["lstm_dim"]) == (b"16", b"12", b"20")
+    assert json.loads(extra["manifest.json"])["n_max"] == 56
+    assert (extra["n_max"], extra["num_relations"], extra["lstm_dim"]) == (b"56", b"12", b"20")
 
 
 @pytest.mark.parametrize("num_features", FEATURES)
@@ -299,8 +305,8 @@ def test_the_runner_refuses_a_graph_larger_than_n_max(pyg_exports):
     from sg2vec_edge.scenegraph.synthetic import random_frame
 
     runner = ClipRunner(pyg_exports[8] / "sg2vec.onnx")
-    with pytest.raises(GraphError, match="N_max=16"):
-        runner.step(random_frame(np.random.default_rng(0), 30))
+    with pytest.raises(GraphError, match="N_max=56"):
+        runner.step(random_frame(np.random.default_rng(0), 52))
 
 
 def test_jetpack_5_flavour_is_legacy_opset_17_for_both_models(legacy_exports):

@@ -89,11 +89,17 @@ def export_models(
                 f"(seed {w.source['seed']}); its predictions mean nothing"
             )
         elif w.source["kind"] == "bundled":
-            cv = w.source["training"]["cross_validation"]
+            training = w.source["training"]
+            cv, held = training["cross_validation"], training["held_out"]
+            scored = (
+                f"; on {held['clips']} held-out clips ROC AUC {held['frame_roc_auc']:.3f} over frames, "
+                f"{held['clip_level']['roc_auc_last_frame']:.3f} over clips by their last frame"
+                if held
+                else ""
+            )
             print(
-                f"{w.model}: bundled weights, trained on {w.source['training']['data']['clips']} simulated "
-                f"highway-env clips; {cv['folds']}-fold pooled ROC AUC {cv['pooled']['roc_auc']:.3f}, "
-                f"MCC {cv['pooled']['mcc']:.3f}"
+                f"{w.model}: bundled weights, trained on {training['data']['clips']} simulated highway-env clips; "
+                f"{cv['folds']}-fold pooled ROC AUC {cv['pooled']['roc_auc']:.3f}{scored}"
             )
     manifest = run_export(ExportRequest(weights, target, out, max_nodes), progress=print)
     for artifact in manifest["artifacts"]:

@@ -213,7 +213,7 @@ def extract_dataset(detections: Path, folder: Path) -> list[Clip]:
     clips, fps = read_detections(detections)
     provenance = {
         "source": f"sg2vec-edge extract {detections.name}",  # by name: the record holds no path of the machine
-        "scene_graphs": "sg2vec_edge.scenegraph.extraction rules, sg-collision-prediction vocabulary, 25 ft radius",
+        "scene_graphs": "sg2vec_edge.scenegraph.extraction: the rules of AICPS/sg-collision-prediction, its vocabulary, feet",
         "sg2vec_edge": {"version": __version__, "commit": source_commit()},
     }
     write_dataset(folder, clips, SG_COLLISION, fps, provenance)

@@ -55,6 +55,13 @@ FIRST_CHANGE = (40, 70)
 LONGEST_WAIT = 60  # frames the ego waits for its gap before it changes anyway
 AFTER_CHANGE_S = 4.0  # how long an episode runs after the change begins, unless it crashes
 DEFAULT_RISKY = 0.9
+# Where the simulated clips depart from the public code's CARLA ones.
+DEPARTURES = (
+    "highway-env's top-down road instead of CARLA's camera: the view cone of the public code is applied to every "
+    "vehicle of the simulated road, at any distance (highway-env places its traffic ahead of the ego)",
+    f"the ego changes lanes with highway-env's lateral controller at a time constant of {LANE_CHANGE_S:g} s "
+    "(its default 0.6 s crosses a lane in about a second)",
+)
 DEFAULT_HORIZON_S = 1.0
 HORIZONS_S = (0.0, 3.0)  # the horizons simulate accepts
 
@@ -272,6 +279,7 @@ def simulate_dataset(
         "horizon_s": horizon_s,
         "horizon_frames": round(horizon_s * FPS),
         "lane_change_time_constant_s": LANE_CHANGE_S,
+        "departures_from_public_code": list(DEPARTURES),
         "episode_seeds": [sim.episode_seed for sim in simulated],
         "gaps_m": [round(sim.gap_m, 3) for sim in simulated],
         # Counted from each clip's first frame: past its end where the clip ends before the change.

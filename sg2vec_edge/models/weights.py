@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..data import bundled
 from ..errors import CheckpointError, UserError, first_line
+from ..scenegraph.extraction import DEPARTURES
 from ..util.files import file_sha256, path_kind
 from . import registry
 from .config import Sg2vecConfig
@@ -42,7 +43,22 @@ class Weights:
 
 def _bundled_files(model: str):
     folder = bundled("weights")
-    return folder / f"{model}.pt", folder / f"{model}-metrics.json"
+    return folder / f"{model}.pt", folder / f"{model}-metrics.json", folder / f"{model}-held-out.json"
+
+
+def held_out_summary(evaluation: dict) -> dict:
+    """What a manifest says of the shipped weights on clips training never saw (an
+    ``sg2vec-edge evaluate`` result)."""
+    metrics = evaluation["metrics"]
+    return {
+        "clips": evaluation["clips"],
+        "simulation_seed": evaluation["seed"],
+        "horizon_frames": evaluation["horizon_frames"],
+        "frame_roc_auc": metrics["roc_auc"],
+        "clip_level": metrics["clip_level"],
+        "by_horizon": metrics["by_horizon"],
+        "baselines": evaluation["baselines"],
+    }
 
 
 def training_summary(metrics: dict) -> dict:
@@ -61,6 +77,10 @@ def training_summary(metrics: dict) -> dict:
             "source": provenance.get("source"),
             "simulator": provenance.get("simulator"),
             "simulation_seed": provenance.get("seed"),
+            "horizon_s": provenance.get("horizon_s"),
+            "scene_graphs": provenance.get("scene_graphs"),
+            "lane_change_time_constant_s": provenance.get("lane_change_time_constant_s"),
+            "departures_from_public_code": [*provenance.get("departures_from_public_code", ()), *DEPARTURES],
         },
         "training_seed": metrics["settings"]["seed"],
         "sg2vec_edge": metrics["sg2vec_edge"],
@@ -79,10 +99,12 @@ def bundled_weights(model: str) -> Weights:
     simulated highway-env clips; the manifest says how."""
     import torch
 
-    checkpoint, metrics_file = _bundled_files(model)
+    checkpoint, metrics_file, held_out_file = _bundled_files(model)
     data = checkpoint.read_bytes()
     state = torch.load(io.BytesIO(data), map_location="cpu", weights_only=True)
     metrics = json.loads(metrics_file.read_text())
+    # None only while the weights' own evaluation is being made, from an export of them.
+    held_out = held_out_summary(json.loads(held_out_file.read_text())) if held_out_file.is_file() else None
     config = registry.get(model).config(metrics["sg2vec_config"])
     source = {
         "kind": "bundled",
@@ -90,7 +112,7 @@ def bundled_weights(model: str) -> Weights:
         "sha256": hashlib.sha256(data).hexdigest(),
         "description": "trained by sg2vec-edge train on simulated highway-env lane-change clips "
         "(not the paper's CARLA clips)",
-        "training": training_summary(metrics),
+        "training": {**training_summary(metrics), "held_out": held_out},
     }
     return Weights(model, state, source, config)
 

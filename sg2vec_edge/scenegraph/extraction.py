@@ -78,6 +78,13 @@ OBJECT_TYPES = {
     "stop sign": SIGN,
 }
 FEET_PER_METRE = 1 / 0.3048
+# Where these rules depart from the public code's, for the manifest and the README.
+DEPARTURES = (
+    "distances in the ground plane (the public code's include height, which a top-down simulator and a camera's "
+    "ground point lack)",
+    "an object without a lane index (a camera's box) takes its side from y: left below -6 ft, right above 6 ft",
+    "an object without a heading (a camera's box) heads as the ego does",
+)
 
 
 @dataclass(frozen=True)
@@ -124,9 +131,16 @@ def object_type(name: str, where: str) -> int:
         ) from None
 
 
+def _rounded(degrees: float) -> float:
+    """An angle to a millionth of a degree: on a sector's bound (90 degrees exactly, in
+    the world frame the public code works in) the ego frame's rotation leaves a
+    rounding error that would otherwise pick the sector on the bound's other side."""
+    return round(degrees, 6) % 360.0
+
+
 def in_view(x: float, y: float) -> bool:
     """Whether the public code keeps a road user at (x, y) as a node (``VIEW_DEGREES``)."""
-    return math.degrees(math.acos(x / (1.0 + math.hypot(x, y)))) <= VIEW_DEGREES
+    return _rounded(math.degrees(math.acos(x / (1.0 + math.hypot(x, y))))) <= VIEW_DEGREES
 
 
 def lanes_of(y: float) -> list[int]:
@@ -144,7 +158,7 @@ def proximity(distance: float) -> int | None:
 def direction(heading: float, dx: float, dy: float) -> int:
     """The directional relation of an actor heading ``heading`` (radians) to another
     at (dx, dy) from it: by the other's bearing from the heading."""
-    degrees = (math.degrees(heading) - math.degrees(math.atan2(dy, dx))) % 360.0
+    degrees = _rounded((math.degrees(heading) - math.degrees(math.atan2(dy, dx))) % 360.0)
     return _SECTORS[bisect.bisect_left(_SECTOR_ENDS, degrees)]
 
 

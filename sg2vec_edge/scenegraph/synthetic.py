@@ -30,7 +30,7 @@ def random_frame(rng: np.random.Generator, num_users: int, extra_columns: int = 
     graph = frame_graph(users)
     if not extra_columns:
         return graph
-    # Relative position and distance in units of the 25 ft visibility radius.
+    # Relative position and distance in units of the 25 ft of the public code's visible relation.
     positions = [(0.0, 0.0)] * len(SKELETON) + [(u.x, u.y) for u in users]
     xyzd = np.array([(x, y, 0.0, math.hypot(x, y)) for x, y in positions], np.float32) / VISIBLE_FT
     features = np.concatenate([graph.node_features, xyzd[:, :extra_columns]], axis=1)

@@ -128,6 +128,9 @@ def evaluate(
             "model": model,
             "mode": mode,
             "dataset": str(dataset.folder),
+            # How the clips were made, where the dataset says (simulate's seed, and its horizon in frames).
+            "seed": dataset.provenance.get("seed"),
+            "horizon_frames": dataset.provenance.get("horizon_frames"),
             "clips": len(clips),
             "skipped_clips": skipped,
             "metrics": clip_metrics(predictions, dataset.fps),
