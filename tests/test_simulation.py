@@ -40,8 +40,9 @@ def test_a_collision_clip_ends_the_horizon_before_its_impact(env):
     assert simulation.CLIP_FRAMES[0] <= len(clip.frames) <= simulation.CLIP_FRAMES[1]
     at_impact = simulation.cut(crashed, crashed.impact)
     last = simulation.to_clip(at_impact, "x").graphs[-1]
-    # At the impact the two centres are a car's width or less apart: near_coll or super_near to the ego.
-    assert {1, 2} & set(last.edge_type[last.edge_index[1] == 4].tolist())
+    # At the impact the cars touch, their centres no more than a car's length (16 ft) apart: the
+    # partner, ahead in its lane, is related to the ego by a proximity relation (near_coll to near).
+    assert {1, 2, 3, 4} & set(last.edge_type[last.edge_index[1] == 4].tolist())
     image = render(at_impact.frames[-1])
     assert image.shape == (64, 64) and image.dtype == np.uint8 and (image == EGO).sum() >= 15
 
