@@ -83,11 +83,13 @@ def test_the_rise_towards_the_impact_averages_clips_by_frames_before_it():
         ClipPredictions(1, 4, np.array([0.1, 0.2, 0.9])),  # frames 2, 3, 4 before the impact
         ClipPredictions(1, 2, np.array([0.3, 0.5, 0.7])),  # frames 0, 1, 2 before it
         ClipPredictions(1, None, np.array([0.99])),  # no impact frame: not in the rise
+        ClipPredictions(1, 0, np.array([0.7, 0.01, 0.01])),  # goes on past its impact: those frames are in none
         ClipPredictions(0, None, np.array([0.2, NAN, 0.4])),
     ]
     rise = clip_metrics(clips)["rise"]
     before = rise["collision_by_frames_before_impact"]
     assert before[:5] == [pytest.approx(0.7), pytest.approx(0.5), pytest.approx((0.9 + 0.3) / 2), 0.2, 0.1]
+    assert len(before) == 30
     assert before[5] is None
     assert rise["safe_by_frames_before_end"][:3] == [0.4, None, 0.2]
 

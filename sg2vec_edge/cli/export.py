@@ -66,6 +66,10 @@ def run(args) -> int:
     return 0
 
 
+def _auc(value) -> str:
+    return "n/a" if value is None else f"{value:.3f}"
+
+
 def export_models(
     names: tuple[str, ...],
     target: Target,
@@ -92,14 +96,14 @@ def export_models(
             training = w.source["training"]
             cv, held = training["cross_validation"], training["held_out"]
             scored = (
-                f"; on {held['clips']} held-out clips ROC AUC {held['frame_roc_auc']:.3f} over frames, "
-                f"{held['clip_level']['roc_auc_last_frame']:.3f} over clips by their last frame"
+                f"; on {held['clips']} held-out clips ROC AUC {_auc(held['frame_roc_auc'])} over frames, "
+                f"{_auc(held['clip_level']['roc_auc_last_frame'])} over clips by their last frame"
                 if held
                 else ""
             )
             print(
                 f"{w.model}: bundled weights, trained on {training['data']['clips']} simulated highway-env clips; "
-                f"{cv['folds']}-fold pooled ROC AUC {cv['pooled']['roc_auc']:.3f}{scored}"
+                f"{cv['folds']}-fold pooled ROC AUC {_auc(cv['pooled']['roc_auc'])}{scored}"
             )
     manifest = run_export(ExportRequest(weights, target, out, max_nodes), progress=print)
     for artifact in manifest["artifacts"]:

@@ -226,8 +226,8 @@ def simulate(
     count: int, seed: int, risky_share: float = DEFAULT_RISKY, horizon_s: float = DEFAULT_HORIZON_S
 ) -> list[SimClip]:
     """``count`` clips, deterministic for ``seed``, in the order their episodes ran;
-    a crash too early for a whole clip before the horizon gives none, and further
-    episodes of the same seed sequence replace it."""
+    a crash before the lane change, or too early for a whole clip before the horizon,
+    gives none, and further episodes of the same seed sequence replace it."""
     from tqdm import tqdm
 
     horizon = round(horizon_s * FPS)
@@ -240,6 +240,8 @@ def simulate(
             episode = simulate_episode(env, int(seeds.spawn(1)[0].generate_state(1)[0]), risky_share, horizon)
             if episode.impact is None:
                 kept.append(episode)
+            elif episode.change is None:
+                continue  # a crash before the lane change: not the manoeuvre these clips are of
             elif (clip := cut(episode, episode.impact - horizon)) is not None:
                 kept.append(clip)
             else:

@@ -158,9 +158,12 @@ def rise(clips: list[ClipPredictions], frames: int = 30) -> dict:
     collisions = []
     for c in clips:
         if c.label == 1 and c.impact_frame is not None:
-            # Index j of the series is j frames before the impact, which may lie past the clip's end.
-            before = np.full(c.impact_frame + 1, np.nan)
-            before[c.impact_frame - np.arange(len(c.p_collision))] = c.p_collision
+            # Index j of the series is j frames before the impact, which may lie past the clip's
+            # end; frames after the impact (a clip that goes on past it) are in none.
+            t = np.arange(len(c.p_collision))
+            keep = (t <= c.impact_frame) & (c.impact_frame - t < frames)
+            before = np.full(frames, np.nan)
+            before[c.impact_frame - t[keep]] = c.p_collision[keep]
             collisions.append(before)
     return {
         "collision_by_frames_before_impact": means(collisions),
