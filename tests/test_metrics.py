@@ -89,7 +89,7 @@ def test_the_rise_towards_the_impact_averages_clips_by_frames_before_it():
     rise = clip_metrics(clips)["rise"]
     before = rise["collision_by_frames_before_impact"]
     assert before[:5] == [pytest.approx(0.7), pytest.approx(0.5), pytest.approx((0.9 + 0.3) / 2), 0.2, 0.1]
-    assert len(before) == 30
+    assert len(before) == 60
     assert before[5] is None
     assert rise["safe_by_frames_before_end"][:3] == [0.4, None, 0.2]
 

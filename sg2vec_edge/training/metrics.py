@@ -143,7 +143,7 @@ def by_horizon(clips: list[ClipPredictions], fps: float | None) -> list[dict]:
     return rows
 
 
-def rise(clips: list[ClipPredictions], frames: int = 30) -> dict:
+def rise(clips: list[ClipPredictions], frames: int = 60) -> dict:
     """Mean p(collision) over collision clips by frames before their impact (where
     the impact frame is known), and over safe clips by frames before their end, for 0
     to ``frames - 1`` frames: a model that anticipates rises towards the impact."""
