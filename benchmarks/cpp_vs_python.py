@@ -80,6 +80,7 @@ def measure(args) -> dict:
                     }
                 )
     return {
+        "n_max": DEFAULT_MAX_NODES,
         "command": " ".join(["python benchmarks/cpp_vs_python.py", *sys.argv[1:]]),
         "date": time.strftime("%Y-%m-%d"),
         "host": host_metadata(),
@@ -92,7 +93,8 @@ def measure(args) -> dict:
 def render(results: dict) -> str:
     """The figures of a run as Markdown."""
     lines = [
-        f"1 intra-op thread, sg2vec at the default N_max {DEFAULT_MAX_NODES}, untrained weights (the work is the "
+        # Runs before N_max was recorded were made at the then default, 16.
+        f"1 intra-op thread, sg2vec at the default N_max {results.get('n_max', 16)}, untrained weights (the work is the "
         f"same for any values); median of {results['rounds']} alternating rounds of "
         f"{results['timing']['duration_s']:g} s each.",
         "",

@@ -135,14 +135,14 @@ def _auc(value) -> str:
     return "-" if value is None else f"{value:.3f}"
 
 
-def anticipation_row(data: str, scored_by: str, scores: dict) -> str:
+def anticipation_row(data: str, scored_by: str, scores: dict, warning: bool = True) -> str:
     """A row of the anticipation tables: a model's metrics (``clip_metrics``) or a
     rule's (``baselines``), as README.md and docs/training.md print it."""
     if "clip_level" in scores:  # a model's
         frame, level = scores["roc_auc"], scores["clip_level"]
         last, highest = level["roc_auc_last_frame"], level["roc_auc_max"]
         atp = scores["time_of_prediction"]["frames_before_impact"]
-        warned = "-" if atp is None else f"{atp:.1f}"
+        warned = "-" if atp is None or not warning else f"{atp:.1f}"
     else:
         frame, last, highest = scores["frame_roc_auc"], scores["clip_roc_auc_last_frame"], scores["clip_roc_auc_max"]
         warned = "-"
@@ -171,19 +171,13 @@ def held_out_rows() -> list[str]:
         data = f"held out: {held['clips']} clips, seed {held['seed']}"
         rows.append(anticipation_row(data, label, held["metrics"]))
         rows.extend(rise_rows(label, held["metrics"], held["horizon_frames"]))
-        rows.append(
-            anticipation_row(
-                f"{metrics['settings']['folds']}-fold, {metrics['dataset']['clips']} clips", label, metrics["pooled"]
-            )
-        )
+        # The training runs counted the horizon as warning for a clip never alarmed (since fixed): not shown.
+        cv = f"{metrics['settings']['folds']}-fold, {metrics['dataset']['clips']} clips"
+        rows.append(anticipation_row(cv, label, metrics["pooled"], warning=False))
         for rule, scores in (held["baselines"] or {}).items():
             rows.append(anticipation_row(data, f"rule: {rule}", scores))
         for rule, scores in (metrics["baselines"] or {}).items():
-            rows.append(
-                anticipation_row(
-                    f"{metrics['settings']['folds']}-fold, {metrics['dataset']['clips']} clips", f"rule: {rule}", scores
-                )
-            )
+            rows.append(anticipation_row(cv, f"rule: {rule}", scores))
     return rows
 
 

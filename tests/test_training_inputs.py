@@ -185,8 +185,8 @@ def test_a_late_error_is_the_only_line_on_stderr_in_a_new_interpreter(tmp_path):
 def test_a_library_warning_becomes_the_runs_own(tmp_path, default_export):
     """Safe clips only, each predicted safe: scikit-learn warns of a single label while
     computing the MCC; that is one recorded line of the run, not the library's two."""
-    # Near-white clips (two, not one clip twice): the bundled DPM gives p(collision) 0.45 on them.
-    clips = [Clip(f"s{i}", 0, None, None, np.full((6, 64, 64), 255 - i, np.uint8)) for i in range(2)]
+    # Dark uniform clips (two, not one clip twice): the bundled DPM gives p(collision) 0.49 on them.
+    clips = [Clip(f"s{i}", 0, None, None, np.full((6, 64, 64), 30 + i, np.uint8)) for i in range(2)]
     write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
     result = run_in_new_interpreter(
         "evaluate", str(default_export[0] / "dpm.onnx"), "--data", "ds", "--out", "e.json", cwd=tmp_path

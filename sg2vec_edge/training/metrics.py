@@ -78,7 +78,12 @@ def time_of_prediction(clips: list[ClipPredictions]) -> dict | None:
         return None
     alarms = [first_alarm(c.p_collision) for c in collisions]
     mean_length = float(np.mean([len(c.p_collision) for c in collisions]))
-    warned = [max(c.impact_frame - a, 0) for c, a in zip(collisions, alarms) if c.impact_frame is not None]
+    # Frames of warning before the impact: none for a clip never alarmed, which may end before its impact.
+    warned = [
+        max(c.impact_frame - a, 0) if a < len(c.p_collision) else 0
+        for c, a in zip(collisions, alarms)
+        if c.impact_frame is not None
+    ]
     return {
         "collision_clips": len(collisions),
         "atp_frames": float(np.mean(alarms)),
