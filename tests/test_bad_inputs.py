@@ -654,7 +654,7 @@ CASES = [
     ("evaluate of a FIFO", {"m.onnx": "FIFO"}, ["evaluate", "m.onnx", "--data", "ds"], "m.onnx is not a file"),
     (
         "features that overflow float32 arithmetic",
-        dataset_files("ds", node_features=np.c_[np.full((6, 1), 3e38), np.eye(6, 7)].astype(np.float32)),
+        dataset_files("ds", node_features=np.full((6, 8), 3e38, np.float32)),
         ["evaluate", "export/sg2vec.onnx", "--data", "ds", "--no-reference"],
         "clip c0: the model's p(collision) for frame 0 is nan: its inputs are so large that float32 arithmetic overflows",
     ),

@@ -196,10 +196,10 @@ def test_extract_makes_a_dataset_from_boxes_and_a_video(tmp_path):
         result.stdout
     )
     car = got.graphs[0]
-    assert {int(r) for (s, d), r in zip(car.edge_index.T, car.edge_type) if (s, d) == (5, 4)} == {
-        3,
-        8,
-    }  # very_near (8.2 ft), atDRearOf (14 degrees)
+    relations = lambda s_, d_: {int(r) for (s, d), r in zip(car.edge_index.T, car.edge_type) if (s, d) == (s_, d_)}  # noqa: E731
+    # very_near (8.2 ft) both ways; the ego atDRearOf the car (14 degrees off its heading), the
+    # car inDFrontOf the ego (194 degrees off its own, which is the ego's: a box has no heading).
+    assert relations(4, 5) == {3, 8} and relations(5, 4) == {3, 6}
 
 
 @pytest.mark.parametrize(

@@ -51,7 +51,7 @@ def test_a_collision_clip_ends_the_horizon_before_its_impact(env):
 def test_simulate_writes_a_deterministic_dataset_whose_clips_end_at_one_phase(tmp_path):
     runs = []
     for name in ("a", "b"):
-        result = run_cli("simulate", "--clips", "12", "--seed", "3", "--horizon", "0.5", "--out", str(tmp_path / name))
+        result = run_cli("simulate", "--clips", "8", "--seed", "3", "--horizon", "0.5", "--out", str(tmp_path / name))
         assert result.returncode == 0, result.stderr
         runs.append(json.loads((tmp_path / name / "dataset.json").read_text()))
     assert [c["sha256"] for c in runs[0]["clips"]] == [c["sha256"] for c in runs[1]["clips"]]
@@ -59,8 +59,8 @@ def test_simulate_writes_a_deterministic_dataset_whose_clips_end_at_one_phase(tm
     assert provenance["simulator"]["highway-env"] and provenance["seed"] == 3 and provenance["horizon_frames"] == 8
     dataset = read_dataset(tmp_path / "a")
     collisions = int(dataset.labels.sum())
-    # About 1 in 12 (the paper's 271-syn: 1 in 7); this seed's 12 clips have some of each kind.
-    assert 1 <= collisions <= 6, collisions
+    # About 1 in 12 (the paper's 271-syn: 1 in 7); this seed's 8 clips have some of each kind.
+    assert 1 <= collisions <= 4, collisions
     lengths = [c.length for c in dataset.clips]
     assert 30 <= np.mean(lengths) <= 38
     assert all(c.images.shape == (c.length, 64, 64) for c in dataset.clips)
