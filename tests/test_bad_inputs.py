@@ -499,6 +499,26 @@ CASES = [
         ["train", "--model", "sg2vec", "--data", "ds", "--learning-rate", "0", "--out", "r"],
         "must be in (0, 1], got 0",
     ),
+    # --workers and --cluster: a count within the CPUs, an address of a scheduler, not both
+    ("no workers", {}, ["simulate", "--clips", "1", "--workers", "0", "--out", "ds"], "must be at least 1, got 0"),
+    (
+        "more workers than CPUs",
+        {},
+        ["simulate", "--clips", "1", "--workers", "4096", "--out", "ds"],
+        "more worker processes than the CPUs this process may use only contend",
+    ),
+    (
+        "a cluster address with a space",
+        {},
+        ["train", "--model", "dpm", "--data", "ds", "--cluster", "tcp://a b:8786", "--out", "r"],
+        "is not a Dask scheduler address such as tcp://HOST:8786",
+    ),
+    (
+        "workers and a cluster",
+        {},
+        ["evaluate", "x.onnx", "--data", "ds", "--workers", "1", "--cluster", "tcp://h:1"],
+        "not allowed with argument --workers",
+    ),
     # detections: a heading that is not a number
     (
         "a detection's heading is a word",
@@ -1496,6 +1516,8 @@ def test_a_new_dataset_folder_has_the_permissions_of_a_new_folder(tmp_path):
 @pytest.mark.needs_root
 def test_a_late_error_of_simulate_is_the_only_line_on_stderr(tmp_path):
     with tmpfs("68k") as mountpoint:  # room for the 64 KB probe, not for 20 clips of a 4 KB page or more each
-        result = run_in_new_interpreter("simulate", "--clips", "20", "--seed", "1", "--out", str(mountpoint / "ds"))
+        result = run_in_new_interpreter(
+            "simulate", "--clips", "20", "--seed", "1", "--workers", "2", "--out", str(mountpoint / "ds")
+        )
         assert_user_error(result, f"cannot write the dataset {mountpoint / 'ds'}: No space left on device")
         assert snapshot(mountpoint) == {}

@@ -1,4 +1,4 @@
-"""The highway-env wrapper: deterministic for a seed, collision clips end the horizon
+"""The highway-env wrapper: an episode the same for its seed, collision clips end the horizon
 before the impact, safe clips at the same phase of the lane change, and the class
 ratio of a small run near the paper's."""
 
@@ -22,8 +22,14 @@ def env():
     made.close()
 
 
-def test_an_episode_is_the_same_for_the_same_seed(env):
-    first, again = (simulation.simulate_episode(env, 11, 1.0) for _ in range(2))
+def test_an_episode_is_the_same_for_its_seed_whatever_ran_before(env):
+    """What lets each worker reuse one environment: reset with an episode's seed, it
+    forgets the episodes before."""
+    simulation.simulate_episode(env, 5, 0.5)
+    first = simulation.simulate_episode(env, 11, 1.0)
+    fresh = simulation.make_env()
+    again = simulation.simulate_episode(fresh, 11, 1.0)
+    fresh.close()
     assert (first.impact, first.change, len(first.frames)) == (again.impact, again.change, len(again.frames))
     for a, b in zip(first.frames, again.frames):
         assert a == b
@@ -48,14 +54,13 @@ def test_a_collision_clip_ends_the_horizon_before_its_impact(env):
 
 
 @pytest.mark.slow
-def test_simulate_writes_a_deterministic_dataset_whose_clips_end_at_one_phase(tmp_path):
-    runs = []
-    for name in ("a", "b"):
-        result = run_cli("simulate", "--clips", "8", "--seed", "3", "--horizon", "0.5", "--out", str(tmp_path / name))
-        assert result.returncode == 0, result.stderr
-        runs.append(json.loads((tmp_path / name / "dataset.json").read_text()))
-    assert [c["sha256"] for c in runs[0]["clips"]] == [c["sha256"] for c in runs[1]["clips"]]
-    provenance = runs[0]["provenance"]
+def test_simulate_writes_clips_that_end_at_one_phase(tmp_path):
+    # The same bytes from any number of workers: tests/test_workers.py.
+    result = run_cli(
+        "simulate", "--clips", "8", "--seed", "3", "--horizon", "0.5", "--workers", "2", "--out", str(tmp_path / "a")
+    )
+    assert result.returncode == 0, result.stderr
+    provenance = json.loads((tmp_path / "a" / "dataset.json").read_text())["provenance"]
     assert provenance["simulator"]["highway-env"] and provenance["seed"] == 3 and provenance["horizon_frames"] == 8
     dataset = read_dataset(tmp_path / "a")
     collisions = int(dataset.labels.sum())

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 from pathlib import Path
 
 from ..errors import UserError
@@ -13,6 +14,7 @@ from ..meters import MeterOptions
 from ..models import registry
 from ..util.files import path_kind
 from ..util.typed import is_number
+from ..util.workers import Workers
 
 PROG = "sg2vec-edge"
 
@@ -82,6 +84,46 @@ def threads(text: str) -> int:
     """A thread count from 1 to the CPUs this process may use: more only contend for
     them (and 100,000 threads would never start)."""
     return number(int, 1, len(usable_cpus()), why="more threads than the CPUs this process may use only contend")(text)
+
+
+def worker_count(text: str) -> int:
+    """``auto`` (one per CPU this process may use) or a whole number up to that many:
+    more processes only contend for the CPUs."""
+    cpus = len(usable_cpus())
+    if text == "auto":
+        return cpus
+    return number(int, 1, cpus, why="more worker processes than the CPUs this process may use only contend")(text)
+
+
+def cluster_address(text: str) -> str:
+    """A Dask scheduler's address: ``PROTOCOL://HOST:PORT``, or ``HOST:PORT`` (tcp)."""
+    if not re.fullmatch(r"([a-z][a-z0-9+.-]*://)?[^\s:/]+(:\d{1,5})?|[a-z]+://\[[0-9a-fA-F:]+\](:\d{1,5})?", text):
+        raise argparse.ArgumentTypeError(f"'{text[:80]}' is not a Dask scheduler address such as tcp://HOST:8786")
+    return text
+
+
+def add_workers(parser: argparse.ArgumentParser, what: str) -> None:
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers",
+        type=worker_count,
+        metavar="N",
+        help=f"local processes that run {what} (default 1; auto: one per CPU this process may use); the output is "
+        "the same bytes whatever N",
+    )
+    where.add_argument(
+        "--cluster",
+        type=cluster_address,
+        metavar="ADDRESS",
+        help=f"run {what} on the Dask cluster whose scheduler is at ADDRESS (e.g. tcp://HOST:8786; its workers need "
+        "this sg2vec-edge installed: pip install 'sg2vec-edge[cluster]')",
+    )
+
+
+def chosen_workers(args) -> Workers:
+    # --workers has no default for argparse, which would take a given "1" for none and
+    # let it pass beside --cluster.
+    return Workers(args.workers or 1, args.cluster)
 
 
 def given_path(text: str) -> Path:

@@ -9,7 +9,7 @@ from ..datasets.detections import extract_dataset
 from ..datasets.public import convert_dataset
 from ..datasets.simulation import DEFAULT_HORIZON_S, DEFAULT_RISKY, FPS, HORIZONS_S, simulate_dataset
 from ..scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, fitting_max_nodes
-from .arguments import given_path, number
+from .arguments import add_workers, chosen_workers, given_path, number
 
 
 def register(commands) -> None:
@@ -31,6 +31,7 @@ def register(commands) -> None:
         help=f"seconds from a collision clip's end to its impact, rounded to whole frames of 1/{FPS} s (default "
         f"{DEFAULT_HORIZON_S}; 0 ends it at the impact)",
     )
+    add_workers(simulate, "the episodes")
     simulate.add_argument("--out", type=given_path, required=True, help="the new dataset folder")
     simulate.set_defaults(run=run)
 
@@ -54,12 +55,13 @@ def run(args) -> int:
 
 def _simulate(args) -> int:
     started = time.monotonic()
-    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share, args.horizon)
+    workers = chosen_workers(args)
+    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share, args.horizon, workers)
     collisions = sum(c.label for c in clips)
     frames = sum(c.length for c in clips)
     print(
         f"wrote {args.out}: {len(clips)} clips, {collisions} collision ({collisions / len(clips):.1%}), "
-        f"{frames / len(clips):.1f} frames each on average, in {time.monotonic() - started:.0f} s"
+        f"{frames / len(clips):.1f} frames each on average, in {time.monotonic() - started:.0f} s on {workers.describe()}"
     )
     _padding_advice(clips)
     return 0

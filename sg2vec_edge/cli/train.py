@@ -13,7 +13,7 @@ from ..models import registry
 from ..training.evaluation import evaluate
 from ..training.protocol import Settings, first_names, format_anticipation, format_metrics, run_files, write_run
 from ..util.files import check_writable, path_kind, write_atomic
-from .arguments import add_models, given_path, number, threads
+from .arguments import add_models, add_workers, chosen_workers, given_path, number, threads, usable_cpus
 
 SKIP_HELP = "use only the clips the model can use (that have its inputs, long enough), recording the others"
 
@@ -35,7 +35,12 @@ def register(commands) -> None:
         "--windows-per-clip", type=number(int, 1), default=3, help="DPM windows drawn per clip per epoch"
     )
     default_threads = ", ".join(f"{m.name} {m.training.threads}" for m in registry.MODELS)
-    train.add_argument("--threads", type=threads, help=f"torch threads (default {default_threads})")
+    train.add_argument(
+        "--threads",
+        type=threads,
+        help=f"torch threads per worker (default {default_threads}, at most the CPUs over the local --workers); "
+        "the results depend on it, so keep it to compare runs",
+    )
     default_rates = ", ".join(f"{m.name} {m.training.learning_rate:g}" for m in registry.MODELS)
     train.add_argument(
         "--learning-rate",
@@ -43,6 +48,7 @@ def register(commands) -> None:
         help=f"Adam's learning rate (default the paper's: {default_rates})",
     )
     train.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    add_workers(train, "the folds and the final fit")
     train.add_argument("--out", type=given_path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
     train.set_defaults(run=run)
 
@@ -61,6 +67,7 @@ def register(commands) -> None:
     )
     evaluate_.add_argument("--no-reference", action="store_true", help="skip the comparison with PyTorch")
     evaluate_.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    add_workers(evaluate_, "the clips")
     evaluate_.add_argument("--out", type=given_path, help="also write the result as JSON to this file")
     evaluate_.set_defaults(run=run)
 
@@ -90,6 +97,10 @@ def _said(result: dict, record) -> None:
 def _train(args) -> int:
     checkpoint, metrics_file = run_files(args.out, args.model)
     dataset = read_dataset(args.data)
+    workers = chosen_workers(args)
+    threads = args.threads
+    if threads is None and workers.count > 1:  # N processes x threads within the CPUs
+        threads = max(1, min(registry.get(args.model).training.threads, len(usable_cpus()) // workers.count))
     settings = Settings(
         model=args.model,
         mode=args.mode,
@@ -98,11 +109,11 @@ def _train(args) -> int:
         epochs=args.epochs,
         patience=args.patience,
         windows_per_clip=args.windows_per_clip,
-        threads=args.threads,
+        threads=threads,
         skip_unusable=args.skip_unusable,
         learning_rate=args.learning_rate,
     )
-    metrics = write_run(dataset, settings, args.out, progress=print)
+    metrics = write_run(dataset, settings, args.out, progress=print, workers=workers)
     name = f"{args.model} ({args.mode})" if _has_modes(args.model) else args.model
     print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
     print("\n".join(format_anticipation(metrics["pooled"], metrics["baselines"])))
@@ -123,7 +134,15 @@ def _evaluate(args) -> int:
             raise UserError(f"no folder {args.out.parent} for {args.out}: create it or choose another --out")
         check_writable(args.out.parent, "--out")
     dataset = read_dataset(args.data)
-    result = evaluate(args.artifact, dataset, args.mode, args.checkpoint, not args.no_reference, args.skip_unusable)
+    result = evaluate(
+        args.artifact,
+        dataset,
+        args.mode,
+        args.checkpoint,
+        not args.no_reference,
+        args.skip_unusable,
+        chosen_workers(args),
+    )
     mode = f", {result['mode']}" if _has_modes(result["model"]) else ""
     print(
         f"{result['model']} ({args.artifact.name}{mode}) on {result['clips']} clips: {format_metrics(result['metrics'])}"

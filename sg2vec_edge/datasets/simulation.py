@@ -23,8 +23,8 @@ default rate).
 
 from __future__ import annotations
 
+import functools
 import math
-import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +35,7 @@ from .. import __version__
 from ..scenegraph.extraction import CAR, FEET_PER_METRE, RoadObject, frame_graph, to_ego_frame
 from ..scenegraph.vocabulary import SG_COLLISION
 from ..util.versions import installed, source_commit
+from ..util.workers import Workers, run_tasks
 from .format import Clip, check_new_folder, write_dataset
 from .frames import render
 
@@ -222,37 +223,72 @@ def cut(episode: Episode, end: int) -> SimClip | None:
     )
 
 
-def simulate(
-    count: int, seed: int, risky_share: float = DEFAULT_RISKY, horizon_s: float = DEFAULT_HORIZON_S
-) -> list[SimClip]:
-    """``count`` clips, deterministic for ``seed``, in the order their episodes ran;
-    a crash before the lane change, or too early for a whole clip before the horizon,
-    gives none, and further episodes of the same seed sequence replace it."""
-    from tqdm import tqdm
+def episode_seed(seed: int, index: int) -> int:
+    """The seed of a dataset's ``index``-th episode: its ``index``-th child of the
+    dataset's seed, whichever worker runs it."""
+    return int(np.random.SeedSequence(seed, spawn_key=(index,)).generate_state(1)[0])
 
+
+@functools.cache
+def _process_env():
+    """This process's environment, made once: every episode resets it with its own seed."""
+    return make_env()
+
+
+def _run_episode(run: tuple[int, float, int], index: int) -> Episode:
+    """Episode ``index`` of the run ``(seed, risky_share, horizon_frames)``, as a worker runs it."""
+    seed, risky_share, horizon = run
+    return simulate_episode(_process_env(), episode_seed(seed, index), risky_share, horizon)
+
+
+def _kept(episode: Episode, horizon: int) -> SimClip | Episode | None:
+    """A collision episode's clip, a safe episode itself (cut once the collisions'
+    offsets are known), or None: a crash before the lane change (not the manoeuvre
+    these clips are of), or too early for a whole clip before the horizon."""
+    if episode.impact is None:
+        return episode
+    if episode.change is None:
+        return None
+    return cut(episode, episode.impact - horizon)
+
+
+def simulate(
+    count: int,
+    seed: int,
+    risky_share: float = DEFAULT_RISKY,
+    horizon_s: float = DEFAULT_HORIZON_S,
+    workers: Workers = Workers(),
+) -> list[SimClip]:
+    """``count`` clips, deterministic for ``seed`` whatever ``workers`` run them: those
+    of the first ``count`` episodes, by index, that give one."""
     horizon = round(horizon_s * FPS)
-    env = make_env()
-    seeds = np.random.SeedSequence(seed)
-    kept: list[SimClip | Episode] = []  # collision clips, and safe episodes to be cut once the offsets are known
-    # Off where stderr is no terminal (disable=None): a log would keep the bar above a late error.
-    with tqdm(total=count, desc="simulate", unit="clip", disable=None, leave=False) as bar:
-        while len(kept) < count:
-            episode = simulate_episode(env, int(seeds.spawn(1)[0].generate_state(1)[0]), risky_share, horizon)
-            if episode.impact is None:
-                kept.append(episode)
-            elif episode.change is None:
-                continue  # a crash before the lane change: not the manoeuvre these clips are of
-            elif (clip := cut(episode, episode.impact - horizon)) is not None:
-                kept.append(clip)
-            else:
-                continue
-            bar.update()
-            bar.set_postfix(collisions=sum(isinstance(k, SimClip) for k in kept))
-    env.close()
-    offsets = [c.impact_frame - c.change_frame for c in kept if isinstance(c, SimClip) and c.change_frame is not None]
+    kept: dict[int, SimClip | Episode] = {}
+    ran = 0  # episodes run, by index: 0 .. ran - 1
+    while len(kept) < count:
+        # As many more as are missing, and at least one per worker; any past the
+        # count'th kept one are dropped below, so the clips do not depend on the batches.
+        batch = range(ran, ran + max(count - len(kept), workers.count))
+        episodes = run_tasks(
+            _run_episode,
+            list(batch),
+            workers,
+            shared=(seed, risky_share, horizon),
+            describe=f"simulate ({len(kept)} of {count} clips kept)",
+            unit="episode",
+        )
+        kept.update((i, k) for i, e in zip(batch, episodes) if (k := _kept(e, horizon)) is not None)
+        ran = batch.stop
+    chosen = sorted(kept)[:count]
+    clips_and_safe = [kept[i] for i in chosen]
+    offsets = [
+        c.impact_frame - c.change_frame for c in clips_and_safe if isinstance(c, SimClip) and c.change_frame is not None
+    ]
     offsets = [o for o in offsets if o >= 0] or list(range(round(AFTER_CHANGE_S * FPS) + 1))
-    draw = np.random.default_rng(seeds.spawn(1)[0])
-    return [k if isinstance(k, SimClip) else cut(k, k.change + int(draw.choice(offsets)) - horizon) for k in kept]
+    # The child after the last episode used: the one a run of exactly those episodes spawns next.
+    draw = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(chosen[-1] + 1,)))
+    return [
+        k if isinstance(k, SimClip) else cut(k, k.change + int(draw.choice(offsets)) - horizon) for k in clips_and_safe
+    ]
 
 
 def to_clip(sim: SimClip, name: str):
@@ -264,13 +300,18 @@ def to_clip(sim: SimClip, name: str):
 
 
 def simulate_dataset(
-    folder: Path, count: int, seed: int, risky_share: float = DEFAULT_RISKY, horizon_s: float = DEFAULT_HORIZON_S
+    folder: Path,
+    count: int,
+    seed: int,
+    risky_share: float = DEFAULT_RISKY,
+    horizon_s: float = DEFAULT_HORIZON_S,
+    workers: Workers = Workers(),
 ) -> list[Clip]:
     """``count`` clips simulated with ``seed``, written as a new dataset folder with
-    how they were made; the clips."""
+    how they were made (nothing of how long it took, or where: the folder is the same
+    bytes however many workers made it); the clips."""
     check_new_folder(folder)
-    started = time.monotonic()
-    simulated = simulate(count, seed, risky_share, horizon_s)
+    simulated = simulate(count, seed, risky_share, horizon_s, workers)
     clips = [to_clip(sim, f"sim-{seed}-{number:05d}") for number, sim in enumerate(simulated)]
     provenance = {
         "source": "highway-env lane-change episodes (sg2vec_edge.datasets.simulation)",
@@ -290,7 +331,6 @@ def simulate_dataset(
         "scene_graphs": "sg2vec_edge.scenegraph.extraction: the rules of AICPS/sg-collision-prediction "
         "(relation_extractor.py, scene_graph.py), its vocabulary, feet",
         "frames": "sg2vec_edge.datasets.frames.render: top-down ego-centred view drawn with OpenCV",
-        "seconds": round(time.monotonic() - started, 1),
     }
     write_dataset(folder, clips, SG_COLLISION, FPS, provenance)
     return clips

@@ -27,6 +27,11 @@ def artifact_format(path: Path) -> str:
     """ "onnx" or "torchscript", by the name of an existing exported file."""
     if not path.is_file():
         raise UserError(f"no artifact at {path}: run 'sg2vec-edge export' first")
+    return format_of_name(path)
+
+
+def format_of_name(path: Path) -> str:
+    """ "onnx" or "torchscript", by the name of an exported file."""
     for fmt, suffix in (("onnx", ".onnx"), ("torchscript", ".torchscript.pt")):
         if path.name.endswith(suffix):
             return fmt
@@ -121,12 +126,21 @@ def read_facts(path: str | Path, model: str | None = None) -> dict:
     return facts
 
 
-def open_artifact(path: str | Path, input_names: Sequence[str], output_names: Sequence[str], optimize: bool = True):
-    """The runtime for an exported file, chosen by its extension."""
+def open_artifact(
+    path: str | Path,
+    input_names: Sequence[str],
+    output_names: Sequence[str],
+    optimize: bool = True,
+    data: bytes | None = None,
+    threads: int = 0,
+):
+    """The runtime for an exported file, chosen by its extension: the file at ``path``,
+    or its bytes ``data`` read elsewhere (a worker without the file); ``threads``: ONNX
+    Runtime's intra-op threads (0: its default, one per core)."""
     path = Path(path)
-    if artifact_format(path) == "onnx":
-        return OnnxRuntime(path, optimize=optimize)
-    return TorchModuleRuntime(load_torchscript(path), input_names, output_names)
+    if (artifact_format(path) if data is None else format_of_name(path)) == "onnx":
+        return OnnxRuntime(path if data is None else data, optimize=optimize, intra_op_threads=threads)
+    return TorchModuleRuntime(load_torchscript(path, data), input_names, output_names)
 
 
 def tensor_names(facts: dict) -> tuple[list[str], list[str]]:
@@ -135,8 +149,11 @@ def tensor_names(facts: dict) -> tuple[list[str], list[str]]:
     return [i["name"] for i in signature["inputs"]], [o["name"] for o in signature["outputs"]]
 
 
-def open_facts(path: str | Path, facts: dict, module=None):
-    """The runtime of the exported file at ``path``, or of the torch ``module`` in its
-    place, fed the file's inputs (the eager model of the same weights)."""
+def open_facts(path: str | Path, facts: dict, module=None, data: bytes | None = None, threads: int = 0):
+    """The runtime of the exported file at ``path`` (or of its bytes ``data``, with
+    ``threads`` as ``open_artifact``), or of the torch ``module`` in its place, fed the
+    file's inputs (the eager model of the same weights)."""
     names = tensor_names(facts)
-    return open_artifact(path, *names) if module is None else TorchModuleRuntime(module, *names)
+    if module is not None:
+        return TorchModuleRuntime(module, *names)
+    return open_artifact(path, *names, data=data, threads=threads)

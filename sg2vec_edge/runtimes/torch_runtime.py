@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import io
 import warnings
 from pathlib import Path
 from typing import Callable, Mapping, Sequence
@@ -58,7 +59,9 @@ class TorchModuleRuntime:
         return query
 
 
-def load_torchscript(path: str | Path):
+def load_torchscript(path: str | Path, data: bytes | None = None):
+    """The TorchScript module of the file at ``path``, or of its bytes ``data`` read
+    elsewhere (a worker without the file); ``path`` names it in errors."""
     import torch
 
     with warnings.catch_warnings():
@@ -66,7 +69,7 @@ def load_torchscript(path: str | Path):
         # still the LibTorch path this artifact exists for.
         warnings.simplefilter("ignore")
         try:
-            return torch.jit.load(str(path), map_location="cpu")
+            return torch.jit.load(str(path) if data is None else io.BytesIO(data), map_location="cpu")
         except (RuntimeError, ValueError) as exc:
             raise UserError(
                 f"cannot load {path} as TorchScript ({first_line(exc)}): the file is damaged; "

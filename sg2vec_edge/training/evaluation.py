@@ -21,27 +21,41 @@ from ..errors import GraphError, UserError
 from ..models import registry
 from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
-from ..util.files import file_sha256
+from ..util.files import cannot, file_sha256
+from ..util.workers import Workers, per_process, run_tasks
 from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, scored
 from .protocol import recorded_warnings, usable_clips
 
 
-def predict(artifact: Path, facts: dict, clips, mode: str, module=None) -> list[ClipPredictions]:
-    """p(collision) per frame of each clip, from the artifact (or ``module`` fed the
-    artifact's inputs), queried as the model is deployed."""
+def _runtimes(shared) -> list:
+    """The artifact's runtime, and PyTorch's model of ``weights`` fed the same inputs
+    where there are weights, from ``shared`` = (file name, its bytes, facts, mode,
+    weights): one thread each, so that a query's result is the same in any worker."""
+    name, data, facts, _, weights = shared
+    runtime = open_facts(name, facts, data=data, threads=1)
+    return [runtime] if weights is None else [runtime, open_facts(name, facts, weights.build())]
+
+
+def _predict_clip(shared, clip):
+    """p(collision) per frame of ``clip`` from each runtime, queried as the model is
+    deployed; the warnings raised."""
+    import torch
+
+    _, _, facts, mode, _ = shared
+    torch.set_num_threads(1)
     queries = registry.get(facts["model"]).queries
-    runtime = open_facts(artifact, facts, module)
-    predictions = []
-    for clip in clips:
-        try:
-            p = queries.p_collision(runtime.run, facts, getattr(clip, queries.part), mode)
-        except GraphError as exc:
-            raise UserError(f"clip {clip.name}: {exc}") from None
-        queried = np.arange(queries.min_frames - 1, len(p))  # the frames a query ends on
-        scored(p[queried], queried, clip.name)
-        predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
-    return predictions
+    queried = np.arange(queries.min_frames - 1, clip.length)  # the frames a query ends on
+    with recorded_warnings() as notes:
+        predictions = []
+        for runtime in per_process(shared, _runtimes):
+            try:
+                p = queries.p_collision(runtime.run, facts, getattr(clip, queries.part), mode)
+            except GraphError as exc:
+                raise UserError(f"clip {clip.name}: {exc}") from None
+            scored(p[queried], queried, clip.name)
+            predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
+    return predictions, notes
 
 
 def _checkpoint_file(source: dict, artifact: Path) -> Path | None:
@@ -100,9 +114,11 @@ def evaluate(
     checkpoint: Path | None = None,
     reference: bool = True,
     skip_unusable: bool = False,
+    workers: Workers = Workers(),
 ) -> dict:
     """The metrics of ``artifact`` on the clips of ``dataset`` its model can use (with
-    ``skip_unusable``; else every clip must be usable), and its agreement with PyTorch."""
+    ``skip_unusable``; else every clip must be usable), and its agreement with PyTorch;
+    the clips run by ``workers``."""
     facts = read_facts(artifact)
     model = facts["model"]
     entry = registry.get(model)
@@ -121,8 +137,10 @@ def evaluate(
             )
     # The weights to compare with are found (or refused) before the artifact runs.
     weights = reference_weights(facts, checkpoint, artifact) if reference else None
+    shared = (artifact.name, _read_artifact(artifact), facts, mode, weights)
     with recorded_warnings() as notes:
-        predictions = predict(artifact, facts, clips, mode)
+        per_clip = run_tasks(_predict_clip, clips, workers, shared, describe="evaluate", unit="clip")
+        predictions = [runs[0] for runs, _ in per_clip]
         result = {
             "artifact": str(artifact),
             "model": model,
@@ -138,7 +156,7 @@ def evaluate(
             "agreement": None,
         }
         if weights is not None:
-            expected = predict(artifact, facts, clips, mode, weights.build())
+            expected = [runs[1] for runs, _ in per_clip]
             got = np.concatenate([p.p_collision for p in predictions])
             want = np.concatenate([p.p_collision for p in expected])
             keep = ~np.isnan(want)
@@ -147,4 +165,12 @@ def evaluate(
                 "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
                 "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
             }
-    return {**result, "warnings": notes}
+    # The clips' own warnings first, in clip order, then this process's.
+    return {**result, "warnings": list(dict.fromkeys([n for _, task in per_clip for n in task] + notes))}
+
+
+def _read_artifact(artifact: Path) -> bytes:
+    try:
+        return artifact.read_bytes()
+    except OSError as exc:
+        raise cannot("read", artifact, exc) from exc

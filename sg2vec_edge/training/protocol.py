@@ -49,6 +49,7 @@ from ..models.queries import windows
 from ..scenegraph.padding import pad_graph
 from ..util.files import cannot, check_writable, create_folder, file_sha256, write_all
 from ..util.versions import installed, library_versions, source_commit
+from ..util.workers import Workers, per_process, run_tasks
 from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, frame_metrics, scored
 
@@ -144,14 +145,18 @@ class _StreamTask:
 
     def __init__(self, dataset, settings: Settings):
         entry = registry.get(settings.model)
-        relations = len(dataset.vocabulary["relations"])
-        self.config = entry.config(
-            num_features=len(dataset.vocabulary["node_types"]) + len(dataset.vocabulary["extra_features"]),
-            num_relations=relations,
-        )
+        self.config = self.config_for(dataset, settings)
         self.new_model = lambda: entry.new(self.config)
-        self.tensors = [_clip_tensors(c, relations) for c in dataset.clips]
+        self.tensors = [_clip_tensors(c, self.config.num_relations) for c in dataset.clips]
         self.settings = settings
+
+    @staticmethod
+    def config_for(dataset, settings: Settings):
+        """The model's shape for the dataset's vocabulary."""
+        return registry.get(settings.model).config(
+            num_features=len(dataset.vocabulary["node_types"]) + len(dataset.vocabulary["extra_features"]),
+            num_relations=len(dataset.vocabulary["relations"]),
+        )
 
     def frame_labels(self, clips, indices) -> np.ndarray:
         return np.concatenate([np.full(clips[i].length, clips[i].label) for i in indices])
@@ -204,6 +209,10 @@ class _WindowTask:
         self.config = None
         self.new_model = lambda: entry.new(None)
         self.settings = settings
+
+    @staticmethod
+    def config_for(dataset, settings: Settings):
+        return None  # DPM's shape is fixed
 
     def frame_labels(self, clips, indices) -> np.ndarray:
         return np.concatenate([np.full(clips[i].length - DPM_FRAMES + 1, clips[i].label) for i in indices])
@@ -381,9 +390,9 @@ def optimizer_for(model, settings: Settings):
     return torch.optim.Adam(model.parameters(), lr=settings.resolved().learning_rate)
 
 
-def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
+def _fit(task, clips, indices, settings: Settings, seed: int, describe: str, bars: bool):
     """Train on ``indices`` (a validation split of them chooses the epoch): the best
-    model and what happened."""
+    model and what happened; ``bars``: a tqdm bar of its epochs."""
     import torch
     from sklearn.model_selection import train_test_split
     from sklearn.utils.class_weight import compute_class_weight
@@ -402,7 +411,8 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str):
     best, best_auc, best_epoch, history = None, None, 0, []
     # Off where stderr is no terminal (disable=None): a log or a pipe would keep every
     # redraw above the run's last line; on a terminal it is cleared as it closes.
-    with tqdm(range(1, settings.epochs + 1), desc=describe, unit="epoch", leave=False, disable=None) as bar:
+    epochs = range(1, settings.epochs + 1)
+    with tqdm(epochs, desc=describe, unit="epoch", leave=False, disable=None if bars else True) as bar:
         for epoch in bar:
             task.epoch(model, optimizer, clips, fit_idx, weights, rng)
             validation = task.predict(model, clips, val_idx, task.validation_stride)
@@ -434,8 +444,9 @@ def _summary(per_fold: list[dict]) -> dict:
     return summary
 
 
-def train(dataset, settings: Settings, progress=print) -> tuple[dict, dict]:
-    """Cross-validate, then train on all clips the model can use: (state_dict, metrics)."""
+def train(dataset, settings: Settings, progress=print, workers: Workers = Workers()) -> tuple[dict, dict]:
+    """Cross-validate, then train on all clips the model can use, the folds and the
+    final fit run by ``workers``: (state_dict, metrics)."""
     settings = settings.resolved()
     positions, skipped = usable_clips(dataset, settings.model, settings.skip_unusable, "train")
     dataset = replace(dataset, clips=[dataset.clips[p] for p in positions])
@@ -448,45 +459,90 @@ def train(dataset, settings: Settings, progress=print) -> tuple[dict, dict]:
             "one to test and one to validate); use more clips or fewer --folds"
         )
     with recorded_warnings() as notes:
-        state_dict, metrics = _cross_validate(dataset, settings, positions, progress)
-    return state_dict, {**metrics, "skipped_clips": skipped, "warnings": notes}
+        state_dict, metrics = _cross_validate(dataset, settings, positions, progress, workers)
+    # The tasks' own warnings first, in task order, then this process's.
+    warned = list(dict.fromkeys(metrics.pop("task_warnings") + notes))
+    return state_dict, {**metrics, "skipped_clips": skipped, "warnings": warned}
 
 
-def _cross_validate(dataset, settings: Settings, positions: list[int], progress) -> tuple[dict, dict]:
-    """``train`` on clips the model can use, ``positions`` theirs in the dataset folder."""
+@dataclass(frozen=True)
+class _Job:
+    """One training of the protocol: fold ``fold``'s (tested on ``test``), or the final
+    fit on every clip (``fold`` None)."""
+
+    fold: int | None
+    fit: np.ndarray
+    test: np.ndarray | None
+
+
+def _task_for(shared):
+    """The model's training task for ``shared`` = (dataset, settings, bars)."""
+    dataset, settings, _ = shared
+    return _TASKS[registry.get(settings.model).queries.part](dataset, settings)
+
+
+def _run_job(shared, job: _Job):
+    """A job as a worker runs it: (the test fold's predictions, or the final model's
+    state_dict; what its training did; the warnings it raised)."""
     import torch
+
+    dataset, settings, bars = shared
+    torch.set_num_threads(settings.threads)
+    with recorded_warnings() as notes:
+        task = per_process(shared, _task_for)  # sg2vec's padded tensors take seconds
+        final = job.fold is None
+        describe = "all clips" if final else f"fold {job.fold + 1}/{settings.folds}"
+        seed = settings.seed + (settings.folds if final else job.fold)
+        model, fit = _fit(task, dataset.clips, job.fit, settings, seed, describe, bars)
+        result = model.state_dict() if final else task.predict(model, dataset.clips, job.test)
+    return result, fit, notes
+
+
+def _cross_validate(dataset, settings: Settings, positions: list[int], progress, workers: Workers) -> tuple[dict, dict]:
+    """``train`` on clips the model can use, ``positions`` theirs in the dataset folder."""
     from sklearn.model_selection import StratifiedKFold
 
-    torch.set_num_threads(settings.threads)
-    task = _TASKS[registry.get(settings.model).queries.part](dataset, settings)
     clips, labels = dataset.clips, dataset.labels
     started = time.monotonic()
-    folds, pooled = [], []
     splitter = StratifiedKFold(n_splits=settings.folds, shuffle=True, random_state=settings.seed)
-    for fold, (train_idx, test_idx) in enumerate(splitter.split(np.zeros(len(labels)), labels)):
-        model, fit = _fit(task, clips, train_idx, settings, settings.seed + fold, f"fold {fold + 1}/{settings.folds}")
-        predictions = task.predict(model, clips, test_idx)
+    jobs = [_Job(fold, fit, test) for fold, (fit, test) in enumerate(splitter.split(np.zeros(len(labels)), labels))]
+    jobs.append(_Job(None, np.arange(len(clips)), None))
+    threads = f"{settings.threads} torch thread{'s' if settings.threads > 1 else ''}"
+    progress(f"training {settings.folds} folds and the final fit on {workers.describe()}, {threads} each")
+
+    def finished(index: int, result) -> None:
+        predictions, fit, _ = result
+        if jobs[index].fold is not None:
+            metrics = format_metrics(clip_metrics(predictions, dataset.fps))
+            progress(f"fold {index + 1}/{settings.folds}: {metrics} (epoch {fit['best_epoch']} of {fit['epochs_run']})")
+
+    results = run_tasks(
+        _run_job, jobs, workers, (dataset, settings, workers.in_process), finished, "folds and final fit", "fit"
+    )
+    folds, pooled = [], []
+    for job, (predictions, fit, _) in zip(jobs[:-1], results):
         pooled.extend(predictions)
-        metrics = clip_metrics(predictions, dataset.fps)
-        test_clips = [positions[i] for i in test_idx]  # as the dataset folder numbers them
-        folds.append({"fold": fold, "test_clips": test_clips, "fit": fit, "metrics": metrics})
-        progress(
-            f"fold {fold + 1}/{settings.folds}: {format_metrics(metrics)} (epoch {fit['best_epoch']} of {fit['epochs_run']})"
+        test_clips = [positions[i] for i in job.test]  # as the dataset folder numbers them
+        folds.append(
+            {"fold": job.fold, "test_clips": test_clips, "fit": fit, "metrics": clip_metrics(predictions, dataset.fps)}
         )
-    cv_seconds = time.monotonic() - started
-    model, final = _fit(task, clips, np.arange(len(clips)), settings, settings.seed + settings.folds, "all clips")
+    state_dict, final, _ = results[-1]
+    config = _TASKS[registry.get(settings.model).queries.part].config_for(dataset, settings)
     metrics = {
         "settings": asdict(settings),
-        "sg2vec_config": task.config.as_dict() if task.config else None,
+        "sg2vec_config": config.as_dict() if config else None,
         "folds": folds,
         "pooled": clip_metrics(pooled, dataset.fps),
         # The rules on the same clips, the pooled test clips being all of them.
         "baselines": baselines(clips, dataset.vocabulary, dataset.fps),
         "fold_mean": _summary(folds),
         "final": final,
-        "seconds": {"cross_validation": round(cv_seconds, 1), "total": round(time.monotonic() - started, 1)},
+        "task_warnings": [note for _, _, notes in results for note in notes],
+        # How long and where: the only entries that differ between runs of the same options.
+        "seconds": {"total": round(time.monotonic() - started, 1)},
+        "ran_on": workers.describe() if not workers.cluster else "a Dask cluster",
     }
-    return model.state_dict(), metrics
+    return state_dict, metrics
 
 
 def _text(value) -> str:
@@ -564,7 +620,7 @@ def _renamed(temporary: str, path: Path) -> Path:
     return path
 
 
-def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
+def write_run(dataset, settings: Settings, out: Path, progress=print, workers: Workers = Workers()) -> dict:
     """Train, then write ``MODEL.pt`` (a state_dict in this project's layout) and
     ``MODEL-metrics.json`` into ``out``, both or neither; the metrics returned."""
     import torch
@@ -575,7 +631,7 @@ def write_run(dataset, settings: Settings, out: Path, progress=print) -> dict:
             raise UserError(f"{path} already exists: choose another --out, or remove it first")
     check_writable(out, "--out")
     made_by = {"version": __version__, "commit": source_commit()}  # before training: the code that trains
-    state_dict, metrics = train(dataset, settings, progress)
+    state_dict, metrics = train(dataset, settings, progress, workers)
     metrics = {
         "schema": "sg2vec-edge.training/1",
         "command": command_line(settings, dataset.folder, out),

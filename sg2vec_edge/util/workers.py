@@ -1,0 +1,232 @@
+"""Independent tasks (episodes, folds, clips) run in this process, in local worker
+processes, or on a Dask distributed cluster, with the results in task order whatever
+the order they finish in: each task's randomness comes from its own arguments (a seed
+derived from the run's seed and the task's index), never from the worker that runs it,
+so a run's output is the same bytes however it ran.
+
+A worker that dies has its tasks run again (local: a new pool for the unfinished
+ones; Dask: its scheduler moves them), so the results are still complete. Ctrl-C ends
+every local worker, or cancels this run's tasks on the cluster, before it reaches the
+caller, which then writes nothing.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import multiprocessing
+import signal
+import threading
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from importlib import metadata
+
+from ..errors import UserError, first_line
+
+# Pools broken, in a row without a task finishing, before a local run gives up: a task
+# that kills its worker every time is a bug or a machine out of memory, not bad luck.
+MOST_BROKEN_POOLS = 3
+CONNECT_TIMEOUT_S = 5.0
+
+
+@dataclass(frozen=True)
+class Workers:
+    """Where tasks run: ``count`` local processes (1: this process), or the Dask
+    cluster whose scheduler is at ``cluster``."""
+
+    count: int = 1
+    cluster: str | None = None
+
+    @property
+    def in_process(self) -> bool:
+        return self.count == 1 and not self.cluster
+
+    def describe(self) -> str:
+        if self.cluster:
+            return f"the Dask cluster at {self.cluster}"
+        return "1 process" if self.count == 1 else f"{self.count} local worker processes"
+
+
+def run_tasks(
+    function: Callable,
+    tasks: Sequence,
+    workers: Workers,
+    shared=None,
+    done: Callable | None = None,
+    describe: str = "",
+    unit: str = "task",
+) -> list:
+    """``function(shared, task)`` for every task, the results in task order. ``shared``
+    (a dataset, say) goes to each worker once; ``done(index, result)`` is called in
+    this process as each task finishes, in the order they finish; a tqdm bar counts them."""
+    from tqdm import tqdm
+
+    if not tasks:
+        return []
+    # Off where stderr is no terminal (disable=None): a log would keep the bar above a late error.
+    with tqdm(total=len(tasks), desc=describe, unit=unit, disable=None, leave=False) as bar:
+
+        def finished(index: int, result) -> None:
+            bar.update()
+            if done is not None:
+                done(index, result)
+
+        if workers.cluster:
+            return _on_cluster(function, tasks, workers.cluster, shared, finished)
+        if workers.in_process:
+            results = []
+            for index, task in enumerate(tasks):
+                results.append(function(shared, task))
+                finished(index, results[-1])
+            return results
+        return _in_processes(function, tasks, workers.count, shared, finished)
+
+
+_made: list = []  # (shared, make, what it made) for the last shared data this process was given
+
+
+def per_process(shared, make: Callable):
+    """``make(shared)``, made once per process and shared data: a task's setup that the
+    tasks after it in the same worker reuse (a runtime, padded tensors)."""
+    if not _made or _made[0][0] is not shared or _made[0][1] is not make:
+        _made[:] = [(shared, make, make(shared))]
+    return _made[0][2]
+
+
+# ---- local processes ----------------------------------------------------------------
+
+_SHARED = None  # a worker process's copy of ``shared``
+
+
+def _start_worker(shared) -> None:
+    from tqdm import tqdm
+
+    global _SHARED
+    _SHARED = shared
+    # Ctrl-C is the parent's to handle: it ends the workers itself, and a worker's own
+    # KeyboardInterrupt would come back as a task's error.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A worker's bars (off) need no lock across processes; tqdm's default one is a
+    # semaphore that a killed worker would leave behind.
+    tqdm.set_lock(threading.RLock())
+
+
+def _call(function: Callable, task):
+    return function(_SHARED, task)
+
+
+def _end(pool: concurrent.futures.ProcessPoolExecutor, kill: bool) -> None:
+    """Stop ``pool`` and wait for its threads, so that none of its queues outlives it;
+    with ``kill``, its running tasks too (no public way to before Python 3.14). An
+    idle pool's workers are let go, not killed, so that each frees its semaphores."""
+    processes = list((getattr(pool, "_processes", None) or {}).values()) if kill else []
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        if process.is_alive():
+            process.kill()
+    pool.shutdown(wait=True)
+
+
+def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finished) -> list:
+    results: dict[int, object] = {}
+    broken = 0
+    # Spawned, not forked: a fork of a process whose torch or OpenMP threads are running can hang.
+    context = multiprocessing.get_context("spawn")
+    while len(results) < len(tasks):
+        pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=min(count, len(tasks) - len(results)),
+            mp_context=context,
+            initializer=_start_worker,
+            initargs=(shared,),
+        )
+        idle = False
+        try:
+            futures = {
+                pool.submit(_call, function, task): index for index, task in enumerate(tasks) if index not in results
+            }
+            for future in concurrent.futures.as_completed(futures):
+                try:
+                    result = future.result()
+                except concurrent.futures.process.BrokenProcessPool:
+                    break  # a worker died: the unfinished tasks go to a new pool
+                results[futures[future]] = result
+                broken = 0
+                finished(futures[future], result)
+            else:
+                idle = True
+                continue
+            broken += 1
+            if broken >= MOST_BROKEN_POOLS:
+                raise UserError(
+                    f"worker processes died {broken} times in a row before a task finished (out of memory?): "
+                    "run with fewer --workers"
+                )
+        finally:
+            _end(pool, kill=not idle)
+    return [results[index] for index in range(len(tasks))]
+
+
+# ---- a Dask cluster -----------------------------------------------------------------
+
+
+def connect(address: str):
+    """A client of the Dask scheduler at ``address``, whose workers run this version of
+    sg2vec-edge; an unreachable address, or workers without it, is one line."""
+    try:
+        from distributed import Client
+    except ModuleNotFoundError as exc:
+        raise UserError(
+            "--cluster needs Dask's distributed, which this install lacks: pip install 'sg2vec-edge[cluster]'"
+        ) from exc
+    try:
+        client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
+    except (OSError, ValueError, TypeError) as exc:
+        raise UserError(
+            f"cannot reach a Dask scheduler at --cluster {address} ({str(exc).splitlines()[0] if str(exc) else exc}): "
+            "give the address its scheduler prints, e.g. tcp://HOST:8786"
+        ) from None
+    # The scheduler reads the tasks too (their arguments are this package's objects).
+    try:
+        versions = {"scheduler": client.run_on_scheduler(metadata.version, "sg2vec-edge")}
+        versions.update(client.run(metadata.version, "sg2vec-edge"))
+    except Exception as exc:  # noqa: BLE001 - whatever a remote import raises, said in one line
+        client.close()
+        raise UserError(
+            f"the Dask cluster at {address} cannot run sg2vec-edge ({first_line(exc)}): install it on its "
+            "scheduler and workers"
+        ) from None
+    wanted = metadata.version("sg2vec-edge")
+    others = {where: v for where, v in versions.items() if v != wanted}
+    if len(versions) == 1 or others:
+        client.close()
+        found = "no workers" if len(versions) == 1 else f"sg2vec-edge {', '.join(sorted(set(others.values())))}"
+        raise UserError(
+            f"the Dask cluster at {address} has {found}: start its scheduler and workers with sg2vec-edge "
+            f"{wanted} installed"
+        )
+    return client
+
+
+def _on_cluster(function: Callable, tasks: Sequence, address: str, shared, finished) -> list:
+    from distributed import KilledWorker, as_completed
+
+    client = connect(address)
+    futures = []
+    try:
+        # On every worker, so that a worker's death loses no copy the others need.
+        shared_data = client.scatter(shared, broadcast=True, hash=False) if shared is not None else None
+        futures = [client.submit(function, shared_data, task, pure=False) for task in tasks]
+        index_of = {future.key: index for index, future in enumerate(futures)}
+        results: dict[int, object] = {}
+        for future, result in as_completed(futures, loop=client.loop, with_results=True):
+            results[index_of[future.key]] = result
+            finished(index_of[future.key], result)
+        return [results[index] for index in range(len(tasks))]
+    except KilledWorker:
+        raise UserError(
+            f"workers of the Dask cluster at {address} died again and again running one task (out of memory?): "
+            "give its workers more memory each, or fewer workers per node"
+        ) from None
+    finally:
+        if futures:
+            client.cancel(futures)
+        client.close()

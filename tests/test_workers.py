@@ -1,0 +1,188 @@
+"""simulate, train and evaluate in this process, in two local worker processes and on a
+real Dask cluster (a scheduler and two workers on loopback, tests/dask_cluster.py) give
+the same bytes; a worker killed mid-run has its tasks run again, with the same bytes;
+Ctrl-C ends every worker and this run's tasks on the cluster, and leaves nothing
+half-written; an address where no scheduler listens is one line."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+from conftest import REPO, assert_user_error, run_cli
+from dask_cluster import free_port, start_cluster
+from test_training import separable
+
+from sg2vec_edge.datasets.format import write_dataset
+from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
+
+pytestmark = pytest.mark.slow
+
+SIMULATE = ("simulate", "--clips", "4", "--seed", "21", "--horizon", "0.5")
+# Long enough (about 2 s an episode) to be mid-run when the test acts.
+LONG = ("simulate", "--clips", "12", "--seed", "22")
+
+
+@pytest.fixture(scope="module")
+def cluster(tmp_path_factory):
+    started = start_cluster(tmp_path_factory.mktemp("dask"))
+    yield started
+    started.stop()
+
+
+@pytest.fixture(scope="module")
+def client(cluster):
+    with cluster.client() as made:
+        yield made
+
+
+def tree(folder: Path) -> dict[str, bytes]:
+    """Every file under ``folder``, by its path inside it."""
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("one") / "ds"
+    result = run_cli(*SIMULATE, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    assert "on 1 process" in result.stdout
+    return out
+
+
+def start(*args: str) -> subprocess.Popen:
+    """``sg2vec-edge ARGS`` in a new interpreter, to be signalled and watched."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "sg2vec_edge", *args],
+        cwd=REPO,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def local_workers(process: subprocess.Popen, count: int = 2, timeout: float = 60) -> list[psutil.Process]:
+    """The worker processes of ``process`` once ``count`` have started."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        found = [c for c in psutil.Process(process.pid).children() if "spawn_main" in " ".join(c.cmdline())]
+        if len(found) >= count:
+            return found
+        assert process.poll() is None, process.communicate()
+        time.sleep(0.1)
+    raise AssertionError("the worker processes did not start")
+
+
+def busy_worker(client, timeout: float = 60) -> str:
+    """The address of a cluster worker running one of the tasks."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        busy = [address for address, tasks in client.processing().items() if tasks]
+        if busy:
+            return busy[0]
+        time.sleep(0.05)
+    raise AssertionError("no task reached the cluster")
+
+
+def test_simulate_is_the_same_bytes_on_two_workers_and_on_a_cluster(one_process, cluster, tmp_path):
+    for where in (("--workers", "2"), ("--cluster", cluster.address)):
+        out = tmp_path / where[0].strip("-")
+        result = run_cli(*SIMULATE, *where, "--out", str(out))
+        assert result.returncode == 0, result.stderr
+        assert tree(out) == tree(one_process), where
+
+
+def test_a_local_worker_killed_mid_run_has_its_episodes_run_again(one_process, tmp_path):
+    run = start(*SIMULATE, "--workers", "2", "--out", str(tmp_path / "ds"))
+    victim = local_workers(run)[0]
+    time.sleep(3)  # the workers have imported highway-env and are running their first episodes
+    victim.kill()
+    assert run.poll() is None  # mid-run
+    _, err = run.communicate(timeout=300)
+    assert run.returncode == 0, err
+    assert tree(tmp_path / "ds") == tree(one_process)
+
+
+def test_a_cluster_worker_killed_mid_run_has_its_episodes_run_again(one_process, cluster, client, tmp_path):
+    run = start(*SIMULATE, "--cluster", cluster.address, "--out", str(tmp_path / "ds"))
+    address = busy_worker(client)
+    psutil.Process(client.run(os.getpid, workers=[address])[address]).kill()
+    assert run.poll() is None
+    _, err = run.communicate(timeout=300)
+    assert run.returncode == 0, err
+    assert tree(tmp_path / "ds") == tree(one_process)
+    client.wait_for_workers(2, timeout=60)  # its nanny restarts it, for the next test
+
+
+def test_ctrl_c_ends_every_local_worker_at_once_and_leaves_nothing(tmp_path):
+    data = tmp_path / "ds"
+    write_dataset(data, separable(12).clips, SG_COLLISION, 15, {"source": "test"})
+    # Folds of many epochs: a worker let finish its fold would hold the run for seconds.
+    run = start(
+        "train", "--model", "sg2vec", "--data", str(data), "--folds", "2", "--epochs", "500", "--patience", "500",
+        "--threads", "1", "--workers", "2", "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    workers = local_workers(run)
+    time.sleep(6)  # into the first folds
+    assert run.poll() is None
+    run.send_signal(signal.SIGINT)
+    interrupted = time.monotonic()
+    _, err = run.communicate(timeout=60)
+    assert time.monotonic() - interrupted < 3
+    assert run.returncode == 130 and err.strip().splitlines() == [
+        "sg2vec-edge: interrupted; nothing half-written was left behind"
+    ], err
+    assert not [w for w in workers if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
+
+
+def test_ctrl_c_cancels_the_runs_tasks_on_the_cluster(cluster, client, tmp_path):
+    run = start(*LONG, "--cluster", cluster.address, "--out", str(tmp_path / "ds"))
+    busy_worker(client)
+    run.send_signal(signal.SIGINT)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 130, err
+    deadline = time.monotonic() + 20
+    while any(client.processing().values()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(client.processing().values())
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_address_without_a_scheduler_is_one_line(tmp_path):
+    address = f"tcp://127.0.0.1:{free_port()}"
+    result = run_cli(*SIMULATE, "--cluster", address, "--out", str(tmp_path / "ds"))
+    assert_user_error(result, f"cannot reach a Dask scheduler at --cluster {address}")
+    assert not (tmp_path / "ds").exists()
+
+
+def test_train_and_evaluate_give_the_same_files_on_two_workers_and_on_a_cluster(
+    default_export, one_process, cluster, tmp_path
+):
+    data = tmp_path / "ds"
+    write_dataset(data, separable(12).clips, SG_COLLISION, 15, {"source": "test"})
+    artifact = default_export[0] / "sg2vec.onnx"
+    outputs = []
+    for name, where in (("one", ()), ("two", ("--workers", "2")), ("cluster", ("--cluster", cluster.address))):
+        run = tmp_path / name / "run"
+        trained = run_cli(
+            "train", "--model", "sg2vec", "--data", str(data), "--folds", "2", "--epochs", "2", "--threads", "1",
+            *where, "--out", str(run),
+        )  # fmt: skip
+        assert trained.returncode == 0, trained.stderr
+        evaluated = run_cli("evaluate", str(artifact), "--data", str(one_process), *where, "--out", str(run / "e.json"))
+        assert evaluated.returncode == 0, evaluated.stderr
+        metrics = json.loads((run / "sg2vec-metrics.json").read_text())
+        # How long it took and where it ran: all that may differ.
+        ran_on, _ = metrics.pop("ran_on"), metrics.pop("seconds")
+        outputs.append(((run / "sg2vec.pt").read_bytes(), metrics, (run / "e.json").read_bytes()))
+        assert ran_on == {"one": "1 process", "two": "2 local worker processes", "cluster": "a Dask cluster"}[name]
+    assert outputs[0] == outputs[1] == outputs[2]
+    assert json.loads(outputs[0][2])["clips"] == 4
