@@ -253,10 +253,11 @@ def test_the_benchmarks_page_is_what_the_benchmarks_rendered():
     sys.path.insert(0, str(REPO / "benchmarks"))
     import cpp_vs_python
     import performance
+    import workers
     from docs_page import RESULTS, markers, section
 
     page = (REPO / "docs" / "benchmarks.md").read_text()
-    for module in (performance, cpp_vs_python):
+    for module in (performance, cpp_vs_python, workers):
         name = Path(module.__file__).name
         results = json.loads((RESULTS / f"{Path(name).stem}.json").read_text())
         begin, end = markers(name)
