@@ -65,6 +65,15 @@ def run_cli(
     return subprocess.CompletedProcess(["sg2vec-edge", *args], code, out.getvalue(), err.getvalue())
 
 
+# sg2vec-edge as a terminal starts it: Ctrl-C raises KeyboardInterrupt. (A shell's
+# background job, as a CI script may run the tests, inherits SIGINT ignored, and Python
+# keeps an ignored SIGINT ignored.) ``[sys.executable, "-c", AS_AT_A_TERMINAL, *args]``.
+AS_AT_A_TERMINAL = (
+    "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "sys.argv[0] = 'sg2vec-edge'; runpy.run_module('sg2vec_edge', run_name='__main__')"
+)
+
+
 def run_in_new_interpreter(*args: str, cwd: Path | None = None, env: dict | None = None) -> subprocess.CompletedProcess:
     """``sg2vec-edge ARGS`` in a fresh interpreter (``env`` added to this one's):
     exit code, stdout, stderr, warnings and all."""

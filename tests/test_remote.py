@@ -23,6 +23,7 @@ import numpy as np
 import pytest
 from boards import board_python, client_key, have_sshd, start_sshd
 from conftest import (
+    AS_AT_A_TERMINAL,
     QUICK,
     REPO,
     WARM_UP,
@@ -308,15 +309,6 @@ def test_trtexec_on_a_board_with_python_36_and_no_onnxruntime(lab, default_expor
     assert "--onnx=artifacts/sg2vec.onnx" in build and "--saveEngine=inputs/sg2vec/model.engine" in build
     assert "--loadEngine=inputs/sg2vec/model.engine" in run and "--exportTimes=inputs/sg2vec/times.json" in run
     assert no_board_processes(lab) == []
-
-
-# sg2vec-edge as a terminal starts it: Ctrl-C raises KeyboardInterrupt. (A shell's
-# background job, as a CI script may run the tests, inherits SIGINT ignored, and Python
-# keeps an ignored SIGINT ignored.)
-AS_AT_A_TERMINAL = (
-    "import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
-    "sys.argv[0] = 'sg2vec-edge'; runpy.run_module('sg2vec_edge', run_name='__main__')"
-)
 
 
 def _started(lab, artifacts: Path, out: Path, *args: str) -> subprocess.Popen:

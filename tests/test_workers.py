@@ -16,7 +16,7 @@ from pathlib import Path
 
 import psutil
 import pytest
-from conftest import REPO, assert_user_error, run_cli
+from conftest import AS_AT_A_TERMINAL, REPO, assert_user_error, run_cli
 from dask_cluster import free_port, start_cluster
 from test_training import separable
 
@@ -58,9 +58,9 @@ def one_process(tmp_path_factory) -> Path:
 
 
 def start(*args: str) -> subprocess.Popen:
-    """``sg2vec-edge ARGS`` in a new interpreter, to be signalled and watched."""
+    """``sg2vec-edge ARGS`` in a new interpreter, as a terminal starts it, to be signalled and watched."""
     return subprocess.Popen(
-        [sys.executable, "-m", "sg2vec_edge", *args],
+        [sys.executable, "-c", AS_AT_A_TERMINAL, *args],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

@@ -13,6 +13,7 @@ seeded untrained ones), fed the same inputs through the same loop.
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -33,17 +34,18 @@ def _runtimes(shared) -> list:
     where there are weights, from ``shared`` = (file name, its bytes, facts, mode,
     weights): one thread each, so that a query's result is the same in any worker."""
     name, data, facts, _, weights = shared
-    runtime = open_facts(name, facts, data=data, threads=1)
-    return [runtime] if weights is None else [runtime, open_facts(name, facts, weights.build())]
+    runtimes = [open_facts(name, facts, data=data, threads=1)]
+    if weights is not None:
+        runtimes.append(open_facts(name, facts, weights.build()))
+    if "torch" in sys.modules:  # a TorchScript file or the reference model (an ONNX file alone needs none)
+        sys.modules["torch"].set_num_threads(1)
+    return runtimes
 
 
 def _predict_clip(shared, clip):
     """p(collision) per frame of ``clip`` from each runtime, queried as the model is
     deployed; the warnings raised."""
-    import torch
-
     _, _, facts, mode, _ = shared
-    torch.set_num_threads(1)
     queries = registry.get(facts["model"]).queries
     queried = np.arange(queries.min_frames - 1, clip.length)  # the frames a query ends on
     with recorded_warnings() as notes:

@@ -181,7 +181,7 @@ def connect(address: str):
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, ValueError, TypeError) as exc:
         raise UserError(
-            f"cannot reach a Dask scheduler at --cluster {address} ({str(exc).splitlines()[0] if str(exc) else exc}): "
+            f"cannot reach a Dask scheduler at --cluster {address} ({first_line(exc)}): "
             "give the address its scheduler prints, e.g. tcp://HOST:8786"
         ) from None
     # The scheduler reads the tasks too (their arguments are this package's objects).
