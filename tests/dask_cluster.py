@@ -60,9 +60,9 @@ class Cluster:
             _end(process)
 
 
-def start_cluster(folder: Path, workers: int = 2) -> Cluster:
-    """A scheduler on a free loopback port and ``workers`` workers of one thread each,
-    returned once every worker has joined."""
+def start_cluster(folder: Path, workers: int = 2, threads: int = 1) -> Cluster:
+    """A scheduler on a free loopback port and ``workers`` workers of ``threads``
+    threads each, returned once every worker has joined."""
     folder.mkdir(parents=True, exist_ok=True)
     port = free_port()
     address = f"tcp://127.0.0.1:{port}"
@@ -71,7 +71,18 @@ def start_cluster(folder: Path, workers: int = 2) -> Cluster:
     )
     started = [
         _start(
-            [DASK, "worker", address, "--host", "127.0.0.1", "--nworkers", "1", "--nthreads", "1", "--no-dashboard"],
+            [
+                DASK,
+                "worker",
+                address,
+                "--host",
+                "127.0.0.1",
+                "--nworkers",
+                "1",
+                "--nthreads",
+                str(threads),
+                "--no-dashboard",
+            ],
             folder / f"worker{number}.log",
         )
         for number in range(workers)

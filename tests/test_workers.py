@@ -6,9 +6,11 @@ half-written; an address where no scheduler listens is one line."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -57,15 +59,38 @@ def one_process(tmp_path_factory) -> Path:
     return out
 
 
-def start(*args: str) -> subprocess.Popen:
-    """``sg2vec-edge ARGS`` in a new interpreter, as a terminal starts it, to be signalled and watched."""
-    return subprocess.Popen(
-        [sys.executable, "-c", AS_AT_A_TERMINAL, *args],
-        cwd=REPO,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+@pytest.fixture
+def start():
+    """``start(*ARGS)``: ``sg2vec-edge ARGS`` in a new interpreter, as a terminal starts
+    it, in a process group of its own (a terminal's Ctrl-C reaches the whole group), to
+    be signalled and watched; whatever of it is left is killed at the end."""
+    started = []
+
+    def begin(*args: str) -> subprocess.Popen:
+        process = subprocess.Popen(
+            [sys.executable, "-c", AS_AT_A_TERMINAL, *args],
+            cwd=REPO,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=True,
+        )
+        started.append(process)
+        return process
+
+    yield begin
+    for process in started:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, signal.SIGKILL)
+        process.communicate()
+
+
+def ctrl_c(process: subprocess.Popen) -> None:
+    """What a terminal's Ctrl-C does: SIGINT to every process of the group."""
+    os.killpg(process.pid, signal.SIGINT)
+
+
+INTERRUPTED = ["sg2vec-edge: interrupted; nothing half-written was left behind"]
 
 
 def local_workers(process: subprocess.Popen, count: int = 2, timeout: float = 60) -> list[psutil.Process]:
@@ -99,10 +124,13 @@ def test_simulate_is_the_same_bytes_on_two_workers_and_on_a_cluster(one_process,
         assert tree(out) == tree(one_process), where
 
 
-def test_a_local_worker_killed_mid_run_has_its_episodes_run_again(one_process, tmp_path):
+def test_a_local_worker_killed_mid_run_has_its_episodes_run_again(one_process, start, tmp_path):
     run = start(*SIMULATE, "--workers", "2", "--out", str(tmp_path / "ds"))
     victim = local_workers(run)[0]
-    time.sleep(3)  # the workers have imported highway-env and are running their first episodes
+    # Past its imports (about 2.5 s of CPU) and into its first episode (about 2 s).
+    deadline = time.monotonic() + 120
+    while sum(victim.cpu_times()[:2]) < 3.5 and time.monotonic() < deadline:
+        time.sleep(0.05)
     victim.kill()
     assert run.poll() is None  # mid-run
     _, err = run.communicate(timeout=300)
@@ -110,7 +138,7 @@ def test_a_local_worker_killed_mid_run_has_its_episodes_run_again(one_process, t
     assert tree(tmp_path / "ds") == tree(one_process)
 
 
-def test_a_cluster_worker_killed_mid_run_has_its_episodes_run_again(one_process, cluster, client, tmp_path):
+def test_a_cluster_worker_killed_mid_run_has_its_episodes_run_again(one_process, cluster, client, start, tmp_path):
     run = start(*SIMULATE, "--cluster", cluster.address, "--out", str(tmp_path / "ds"))
     address = busy_worker(client)
     psutil.Process(client.run(os.getpid, workers=[address])[address]).kill()
@@ -121,7 +149,7 @@ def test_a_cluster_worker_killed_mid_run_has_its_episodes_run_again(one_process,
     client.wait_for_workers(2, timeout=60)  # its nanny restarts it, for the next test
 
 
-def test_ctrl_c_ends_every_local_worker_at_once_and_leaves_nothing(tmp_path):
+def test_ctrl_c_ends_every_local_worker_at_once_and_leaves_nothing(start, tmp_path):
     data = tmp_path / "ds"
     write_dataset(data, separable(12).clips, SG_COLLISION, 15, {"source": "test"})
     # Folds of many epochs: a worker let finish its fold would hold the run for seconds.
@@ -132,21 +160,32 @@ def test_ctrl_c_ends_every_local_worker_at_once_and_leaves_nothing(tmp_path):
     workers = local_workers(run)
     time.sleep(6)  # into the first folds
     assert run.poll() is None
-    run.send_signal(signal.SIGINT)
+    ctrl_c(run)
     interrupted = time.monotonic()
     _, err = run.communicate(timeout=60)
-    assert time.monotonic() - interrupted < 3
-    assert run.returncode == 130 and err.strip().splitlines() == [
-        "sg2vec-edge: interrupted; nothing half-written was left behind"
-    ], err
-    assert not [w for w in workers if w.is_running() and w.status() != psutil.STATUS_ZOMBIE]
+    assert time.monotonic() - interrupted < 10  # a fold left to finish takes a minute
+    assert run.returncode == 130 and err.strip().splitlines() == INTERRUPTED, err
+    _, alive = psutil.wait_procs(workers, timeout=1)
+    assert not alive
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds"]
 
 
-def test_ctrl_c_cancels_the_runs_tasks_on_the_cluster(cluster, client, tmp_path):
+def test_ctrl_c_as_the_workers_start_is_one_line(start, tmp_path):
+    """Before a worker ignores SIGINT itself, the group's SIGINT must not reach it as a
+    KeyboardInterrupt (a traceback of multiprocessing's on stderr)."""
+    run = start(*SIMULATE, "--workers", "2", "--out", str(tmp_path / "ds"))
+    workers = local_workers(run, count=1)
+    ctrl_c(run)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 130 and err.strip().splitlines() == INTERRUPTED, err
+    _, alive = psutil.wait_procs(workers, timeout=5)
+    assert not alive and list(tmp_path.iterdir()) == []
+
+
+def test_ctrl_c_cancels_the_runs_tasks_on_the_cluster(cluster, client, start, tmp_path):
     run = start(*LONG, "--cluster", cluster.address, "--out", str(tmp_path / "ds"))
     busy_worker(client)
-    run.send_signal(signal.SIGINT)
+    ctrl_c(run)
     _, err = run.communicate(timeout=60)
     assert run.returncode == 130, err
     deadline = time.monotonic() + 20
@@ -160,6 +199,21 @@ def test_an_address_without_a_scheduler_is_one_line(tmp_path):
     address = f"tcp://127.0.0.1:{free_port()}"
     result = run_cli(*SIMULATE, "--cluster", address, "--out", str(tmp_path / "ds"))
     assert_user_error(result, f"cannot reach a Dask scheduler at --cluster {address}")
+    # A server that accepts and never speaks: the client's handshake would wait for ever.
+    with socket.create_server(("127.0.0.1", 0)) as silent:
+        address = f"tcp://127.0.0.1:{silent.getsockname()[1]}"
+        result = run_cli(*SIMULATE, "--cluster", address, "--out", str(tmp_path / "ds"))
+    assert_user_error(result, f"nothing at --cluster {address} answered as a Dask scheduler within 5 s")
+    assert not (tmp_path / "ds").exists()
+
+
+def test_a_cluster_of_threaded_workers_is_refused(tmp_path):
+    threaded = start_cluster(tmp_path / "dask", workers=1, threads=2)
+    try:
+        result = run_cli(*SIMULATE, "--cluster", threaded.address, "--out", str(tmp_path / "ds"))
+    finally:
+        threaded.stop()
+    assert_user_error(result, "runs 2 threads: start the cluster's workers with --nthreads 1")
     assert not (tmp_path / "ds").exists()
 
 

@@ -20,6 +20,7 @@ WORKSTATION_MODULES = ("torch", "onnx", "onnxscript")
 EXTRAS = {
     **dict.fromkeys(("highway_env", "gymnasium", "sklearn", "cv2", "tqdm"), "train"),
     "matplotlib": "plot",
+    "distributed": "cluster",
 }
 
 

@@ -95,11 +95,20 @@ def worker_count(text: str) -> int:
     return number(int, 1, cpus, why="more worker processes than the CPUs this process may use only contend")(text)
 
 
+# The transports of distributed a client reaches a scheduler by (inproc is one process's own).
+CLUSTER_SCHEMES = ("tcp", "tls", "ws", "wss")
+
+
 def cluster_address(text: str) -> str:
-    """A Dask scheduler's address: ``PROTOCOL://HOST:PORT``, or ``HOST:PORT`` (tcp)."""
-    if not re.fullmatch(r"([a-z][a-z0-9+.-]*://)?[^\s:/]+(:\d{1,5})?|[a-z]+://\[[0-9a-fA-F:]+\](:\d{1,5})?", text):
-        raise argparse.ArgumentTypeError(f"'{text[:80]}' is not a Dask scheduler address such as tcp://HOST:8786")
-    return text
+    """A Dask scheduler's address: ``SCHEME://HOST:PORT`` (tcp, tls, ws, wss), or
+    ``HOST:PORT`` for tcp; the port from 1 to 65535."""
+    found = re.fullmatch(r"(?:([a-z]+)://)?(\[[0-9a-fA-F:]+\]|[^\s:/\[\]]+):(\d{1,5})", text)
+    if not found or (found[1] or "tcp") not in CLUSTER_SCHEMES or not 1 <= int(found[3]) <= 65535:
+        raise argparse.ArgumentTypeError(
+            f"'{text[:80]}' is not a Dask scheduler address such as tcp://HOST:8786 "
+            f"({', '.join(CLUSTER_SCHEMES)}; a port from 1 to 65535)"
+        )
+    return text if found[1] else f"tcp://{text}"
 
 
 def add_workers(parser: argparse.ArgumentParser, what: str) -> None:

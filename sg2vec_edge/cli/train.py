@@ -38,8 +38,8 @@ def register(commands) -> None:
     train.add_argument(
         "--threads",
         type=threads,
-        help=f"torch threads per worker (default {default_threads}, at most the CPUs over the local --workers); "
-        "the results depend on it, so keep it to compare runs",
+        help=f"torch threads per worker (default {default_threads}, whatever --workers); the results depend on it, "
+        "so keep it to compare runs",
     )
     default_rates = ", ".join(f"{m.name} {m.training.learning_rate:g}" for m in registry.MODELS)
     train.add_argument(
@@ -98,9 +98,14 @@ def _train(args) -> int:
     checkpoint, metrics_file = run_files(args.out, args.model)
     dataset = read_dataset(args.data)
     workers = chosen_workers(args)
-    threads = args.threads
-    if threads is None and workers.count > 1:  # N processes x threads within the CPUs
-        threads = max(1, min(registry.get(args.model).training.threads, len(usable_cpus()) // workers.count))
+    # Not fewer threads for more workers: the thread count changes a float's last bits,
+    # and the results are to be the same bytes whatever --workers.
+    threads = args.threads or registry.get(args.model).training.threads
+    if workers.count > 1 and workers.count * threads > len(usable_cpus()):
+        print(
+            f"{workers.count} workers x {threads} torch threads oversubscribe the {len(usable_cpus())} CPUs this "
+            "process may use: --threads 1 would run faster (its results differ from these in the last bits)"
+        )
     settings = Settings(
         model=args.model,
         mode=args.mode,
@@ -109,7 +114,7 @@ def _train(args) -> int:
         epochs=args.epochs,
         patience=args.patience,
         windows_per_clip=args.windows_per_clip,
-        threads=threads,
+        threads=args.threads,
         skip_unusable=args.skip_unusable,
         learning_rate=args.learning_rate,
     )

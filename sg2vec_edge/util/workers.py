@@ -13,14 +13,17 @@ caller, which then writes nothing.
 from __future__ import annotations
 
 import concurrent.futures
+import logging
 import multiprocessing
+import platform
 import signal
+import socket
 import threading
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from importlib import metadata
 
 from ..errors import UserError, first_line
+from .versions import installed
 
 # Pools broken, in a row without a task finishing, before a local run gives up: a task
 # that kills its worker every time is a bug or a machine out of memory, not bad luck.
@@ -74,9 +77,12 @@ def run_tasks(
             return _on_cluster(function, tasks, workers.cluster, shared, finished)
         if workers.in_process:
             results = []
-            for index, task in enumerate(tasks):
-                results.append(function(shared, task))
-                finished(index, results[-1])
+            try:
+                for index, task in enumerate(tasks):
+                    results.append(function(shared, task))
+                    finished(index, results[-1])
+            finally:
+                _made.clear()  # what the tasks set up for ``shared``, kept no longer than the run
             return results
         return _in_processes(function, tasks, workers.count, shared, finished)
 
@@ -140,9 +146,19 @@ def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finis
         )
         idle = False
         try:
-            futures = {
-                pool.submit(_call, function, task): index for index, task in enumerate(tasks) if index not in results
-            }
+            # A terminal's Ctrl-C reaches the whole process group: held back while the
+            # workers start, as submit spawns them (they inherit the mask, and ignore
+            # SIGINT once they run), then delivered to this process. After the pool is
+            # made: starting multiprocessing's resource tracker unblocks SIGINT.
+            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+            try:
+                futures = {
+                    pool.submit(_call, function, task): index
+                    for index, task in enumerate(tasks)
+                    if index not in results
+                }
+            finally:
+                signal.pthread_sigmask(signal.SIG_SETMASK, held)
             for future in concurrent.futures.as_completed(futures):
                 try:
                     result = future.result()
@@ -157,8 +173,8 @@ def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finis
             broken += 1
             if broken >= MOST_BROKEN_POOLS:
                 raise UserError(
-                    f"worker processes died {broken} times in a row before a task finished (out of memory?): "
-                    "run with fewer --workers"
+                    f"worker processes died {broken} times in a row before a task finished (killed, or out of "
+                    "memory?): run with fewer --workers"
                 )
         finally:
             _end(pool, kill=not idle)
@@ -168,42 +184,102 @@ def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finis
 # ---- a Dask cluster -----------------------------------------------------------------
 
 
+def _answers(address: str) -> None:
+    """Refuse a tcp address where nothing listens, or where what listens says nothing
+    within the timeout: a Dask scheduler greets each connection at once, and the
+    client's own handshake would wait for ever on a server that never writes."""
+    scheme, _, rest = address.partition("://")
+    if scheme in ("tls", "wss"):
+        import dask.config
+
+        if not dask.config.get("distributed.comm.tls.ca-file", None):
+            raise UserError(
+                f"--cluster {address} needs Dask's TLS settings, which its configuration lacks: set "
+                "distributed.comm.tls.ca-file (and the client's certificate and key) as Dask's TLS docs say"
+            )
+    if scheme != "tcp":
+        return
+    host, _, port = rest.rpartition(":")
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT_S) as probe:
+            probe.settimeout(CONNECT_TIMEOUT_S)
+            greeted = probe.recv(1, socket.MSG_PEEK)
+    except TimeoutError:
+        raise UserError(
+            f"nothing at --cluster {address} answered as a Dask scheduler within {CONNECT_TIMEOUT_S:g} s: "
+            "give the address its scheduler prints, e.g. tcp://HOST:8786"
+        ) from None
+    except OSError as exc:
+        raise UserError(
+            f"cannot reach a Dask scheduler at --cluster {address} ({exc.strerror or exc}): "
+            "give the address its scheduler prints, e.g. tcp://HOST:8786"
+        ) from None
+    if not greeted:
+        raise UserError(f"what listens at --cluster {address} closed the connection: it is no Dask scheduler")
+
+
+def stack_versions() -> dict:
+    """The versions that make a task's result what it is, as a worker reports them."""
+    names = ("sg2vec-edge", "torch", "numpy", "onnxruntime", "highway-env", "gymnasium", "scikit-learn")
+    return {"python": platform.python_version(), **{name: installed(name) for name in names}}
+
+
 def connect(address: str):
-    """A client of the Dask scheduler at ``address``, whose workers run this version of
-    sg2vec-edge; an unreachable address, or workers without it, is one line."""
+    """A client of the Dask scheduler at ``address``, whose scheduler and workers run
+    the versions this process does, one thread each; an unreachable address, or
+    anything else, is one line."""
     try:
         from distributed import Client
     except ModuleNotFoundError as exc:
         raise UserError(
             "--cluster needs Dask's distributed, which this install lacks: pip install 'sg2vec-edge[cluster]'"
         ) from exc
+    _answers(address)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
-    except (OSError, ValueError, TypeError) as exc:
+    except Exception as exc:  # noqa: BLE001 - a server that is no scheduler can make the client raise anything
         raise UserError(
             f"cannot reach a Dask scheduler at --cluster {address} ({first_line(exc)}): "
             "give the address its scheduler prints, e.g. tcp://HOST:8786"
         ) from None
+    try:
+        _check_cluster(client, address)
+    except BaseException:
+        client.close()
+        raise
+    return client
+
+
+def _check_cluster(client, address: str) -> None:
     # The scheduler reads the tasks too (their arguments are this package's objects).
     try:
-        versions = {"scheduler": client.run_on_scheduler(metadata.version, "sg2vec-edge")}
-        versions.update(client.run(metadata.version, "sg2vec-edge"))
+        reported = {"the scheduler": client.run_on_scheduler(stack_versions)}
+        reported.update(client.run(stack_versions))
     except Exception as exc:  # noqa: BLE001 - whatever a remote import raises, said in one line
-        client.close()
         raise UserError(
-            f"the Dask cluster at {address} cannot run sg2vec-edge ({first_line(exc)}): install it on its "
-            "scheduler and workers"
+            f"the Dask cluster at {address} cannot run sg2vec-edge ({first_line(exc)}): install this sg2vec-edge "
+            "on its scheduler and workers"
         ) from None
-    wanted = metadata.version("sg2vec-edge")
-    others = {where: v for where, v in versions.items() if v != wanted}
-    if len(versions) == 1 or others:
-        client.close()
-        found = "no workers" if len(versions) == 1 else f"sg2vec-edge {', '.join(sorted(set(others.values())))}"
+    if len(reported) == 1:
+        raise UserError(f"the Dask cluster at {address} has no workers: start some (dask worker {address})")
+    wanted = stack_versions()
+    for where, versions in reported.items():
+        # The scheduler only reads the tasks: it may lack what runs them.
+        names = ("sg2vec-edge",) if where == "the scheduler" else tuple(wanted)
+        differ = [f"{k} {versions.get(k)} (here {wanted[k]})" for k in names if versions.get(k) != wanted[k]]
+        if differ:
+            raise UserError(
+                f"{where} of the Dask cluster at {address} runs {', '.join(differ)}: give the cluster the same "
+                "versions as this machine, so that its results are what this machine's would be"
+            )
+    # Tasks of one process share its simulator, torch's seed and thread count.
+    threaded = {worker: n for worker, n in client.nthreads().items() if n != 1}
+    if threaded:
+        worker, n = next(iter(threaded.items()))
         raise UserError(
-            f"the Dask cluster at {address} has {found}: start its scheduler and workers with sg2vec-edge "
-            f"{wanted} installed"
+            f"the Dask worker {worker} runs {n} threads: start the cluster's workers with --nthreads 1 "
+            "(as many per node as it has cores), since tasks of one process share its simulator and torch"
         )
-    return client
 
 
 def _on_cluster(function: Callable, tasks: Sequence, address: str, shared, finished) -> list:
@@ -211,6 +287,10 @@ def _on_cluster(function: Callable, tasks: Sequence, address: str, shared, finis
 
     client = connect(address)
     futures = []
+    # The client's own log lines (reconnecting to a lost scheduler) would bury the one line a failure gets.
+    log = logging.getLogger("distributed")
+    level = log.level
+    log.setLevel(logging.CRITICAL)
     try:
         # On every worker, so that a worker's death loses no copy the others need.
         shared_data = client.scatter(shared, broadcast=True, hash=False) if shared is not None else None
@@ -218,6 +298,8 @@ def _on_cluster(function: Callable, tasks: Sequence, address: str, shared, finis
         index_of = {future.key: index for index, future in enumerate(futures)}
         results: dict[int, object] = {}
         for future, result in as_completed(futures, loop=client.loop, with_results=True):
+            if future.cancelled():  # the scheduler lost: as_completed gives the error as the result
+                raise UserError(f"the Dask scheduler at {address} went away mid-run: nothing was written")
             results[index_of[future.key]] = result
             finished(index_of[future.key], result)
         return [results[index] for index in range(len(tasks))]
@@ -226,7 +308,12 @@ def _on_cluster(function: Callable, tasks: Sequence, address: str, shared, finis
             f"workers of the Dask cluster at {address} died again and again running one task (out of memory?): "
             "give its workers more memory each, or fewer workers per node"
         ) from None
+    except (OSError, TimeoutError) as exc:  # the connection to the scheduler, lost
+        raise UserError(
+            f"lost the Dask scheduler at {address} mid-run ({first_line(exc)}): nothing was written"
+        ) from None
     finally:
         if futures:
             client.cancel(futures)
         client.close()
+        log.setLevel(level)
