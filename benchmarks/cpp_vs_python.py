@@ -14,14 +14,13 @@ nothing is asserted. The harness is built on first use, as ``profile`` builds it
 from __future__ import annotations
 
 import argparse
-import json
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from docs_page import write_section
+from docs_page import run
 from performance import ait
 
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
@@ -40,17 +39,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--duration", type=float, default=3.0, help="run window per measurement, s")
     parser.add_argument("--rounds", type=int, default=3, help="Python/C++ alternations per pair")
-    parser.add_argument("--json", type=Path, help="write the figures here")
-    parser.add_argument("--docs", type=Path, help="also write the figures into this page (docs/benchmarks.md)")
-    parser.add_argument("--render", type=Path, metavar="JSON", help="no measuring: the figures of this earlier run")
-    args = parser.parse_args()
-    results = json.loads(args.render.read_text()) if args.render else measure(args)
-    if args.json and not args.render:
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
-    print(render(results))
-    if args.docs:
-        write_section(args.docs, "cpp_vs_python.py", TITLE, results, render(results))
-        print(f"wrote {args.docs}")
+    run(parser, "cpp_vs_python.py", TITLE, measure, render)
 
 
 def measure(args) -> dict:

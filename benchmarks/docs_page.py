@@ -5,6 +5,7 @@ section again: no figure on the page is copied by hand."""
 
 from __future__ import annotations
 
+import argparse
 import json
 from pathlib import Path
 
@@ -54,3 +55,20 @@ def write_section(page: Path, name: str, title: str, results: dict, markdown: st
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / f"{Path(name).stem}.json").write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
     page.write_text(text)
+
+
+def run(parser: argparse.ArgumentParser, name: str, title: str, measure, render) -> None:
+    """A benchmark's command line: ``parser`` (its own options) with ``--json``,
+    ``--docs`` and ``--render`` added; measure (or read an earlier run), print the
+    figures, and write them where asked, ``--docs`` as section ``title`` of ``name``."""
+    parser.add_argument("--json", type=Path, help="write the figures here")
+    parser.add_argument("--docs", type=Path, help="also write the figures into this page (docs/benchmarks.md)")
+    parser.add_argument("--render", type=Path, metavar="JSON", help="no measuring: the figures of this earlier run")
+    args = parser.parse_args()
+    results = json.loads(args.render.read_text()) if args.render else measure(args)
+    if args.json and not args.render:
+        args.json.write_text(json.dumps(results, indent=1) + "\n")
+    print(render(results))
+    if args.docs:
+        write_section(args.docs, name, title, results, render(results))
+        print(f"wrote {args.docs}")

@@ -19,14 +19,13 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-from docs_page import write_section
+from docs_page import run
 
 from sg2vec_edge.cli.arguments import usable_cpus
 from sg2vec_edge.datasets.simulation import simulate_dataset
@@ -41,17 +40,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--clips", type=int, default=16, help="clips per run")
     parser.add_argument("--rounds", type=int, default=2, help="alternations of the candidates")
-    parser.add_argument("--json", type=Path, help="write the figures here")
-    parser.add_argument("--docs", type=Path, help="also write the figures into this page (docs/benchmarks.md)")
-    parser.add_argument("--render", type=Path, metavar="JSON", help="no measuring: the figures of this earlier run")
-    args = parser.parse_args()
-    results = json.loads(args.render.read_text()) if args.render else measure(args)
-    if args.json and not args.render:
-        args.json.write_text(json.dumps(results, indent=1) + "\n")
-    print(render(results))
-    if args.docs:
-        write_section(args.docs, "workers.py", TITLE, results, render(results))
-        print(f"wrote {args.docs}")
+    run(parser, "workers.py", TITLE, measure, render)
 
 
 def _digest(folder: Path) -> str:

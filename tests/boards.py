@@ -31,7 +31,7 @@ def _keygen(path: Path) -> str:
     return (path.with_suffix(".pub")).read_text().strip()
 
 
-def _free_port() -> int:
+def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
@@ -69,7 +69,7 @@ def start_sshd(folder: Path, alias: str, client_key: Path, cache: Path) -> Sshd:
     host_public = _keygen(host_key)
     authorized = folder / "authorized_keys"
     authorized.write_text(client_key.with_suffix(".pub").read_text())
-    port = _free_port()
+    port = free_port()
     config = folder / f"{alias}-sshd_config"
     config.write_text(
         f"Port {port}\nListenAddress 127.0.0.1\nHostKey {host_key}\nAuthorizedKeysFile {authorized}\n"

@@ -18,8 +18,9 @@ from pathlib import Path
 
 import psutil
 import pytest
+from boards import free_port
 from conftest import AS_AT_A_TERMINAL, REPO, assert_user_error, run_cli
-from dask_cluster import free_port, start_cluster
+from dask_cluster import start_cluster
 from test_training import separable
 
 from sg2vec_edge.datasets.format import write_dataset

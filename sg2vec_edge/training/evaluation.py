@@ -22,7 +22,7 @@ from ..errors import GraphError, UserError
 from ..models import registry
 from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
-from ..util.files import cannot, file_sha256
+from ..util.files import file_sha256, read_input
 from ..util.workers import Workers, per_process, run_tasks
 from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, scored
@@ -139,7 +139,7 @@ def evaluate(
             )
     # The weights to compare with are found (or refused) before the artifact runs.
     weights = reference_weights(facts, checkpoint, artifact) if reference else None
-    shared = (artifact.name, _read_artifact(artifact), facts, mode, weights)
+    shared = (artifact.name, read_input(artifact, "exported file"), facts, mode, weights)
     with recorded_warnings() as notes:
         per_clip = run_tasks(_predict_clip, clips, workers, shared, describe="evaluate", unit="clip")
         predictions = [runs[0] for runs, _ in per_clip]
@@ -169,10 +169,3 @@ def evaluate(
             }
     # The clips' own warnings first, in clip order, then this process's.
     return {**result, "warnings": list(dict.fromkeys([n for _, task in per_clip for n in task] + notes))}
-
-
-def _read_artifact(artifact: Path) -> bytes:
-    try:
-        return artifact.read_bytes()
-    except OSError as exc:
-        raise cannot("read", artifact, exc) from exc

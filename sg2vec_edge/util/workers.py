@@ -29,6 +29,7 @@ from .versions import installed
 # that kills its worker every time is a bug or a machine out of memory, not bad luck.
 MOST_BROKEN_POOLS = 3
 CONNECT_TIMEOUT_S = 5.0
+GIVE_ADDRESS = "give the address its scheduler prints, e.g. tcp://HOST:8786"
 
 
 @dataclass(frozen=True)
@@ -207,12 +208,11 @@ def _answers(address: str) -> None:
     except TimeoutError:
         raise UserError(
             f"nothing at --cluster {address} answered as a Dask scheduler within {CONNECT_TIMEOUT_S:g} s: "
-            "give the address its scheduler prints, e.g. tcp://HOST:8786"
+            + GIVE_ADDRESS
         ) from None
     except OSError as exc:
         raise UserError(
-            f"cannot reach a Dask scheduler at --cluster {address} ({exc.strerror or exc}): "
-            "give the address its scheduler prints, e.g. tcp://HOST:8786"
+            f"cannot reach a Dask scheduler at --cluster {address} ({exc.strerror or exc}): " + GIVE_ADDRESS
         ) from None
     if not greeted:
         raise UserError(f"what listens at --cluster {address} closed the connection: it is no Dask scheduler")
@@ -239,8 +239,7 @@ def connect(address: str):
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except Exception as exc:  # noqa: BLE001 - a server that is no scheduler can make the client raise anything
         raise UserError(
-            f"cannot reach a Dask scheduler at --cluster {address} ({first_line(exc)}): "
-            "give the address its scheduler prints, e.g. tcp://HOST:8786"
+            f"cannot reach a Dask scheduler at --cluster {address} ({first_line(exc)}): " + GIVE_ADDRESS
         ) from None
     try:
         _check_cluster(client, address)
