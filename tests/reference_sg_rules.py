@@ -6,6 +6,10 @@ coordinates (``location`` [x, y, z], ``rotation`` [yaw in degrees, ...],
 ``lane_idx``), with names that say their type. Only what a frame of cars,
 pedestrians, motorcycles, bicycles, traffic lights and signs needs is kept; networkx
 is replaced by a node list and an edge list (a MultiDiGraph keeps every edge added).
+
+The public code's CARLA path feeds these rules CARLA's world locations, in metres, and
+its recorder (AICPS/roadscene2vec, ``roadscene2vec/data/gen/lane_change_recorder.py``)
+keeps only the actors within 100 m of the ego: ``recorded`` transcribes that filter.
 """
 
 from __future__ import annotations
@@ -106,9 +110,21 @@ def extract_relations(a, b):
     return []  # every other pair's function returns no relation
 
 
-def scene_graph(framedict) -> tuple[list[str], list[tuple[str, int, str]]]:
+def recorded(framedict, within: float = 100.0):
+    """The frame as the CARLA recorder keeps it: the actors within ``within`` (metres)
+    of the ego, by the distance of their locations; signs as they are."""
+    ego = framedict["ego"]["location"]
+    near = {k: a for k, a in framedict["actors"].items() if math.dist(a["location"], ego) <= within}
+    return {**framedict, "actors": near}
+
+
+def scene_graph(framedict, lane_thresholds=(LANE_THRESHOLD, CENTER_LANE_THRESHOLD), in_view=True):
     """``SceneGraph(framedict)``: the node names in the order they were added, and
-    every edge as (source name, relation id, destination name)."""
+    every edge as (source name, relation id, destination name). ``lane_thresholds``
+    are the public code's 6 and 9 in the units of the locations; ``in_view`` False
+    keeps every actor, not only those in the view cone (a departure the project
+    offers, ``Rules.view`` "around")."""
+    lane_threshold, center_lane_threshold = lane_thresholds
     nodes, edges = [], []
 
     def relate(relation):
@@ -143,17 +159,17 @@ def scene_graph(framedict) -> tuple[list[str], list[tuple[str, int, str]]]:
                 inner_product = x1 * x2 + y1 * y2
                 length_product = math.sqrt(x1**2 + y1**2) + math.sqrt(x2**2 + y2**2)
                 degree = math.degrees(math.acos(inner_product / length_product))
-                if degree <= 80 or 280 <= degree <= 360:
+                if degree <= 80 or 280 <= degree <= 360 or not in_view:
                     node = Node(actor_id, attr, None)
                     node.type = actor_type(node)
                     node.name = NAMES[node.type] + ":" + actor_id
                     nodes.append(node)
                     y_diff = rotated_y(*attr["location"][:2]) - rotated_y(*ego.attr["location"][:2])
-                    if y_diff < -LANE_THRESHOLD:
+                    if y_diff < -lane_threshold:
                         relate([node, ISIN, lanes["left"]])
-                    elif y_diff > LANE_THRESHOLD:
+                    elif y_diff > lane_threshold:
                         relate([node, ISIN, lanes["right"]])
-                    if abs(y_diff) <= CENTER_LANE_THRESHOLD:
+                    if abs(y_diff) <= center_lane_threshold:
                         relate([node, ISIN, lanes["middle"]])
     for a, b in itertools.combinations(nodes, 2):
         if a.name != b.name and ROAD not in (a.type, b.type):

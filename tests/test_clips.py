@@ -65,7 +65,7 @@ def test_extract_names_the_max_nodes_a_crowded_dataset_needs(tmp_path):
     assert result.returncode == 0, result.stderr
     # 60 nodes in every frame: twice that, to a multiple of 8.
     assert (
-        "60 to 60 nodes, 99.9% of the frames at most 60: export sg2vec with --max-nodes 120 (the default 56 holds "
+        "60 to 60 nodes, 99.9% of the frames at most 60: export sg2vec with --max-nodes 120 (the default 32 holds "
         "0.0% of the frames)" in result.stdout
     )
 
@@ -192,7 +192,7 @@ def test_extract_makes_a_dataset_from_boxes_and_a_video(tmp_path):
     assert got.images.shape == (6, 64, 64) and got.images.dtype == np.uint8
     assert abs(int(got.images[5].mean()) - (30 + 20 * 5)) <= 3  # decoded, grayscale, resized
     assert [g.num_nodes for g in got.graphs] == [6, 7, 5, 5, 5, 5]
-    assert "scene graphs of 5 to 7 nodes, 99.9% of the frames at most 7: the default N_max 56 holds them all" in (
+    assert "scene graphs of 5 to 7 nodes, 99.9% of the frames at most 7: the default N_max 32 holds them all" in (
         result.stdout
     )
     car = got.graphs[0]

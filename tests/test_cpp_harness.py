@@ -113,7 +113,7 @@ def test_padding_refuses_what_python_refuses(cache, pyg_exports, tmp_path):
     too_many = cpp_harness.write_inputs("sg2vec", [graph], tmp_path)
     done = run_harness(binaries["cpp-onnxruntime"], model, too_many, *QUICK)
     assert done.returncode == 2 and done.stdout == ""
-    assert "60 nodes but the model was exported for N_max=56: re-export with --max-nodes 60" in done.stderr
+    assert "60 nodes but the model was exported for N_max=32: re-export with --max-nodes 60" in done.stderr
     small = scene_graph(np.eye(8, dtype=np.float32)[:3], [[0, 1], [1, 2]], [3, 12])
     bad_relation = cpp_harness.write_inputs("sg2vec", [small], tmp_path)
     done = run_harness(binaries["cpp-onnxruntime"], model, bad_relation, *QUICK)

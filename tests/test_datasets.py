@@ -162,7 +162,7 @@ def test_a_recorded_frame_larger_than_n_max_is_a_user_error(tmp_path, generator_
     result = profile_cli(
         pyg_exports[8], tmp_path / "p", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", str(path)
     )
-    assert_user_error(result, "N_max=56")
+    assert_user_error(result, "N_max=32")
     assert not (tmp_path / "p").exists() or not list((tmp_path / "p").glob("*.json"))
 
 

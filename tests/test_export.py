@@ -72,7 +72,7 @@ def test_default_export_writes_every_artifact_of_the_bundled_weights(default_exp
     assert manifest["models"]["sg2vec"]["params"] == 73_949
     assert manifest["models"]["dpm"]["params"] == 688_616
     sg2vec = manifest["models"]["sg2vec"]
-    assert (sg2vec["n_max"], sg2vec["R"], sg2vec["F"], sg2vec["pooling_ratio"]) == (56, 12, 8, 0.25)
+    assert (sg2vec["n_max"], sg2vec["R"], sg2vec["F"], sg2vec["pooling_ratio"]) == (32, 12, 8, 0.25)
     assert sg2vec["vocabulary"]["relations"][1] == "near_coll"
     assert sg2vec["target"]["name"] == "host"
     for artifact in manifest["artifacts"]:
@@ -130,12 +130,12 @@ def test_every_artifact_carries_the_manifest_facts(default_export):
             assert facts[key] == model[key], key
         assert facts["artifact"]["file"] == name
     props = {p.key: p.value for p in onnx.load(str(out / "sg2vec.onnx")).metadata_props}
-    assert (props["n_max"], props["num_relations"], props["num_features"]) == ("56", "12", "8")
+    assert (props["n_max"], props["num_relations"], props["num_features"]) == ("32", "12", "8")
     # As a C++ program reads them: torch::jit::load's extra files map, filled in by name.
     extra = {"manifest.json": "", "n_max": "", "num_relations": "", "lstm_dim": ""}
     torch.jit.load(str(out / "sg2vec.torchscript.pt"), _extra_files=extra)
-    assert json.loads(extra["manifest.json"])["n_max"] == 56
-    assert (extra["n_max"], extra["num_relations"], extra["lstm_dim"]) == (b"56", b"12", b"20")
+    assert json.loads(extra["manifest.json"])["n_max"] == 32
+    assert (extra["n_max"], extra["num_relations"], extra["lstm_dim"]) == (b"32", b"12", b"20")
 
 
 @pytest.mark.parametrize("num_features", FEATURES)
@@ -305,7 +305,7 @@ def test_the_runner_refuses_a_graph_larger_than_n_max(pyg_exports):
     from sg2vec_edge.scenegraph.synthetic import random_frame
 
     runner = ClipRunner(pyg_exports[8] / "sg2vec.onnx")
-    with pytest.raises(GraphError, match="N_max=56"):
+    with pytest.raises(GraphError, match="N_max=32"):
         runner.step(random_frame(np.random.default_rng(0), 52))
 
 

@@ -9,17 +9,26 @@ import json
 import math
 import os
 from collections import Counter
+from dataclasses import replace
 
 import numpy as np
 import pytest
 import reference_sg_rules
 from conftest import assert_user_error, run_cli, run_in_new_interpreter
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from sg2vec_edge.datasets.detections import homography, to_ground
 from sg2vec_edge.errors import DetectionsError, UserError
-from sg2vec_edge.scenegraph.extraction import FEET_PER_METRE, RoadObject, frame_graph, to_ego_frame
+from sg2vec_edge.scenegraph.extraction import (
+    CAMERA_RULES,
+    FEET_PER_METRE,
+    SIMULATION_RULES,
+    RoadObject,
+    Rules,
+    frame_graph,
+    to_ego_frame,
+)
 
 # The vocabulary's ids, written out rather than imported: the test holds the code to them.
 CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
@@ -69,6 +78,44 @@ def test_beyond_16_ft_a_car_is_a_node_with_lanes_and_no_relation_to_the_ego():
     graph = frame_graph([RoadObject(CAR, 16.01, 0.0, lane=0), RoadObject(CAR, 400.0, 13.0, lane=1)])
     assert graph.num_nodes == 7
     assert {(s, d) for s, d, r in edges(graph) if r != IS_IN} == set()
+
+
+@pytest.mark.parametrize("metres, relation", [(3.9, NEAR_COLL), (6.9, SUPER_NEAR), (9.9, VERY_NEAR), (15.9, NEAR)])
+def test_in_metres_the_same_thresholds_reach_3_3_times_as_far(metres, relation):
+    car = RoadObject(CAR, metres * FEET_PER_METRE, 0.0, lane=0)
+    assert between(frame_graph([car], SIMULATION_RULES), FIRST, EGO) == {relation, IN_D_FRONT_OF}
+    in_feet = between(frame_graph([car], CAMERA_RULES), FIRST, EGO)
+    assert in_feet == ({NEAR, IN_D_FRONT_OF} if metres * FEET_PER_METRE <= 16 else set())
+
+
+def test_in_metres_nothing_is_related_beyond_16_m_and_nothing_recorded_beyond_100_m():
+    ahead = [RoadObject(CAR, m * FEET_PER_METRE, 0.0, lane=0) for m in (16.1, 99.0, 101.0)]
+    graph = frame_graph(ahead, SIMULATION_RULES)
+    assert graph.num_nodes == 5 + 2
+    assert {(s, d) for s, d, r in edges(graph) if r != IS_IN} == set()
+    assert frame_graph(ahead, CAMERA_RULES).num_nodes == 5 + 3  # no range on camera data
+
+
+def test_the_lanes_bounds_stay_in_feet_whatever_the_unit():
+    # 13 ft (4 m) to the right, the next lane: a right-lane node in both units, not a middle-lane one.
+    graph = frame_graph([RoadObject(CAR, 200.0, 13.0)], SIMULATION_RULES)
+    assert {d for s, d, r in edges(graph) if s == FIRST and r == IS_IN} == {3}
+
+
+def test_around_keeps_road_users_behind_and_alongside_that_the_cone_drops():
+    behind, alongside = RoadObject(CAR, -20.0, 0.0, lane=0), RoadObject(CAR, 0.0, 13.0, lane=1)
+    around = frame_graph([behind, alongside], replace(SIMULATION_RULES, view="around"))
+    assert around.num_nodes == 7 and between(around, EGO, FIRST) == {SUPER_NEAR, IN_D_FRONT_OF}  # 6.1 m
+    assert between(around, FIRST + 1, EGO) == {NEAR_COLL, AT_S_REAR_OF, TO_RIGHT_OF}
+    assert frame_graph([behind, alongside], SIMULATION_RULES).num_nodes == 5
+
+
+def test_the_rules_record_themselves_and_refuse_what_they_cannot_mean():
+    assert Rules.from_dict(SIMULATION_RULES.as_dict()) == SIMULATION_RULES
+    assert Rules.from_dict(None) == CAMERA_RULES  # a dataset made before the rules were recorded
+    for bad in ({"unit": "yd"}, {"view": "up"}, {"range_m": 0.0}, {"range_m": math.inf}):
+        with pytest.raises(ValueError):
+            Rules(**bad)
 
 
 @pytest.mark.parametrize(
@@ -160,29 +207,46 @@ WORLD_TYPES = {
 }
 
 
-@settings(max_examples=300, deadline=None)
+# Actors' offsets from the ego, in metres: near it (where the relations are) and as far as beyond the range.
+OFFSETS = st.one_of(st.floats(-8, 8), st.floats(-140, 140))
+PATHS = {
+    # The camera path: the thresholds in feet (the paper's text), the oracle fed feet.
+    "feet": (CAMERA_RULES, FEET_PER_METRE, None, (6, 9)),
+    # The CARLA path: the oracle fed metres, through the recorder's 100 m; the lanes' bounds
+    # stay 6 and 9 ft (a departure, ``extraction``'s docstring).
+    "metres": (SIMULATION_RULES, 1.0, 100.0, (6 / FEET_PER_METRE, 9 / FEET_PER_METRE)),
+    "metres, around": (replace(SIMULATION_RULES, view="around"), 1.0, 100.0, (6 / FEET_PER_METRE, 9 / FEET_PER_METRE)),
+}
+
+
+def off_bound(heading_degrees: float, dx: float, dy: float) -> bool:
+    bearing = (heading_degrees - math.degrees(math.atan2(dy, dx))) % 45.0
+    return 1e-5 < bearing < 45.0 - 1e-5
+
+
+@pytest.mark.parametrize("path", sorted(PATHS))
+@settings(max_examples=200, deadline=None)
 @given(
     ego=st.tuples(st.floats(-500, 500), st.floats(-500, 500), st.floats(-180, 180), st.integers(0, 3)),
     actors=st.lists(
-        st.tuples(
-            st.sampled_from(sorted(WORLD_TYPES)),
-            st.floats(-8, 8),
-            st.floats(-8, 8),
-            st.floats(-180, 180),
-            st.integers(0, 3),
-        ),
+        st.tuples(st.sampled_from(sorted(WORLD_TYPES)), OFFSETS, OFFSETS, st.floats(-180, 180), st.integers(0, 3)),
         max_size=8,
     ),
 )
-def test_the_graph_is_the_public_codes_on_random_scenes(ego, actors):
+def test_the_graph_is_the_public_codes_on_random_scenes(path, ego, actors):
     """World positions in metres around an ego anywhere, headed anyhow; the oracle
-    (the public code transcribed) gets them in feet, as its thresholds are."""
+    (the public code transcribed) gets them in the unit its thresholds are read in."""
+    rules, unit, within, lanes = PATHS[path]
+    # The public code's bearing divides by the distance: an actor on the ego's very spot has none.
+    assume(all(math.hypot(dx, dy) > 1e-3 for _, dx, dy, _, _ in actors))
     ex, ey, eyaw, elane = ego
-    feet = FEET_PER_METRE
+    # Bearings within a hair of a sector's bound fall on either side with the last bit of a
+    # world coordinate (the hand-placed cases above test the bounds themselves).
+    assume(all(off_bound(eyaw, dx, dy) and off_bound(yaw, -dx, -dy) for _, dx, dy, yaw, _ in actors))
     framedict = {
         "ego": {
             "name": "Tesla model3",
-            "location": [ex * feet, ey * feet, 0.0],
+            "location": [ex * unit, ey * unit, 0.0],
             "rotation": [eyaw, 0, 0],
             "lane_idx": elane,
         },
@@ -193,7 +257,7 @@ def test_the_graph_is_the_public_codes_on_random_scenes(ego, actors):
     for k, (kind, dx, dy, yaw, lane) in enumerate(actors):
         attr = {
             "name": WORLD_TYPES[kind],
-            "location": [(ex + dx) * feet, (ey + dy) * feet, 0.0],
+            "location": [(ex + dx) * unit, (ey + dy) * unit, 0.0],
             "rotation": [yaw, 0, 0],
             "lane_idx": lane,
         }
@@ -201,8 +265,10 @@ def test_the_graph_is_the_public_codes_on_random_scenes(ego, actors):
         x, y = to_ego_frame((ex + dx, ey + dy), (ex, ey), math.radians(eyaw))
         ours.append(RoadObject(kind, x, y, lane - elane, heading=math.radians(yaw - eyaw)))
     ours = [o for o in ours if o.kind != SIGN] + [o for o in ours if o.kind == SIGN]  # the public code's order
-    names, want = reference_sg_rules.scene_graph(framedict)
-    graph = frame_graph(ours)
+    if within is not None:
+        framedict = reference_sg_rules.recorded(framedict, within)
+    names, want = reference_sg_rules.scene_graph(framedict, lanes, in_view=rules.view == "cone")
+    graph = frame_graph(ours, rules)
     skeleton = ["Root Road", "lane_left", "lane_middle", "lane_right", names[1]]
     assert graph.num_nodes == len(names)
     named = skeleton + names[5:]

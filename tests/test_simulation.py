@@ -79,3 +79,25 @@ def test_simulate_writes_clips_that_end_at_one_phase(tmp_path):
 def test_simulate_refuses_an_existing_folder(tmp_path):
     (tmp_path / "ds").mkdir()
     assert_user_error(run_cli("simulate", "--clips", "2", "--out", str(tmp_path / "ds")), "already exists")
+
+
+@pytest.mark.slow
+def test_one_simulation_written_in_both_views_is_what_simulate_view_writes(tmp_path):
+    """The study's datasets (one simulation, both views) are those of ``simulate --view``;
+    the forward view is black outside the graph's cone, and around's graphs hold every
+    node the cone's do."""
+    simulated = simulation.simulate(3, 4, 0.9, 1.0)
+    for view in simulation.VIEWS:
+        simulation.write_simulated(tmp_path / view, simulated, 4, 0.9, 1.0, view)
+    result = run_cli("simulate", "--clips", "3", "--seed", "4", "--view", "around", "--out", str(tmp_path / "cli"))
+    assert result.returncode == 0, result.stderr
+    for name in ("dataset.json", *(p.name for p in (tmp_path / "cli").glob("*.npz"))):
+        assert (tmp_path / "cli" / name).read_bytes() == (tmp_path / "around" / name).read_bytes(), name
+    forward, around = read_dataset(tmp_path / "forward"), read_dataset(tmp_path / "around")
+    provenance = json.loads((tmp_path / "forward" / "dataset.json").read_text())["provenance"]
+    assert provenance["view"] == "forward"
+    assert provenance["scene_graph_rules"] == {"distance_unit": "m", "range_m": 100.0, "view": "cone"}
+    behind_the_ego = forward.clips[0].images[:, 62:, :]  # 4 ft behind the ego's centre: outside the cone
+    assert (behind_the_ego == 0).all() and (around.clips[0].images[:, 62:, :] != 0).any()
+    for a, f in zip(around.clips, forward.clips):
+        assert all(ga.num_nodes >= gf.num_nodes for ga, gf in zip(a.graphs, f.graphs))

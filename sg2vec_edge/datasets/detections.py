@@ -53,7 +53,7 @@ import numpy as np
 
 from .. import __version__
 from ..errors import DetectionsError, UserError
-from ..scenegraph.extraction import RoadObject, frame_graph, object_type
+from ..scenegraph.extraction import CAMERA_RULES, RoadObject, frame_graph, object_type
 from ..scenegraph.vocabulary import SG_COLLISION
 from ..util.files import read_json
 from ..util.typed import finite_number
@@ -178,7 +178,9 @@ def _clip(entry, number: int, base: Path, transform, source: Path) -> Clip:
     if "calibration" in entry:
         transform = homography(entry["calibration"], where)
     graphs = [
-        frame_graph([_object(o, transform, f"{where} frame {t} object {k}") for k, o in enumerate(objects)])
+        frame_graph(
+            [_object(o, transform, f"{where} frame {t} object {k}") for k, o in enumerate(objects)], CAMERA_RULES
+        )
         for t, objects in enumerate(frames)
     ]
     images = None
@@ -214,6 +216,7 @@ def extract_dataset(detections: Path, folder: Path) -> list[Clip]:
     provenance = {
         "source": f"sg2vec-edge extract {detections.name}",  # by name: the record holds no path of the machine
         "scene_graphs": "sg2vec_edge.scenegraph.extraction: the rules of AICPS/sg-collision-prediction, its vocabulary, feet",
+        "scene_graph_rules": CAMERA_RULES.as_dict(),
         "sg2vec_edge": {"version": __version__, "commit": source_commit()},
     }
     write_dataset(folder, clips, SG_COLLISION, fps, provenance)

@@ -1,15 +1,19 @@
 """DPM frames: 64x64 grayscale, raw 0-255, drawn from a simulated frame or decoded
 from a video file.
 
-Simulated clips are drawn with OpenCV as a top-down view centred on the ego (ahead
-is up, 2 ft per pixel, 88 ft ahead and 40 ft behind): it renders only the frames a
-clip keeps, after the episode has ended, with no display, no SDL and no pygame
-version in the loop, and it shows what the scene graph is built from (the same
-positions, headings and sizes), so both models see the same events.
+Simulated clips are drawn with OpenCV from above (ahead is up, 2 ft per pixel) in one
+of two views (``FRAME_VIEWS``): ``top-down``, centred on the ego (88 ft ahead and 40 ft
+behind), or ``forward``, what a forward camera at the scene graph's view cone sees (the
+ego at the bottom, 120 ft ahead; every pixel outside the public code's cone, as
+``extraction.in_view`` keeps road users, black). It renders only the frames a clip
+keeps, after the episode has ended, with no display, no SDL and no pygame version in
+the loop, and it shows what the scene graph is built from (the same positions,
+headings and sizes).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -21,29 +25,44 @@ import numpy as np
 
 from ..errors import DetectionsError, telling_line
 from ..models.config import DPM_SIZE
+from ..scenegraph.extraction import in_view
 from ..util.files import cannot, path_kind
 
 FT_PER_PX = 2.0
-EGO_ROW = 44  # pixels from the top: 88 ft ahead are in view, 40 ft behind
+# The ego's row, in pixels from the top, by view: 88 ft ahead and 40 ft behind in view
+# from above; 120 ft ahead for the forward camera.
+FRAME_VIEWS = {"top-down": 44, "forward": 60}
 GRASS, ROAD, MARK, CAR, EGO = 40, 100, 220, 180, 255
 DASH_FT, PERIOD_FT = 10.0, 40.0
 _SHIFT = 4  # OpenCV's fixed-point bits: sub-pixel polygon corners, drawn without anti-aliasing
 _ADDRESS = re.compile(r" @ 0x[0-9a-fA-F]+")
 
 
-def _pixels(x_ft: np.ndarray, y_ft: np.ndarray) -> np.ndarray:
+def _pixels(x_ft: np.ndarray, y_ft: np.ndarray, ego_row: int) -> np.ndarray:
     """Ego-frame points (x ahead, y right, ft) as OpenCV's fixed-point (col, row)."""
     cols = DPM_SIZE / 2 + np.asarray(y_ft) / FT_PER_PX
-    rows = EGO_ROW - np.asarray(x_ft) / FT_PER_PX
+    rows = ego_row - np.asarray(x_ft) / FT_PER_PX
     return np.round(np.stack([cols, rows], axis=-1) * (1 << _SHIFT)).astype(np.int32)
 
 
-def render(frame) -> np.ndarray:
-    """A ``simulation.SimFrame`` as a uint8 [64, 64] image."""
+@functools.cache
+def _outside_cone(ego_row: int, feet_per_unit: float) -> np.ndarray:
+    """The pixels whose centre's ground point lies outside the scene graph's view cone
+    (whose formula depends on the unit its rules read distances in)."""
+    rows, cols = np.mgrid[0:DPM_SIZE, 0:DPM_SIZE] + 0.5
+    x, y = (ego_row - rows) * FT_PER_PX / feet_per_unit, (cols - DPM_SIZE / 2) * FT_PER_PX / feet_per_unit
+    return ~np.vectorize(in_view)(x, y)
+
+
+def render(frame, view: str = "top-down", feet_per_unit: float = 1.0) -> np.ndarray:
+    """A ``simulation.SimFrame`` as a uint8 [64, 64] image in ``view`` (``FRAME_VIEWS``);
+    the forward view's cone is the one of rules reading distances in a unit of
+    ``feet_per_unit`` feet."""
     import cv2
 
+    ego_row = FRAME_VIEWS[view]
     image = np.full((DPM_SIZE, DPM_SIZE), GRASS, np.uint8)
-    top, bottom = EGO_ROW * FT_PER_PX, (EGO_ROW - DPM_SIZE) * FT_PER_PX
+    top, bottom = ego_row * FT_PER_PX, (ego_row - DPM_SIZE) * FT_PER_PX
     lines = sorted(frame.lane_lines)
     if lines:
         (y_left, s_left), (y_right, s_right) = lines[0], lines[-1]
@@ -51,16 +70,18 @@ def render(frame) -> np.ndarray:
         ys = np.array(
             [y_left + s_left * top, y_right + s_right * top, y_right + s_right * bottom, y_left + s_left * bottom]
         )
-        cv2.fillConvexPoly(image, _pixels(xs, ys), ROAD, cv2.LINE_8, _SHIFT)
+        cv2.fillConvexPoly(image, _pixels(xs, ys, ego_row), ROAD, cv2.LINE_8, _SHIFT)
     first = math.floor((bottom + frame.travelled) / PERIOD_FT) * PERIOD_FT - frame.travelled
     for y0, slope in lines[1:-1]:
         for start in np.arange(first, top, PERIOD_FT):
             xs = np.array([start, start + DASH_FT])
-            ends = _pixels(xs, y0 + slope * xs)
+            ends = _pixels(xs, y0 + slope * xs, ego_row)
             cv2.line(image, tuple(ends[0]), tuple(ends[1]), MARK, 1, cv2.LINE_8, _SHIFT)
     for obj, shade in [(o, CAR) for o in frame.objects] + [(frame.ego, EGO)]:
         corners = obj.corners()
-        cv2.fillConvexPoly(image, _pixels(corners[:, 0], corners[:, 1]), shade, cv2.LINE_8, _SHIFT)
+        cv2.fillConvexPoly(image, _pixels(corners[:, 0], corners[:, 1], ego_row), shade, cv2.LINE_8, _SHIFT)
+    if view == "forward":
+        image[_outside_cone(ego_row, feet_per_unit)] = 0
     return image
 
 

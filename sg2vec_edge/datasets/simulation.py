@@ -19,6 +19,12 @@ is drawn from the collision clips' offsets (impact minus start of change, less t
 horizon), so the end of a clip says nothing of its label. Clips are ``CLIP_FRAMES``
 long, whatever their label. One frame is one simulation step of 1/15 s (highway-env's
 default rate).
+
+The scene graphs follow the public code's CARLA path (``extraction.SIMULATION_RULES``:
+its thresholds in metres, the vehicles within 100 m of the ego), and both models see
+the same field of view (``VIEWS``): ``forward``, the public code's view cone for the
+graph and a forward camera's view of that cone for DPM; or ``around``, every vehicle
+in range for the graph and the view from above, centred on the ego, for DPM.
 """
 
 from __future__ import annotations
@@ -26,13 +32,21 @@ from __future__ import annotations
 import functools
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from .. import __version__
-from ..scenegraph.extraction import CAR, FEET_PER_METRE, RoadObject, frame_graph, to_ego_frame
+from ..scenegraph.extraction import (
+    CAR,
+    FEET_PER_METRE,
+    SIMULATION_RULES,
+    RoadObject,
+    Rules,
+    frame_graph,
+    to_ego_frame,
+)
 from ..scenegraph.vocabulary import SG_COLLISION
 from ..util.versions import installed, source_commit
 from ..util.workers import Workers, run_tasks
@@ -56,12 +70,21 @@ FIRST_CHANGE = (40, 70)
 LONGEST_WAIT = 60  # frames the ego waits for its gap before it changes anyway
 AFTER_CHANGE_S = 4.0  # how long an episode runs after the change begins, unless it crashes
 DEFAULT_RISKY = 0.9
+# The field of view both models see, by ``simulate --view``: the scene graph's nodes
+# and the DPM frame's view (``frames.FRAME_VIEWS``).
+VIEWS = {"forward": ("cone", "forward"), "around": ("around", "top-down")}
+DEFAULT_VIEW = "forward"
 # Where the simulated clips depart from the public code's CARLA ones.
 DEPARTURES = (
-    "highway-env's top-down road instead of CARLA's camera: the view cone of the public code is applied to every "
-    "vehicle of the simulated road, at any distance (highway-env places its traffic ahead of the ego)",
+    "highway-env's top-down road instead of CARLA's camera: the road users the public code's recorder would keep "
+    "(within its range of the ego) are taken from the simulator, and the DPM frames are drawn from the same "
+    "positions rather than rendered by a camera",
     f"the ego changes lanes with highway-env's lateral controller at a time constant of {LANE_CHANGE_S:g} s "
     "(its default 0.6 s crosses a lane in about a second)",
+)
+AROUND_DEPARTURE = (
+    "--view around: every vehicle within range becomes a node, in any direction, rather than those in the public "
+    "code's view cone, so that the graph covers what DPM's frame from above shows"
 )
 DEFAULT_HORIZON_S = 1.0
 HORIZONS_S = (0.0, 3.0)  # the horizons simulate accepts
@@ -291,11 +314,17 @@ def simulate(
     ]
 
 
-def to_clip(sim: SimClip, name: str):
-    """A simulated clip as a dataset clip: each frame's scene graph by the extraction
-    rules, and its DPM frame drawn by ``frames.render``."""
-    graphs = [frame_graph(list(f.objects)) for f in sim.frames]
-    images = np.stack([render(f) for f in sim.frames])
+def rules_for(view: str = DEFAULT_VIEW, rules: Rules = SIMULATION_RULES) -> Rules:
+    """The scene graph's rules of ``view``, from ``rules``' unit and range."""
+    return replace(rules, view=VIEWS[view][0])
+
+
+def to_clip(sim: SimClip, name: str, view: str = DEFAULT_VIEW, rules: Rules = SIMULATION_RULES):
+    """A simulated clip as a dataset clip seen in ``view``: each frame's scene graph by
+    the extraction rules, and its DPM frame drawn by ``frames.render``."""
+    graph_rules = rules_for(view, rules)
+    graphs = [frame_graph(list(f.objects), graph_rules) for f in sim.frames]
+    images = np.stack([render(f, VIEWS[view][1], graph_rules.feet_per_unit) for f in sim.frames])
     return Clip(name, sim.label, sim.impact_frame, graphs, images)
 
 
@@ -306,13 +335,32 @@ def simulate_dataset(
     risky_share: float = DEFAULT_RISKY,
     horizon_s: float = DEFAULT_HORIZON_S,
     workers: Workers = Workers(),
+    view: str = DEFAULT_VIEW,
+    rules: Rules = SIMULATION_RULES,
 ) -> list[Clip]:
     """``count`` clips simulated with ``seed``, written as a new dataset folder with
     how they were made (nothing of how long it took, or where: the folder is the same
     bytes however many workers made it); the clips."""
     check_new_folder(folder)
     simulated = simulate(count, seed, risky_share, horizon_s, workers)
-    clips = [to_clip(sim, f"sim-{seed}-{number:05d}") for number, sim in enumerate(simulated)]
+    return write_simulated(folder, simulated, seed, risky_share, horizon_s, view, rules)
+
+
+def write_simulated(
+    folder: Path,
+    simulated: list[SimClip],
+    seed: int,
+    risky_share: float,
+    horizon_s: float,
+    view: str = DEFAULT_VIEW,
+    rules: Rules = SIMULATION_RULES,
+) -> list[Clip]:
+    """The clips of ``simulate(len(simulated), seed, risky_share, horizon_s)`` seen in
+    ``view``, written as a new dataset folder: the same bytes as ``simulate_dataset``
+    of those settings, so one simulation can be written in several views."""
+    check_new_folder(folder)
+    clips = [to_clip(sim, f"sim-{seed}-{number:05d}", view, rules) for number, sim in enumerate(simulated)]
+    graph_rules = rules_for(view, rules)
     provenance = {
         "source": "highway-env lane-change episodes (sg2vec_edge.datasets.simulation)",
         "simulator": versions(),
@@ -322,15 +370,17 @@ def simulate_dataset(
         "horizon_s": horizon_s,
         "horizon_frames": round(horizon_s * FPS),
         "lane_change_time_constant_s": LANE_CHANGE_S,
-        "departures_from_public_code": list(DEPARTURES),
+        "view": view,
+        "scene_graph_rules": graph_rules.as_dict(),
+        "departures_from_public_code": list(DEPARTURES) + ([AROUND_DEPARTURE] if view == "around" else []),
         "episode_seeds": [sim.episode_seed for sim in simulated],
         "gaps_m": [round(sim.gap_m, 3) for sim in simulated],
         # Counted from each clip's first frame: past its end where the clip ends before the change.
         "lane_change_frames": [sim.change_frame for sim in simulated],
         "sg2vec_edge": {"version": __version__, "commit": source_commit()},
         "scene_graphs": "sg2vec_edge.scenegraph.extraction: the rules of AICPS/sg-collision-prediction "
-        "(relation_extractor.py, scene_graph.py), its vocabulary, feet",
-        "frames": "sg2vec_edge.datasets.frames.render: top-down ego-centred view drawn with OpenCV",
+        f"(relation_extractor.py, scene_graph.py), its vocabulary, its thresholds in {graph_rules.unit}",
+        "frames": f"sg2vec_edge.datasets.frames.render: the {VIEWS[view][1]} view drawn with OpenCV",
     }
     write_dataset(folder, clips, SG_COLLISION, FPS, provenance)
     return clips

@@ -3,7 +3,17 @@
 its vocabulary (``vocabulary.SG_COLLISION``: F = 8, R = 12).
 
 Everything is in the ego frame, in feet: x ahead of the ego, y to its right, the ego
-at the origin heading along +x. A frame's graph is
+at the origin heading along +x. The public code's distance thresholds below are numbers
+without a unit; ``Rules`` says in which unit they are read (``Rules.unit``): feet, as
+the paper's text says and as its camera path's bird's-eye view is scaled, or metres, as
+its CARLA path applied them to CARLA's world locations (AICPS/roadscene2vec's
+``lane_change_recorder.py`` stores ``int()`` of each actor's location, in metres, and
+nothing on that path converts them); and which road users are recorded at all
+(``Rules.range_m``: that recorder keeps the vehicles within 100 m of the ego;
+``Rules.view``: the public code's view cone, or every road user around the ego). The
+lanes' bounds (6 and 9) stay in feet whatever the unit: they are half a 12 ft lane and
+its edge, and read in metres they would put a car two lanes over in the ego's lane. A
+frame's graph is
 
 - node 0 the road; nodes 1-3 the relative lanes (left, middle, right), each ``isIn``
   the road; node 4 the ego, ``isIn`` the middle lane; then the road users the public
@@ -12,14 +22,14 @@ at the origin heading along +x. A frame's graph is
 - each road user ``isIn`` the lanes its lateral offset y puts it in: y < -6 left,
   |y| <= 9 middle, y > 6 right, so one between 6 and 9 ft off (changing lanes) is in
   two;
-- between the ego and each car whose centre is within 16 ft of the ego's, in both
-  directions: the proximity relation of their distance d (near_coll d <= 4,
+- between the ego and each car whose centre is within 16 (ft or m) of the ego's, in
+  both directions: the proximity relation of their distance d (near_coll d <= 4,
   super_near <= 7, very_near <= 10, near <= 16; the first that matches); the
   directional relation of each by the bearing of the other from its own heading
   (``direction``), so car -> ego is in general not the relation of ego -> car; and
   ``toLeftOf`` / ``toRightOf`` by lane index: a car in a lane left of the ego's is
   ``toLeftOf`` the ego, which is ``toRightOf`` it;
-- between two pedestrians less than 50 ft apart, ``near`` both ways; no other pair of
+- between two pedestrians less than 50 (ft or m) apart, ``near`` both ways; no other pair of
   road users is related (the public code's relation functions for them return none).
 
 Where the public code has a quantity a source lacks: a camera's object has no lane
@@ -42,12 +52,13 @@ from .vocabulary import SG_COLLISION
 CAR, MOTO, BICYCLE, PED, LANE, LIGHT, SIGN, ROAD = range(8)
 IS_IN, NEAR_COLL, SUPER_NEAR, VERY_NEAR, NEAR, VISIBLE = range(6)
 IN_D_FRONT_OF, IN_S_FRONT_OF, AT_D_REAR_OF, AT_S_REAR_OF, TO_LEFT_OF, TO_RIGHT_OF = range(6, 12)
-# The public code's thresholds (ft). Its ``visible`` (25 ft) lies beyond the 16 ft gate
-# that car-ego relations pass, so no relation built by these rules is ``visible``.
+# The public code's distance thresholds, in ``Rules.unit``. Its ``visible`` (25) lies
+# beyond the gate (16) that car-ego relations pass, so no relation built by these
+# rules is ``visible``.
 PROXIMITY = ((4.0, NEAR_COLL), (7.0, SUPER_NEAR), (10.0, VERY_NEAR), (16.0, NEAR), (25.0, VISIBLE))
-NEAR_FT = 16.0
-VISIBLE_FT = 25.0
-PEDESTRIANS_NEAR_FT = 50.0
+NEAR_GATE = 16.0
+VISIBLE_FT = 25.0  # the synthetic scenes' scale (``synthetic.py``), in feet
+PEDESTRIANS_NEAR = 50.0
 # The public code keeps a road user whose bearing from the ego's heading is at most 80
 # degrees, computed as acos(x / (1 + d)): it divides by the sum of the two vectors'
 # lengths (the heading's is 1), not their product, which narrows the cone near the ego
@@ -78,12 +89,90 @@ OBJECT_TYPES = {
     "stop sign": SIGN,
 }
 FEET_PER_METRE = 1 / 0.3048
+UNITS_FT = {"ft": 1.0, "m": FEET_PER_METRE}  # feet per unit the thresholds are read in
+VIEWS = ("cone", "around")
+
+
+@dataclass(frozen=True)
+class Rules:
+    """The settings of the rules: the unit the public code's distance thresholds are
+    read in (``"ft"`` or ``"m"``); the range beyond which road users are not recorded
+    (metres from the ego; None: no range); the road users that become nodes
+    (``"cone"``: the public code's view cone ahead; ``"around"``: every one, in any
+    direction). The default is the paper's text: feet, no range, the cone."""
+
+    unit: str = "ft"
+    range_m: float | None = None
+    view: str = "cone"
+
+    def __post_init__(self):
+        if self.unit not in UNITS_FT or self.view not in VIEWS:
+            raise ValueError(f"rules in {self.unit!r} with the view {self.view!r}")
+        if self.range_m is not None and not (math.isfinite(self.range_m) and self.range_m > 0):
+            raise ValueError(f"a range of {self.range_m!r} m")
+
+    @property
+    def feet_per_unit(self) -> float:
+        return UNITS_FT[self.unit]
+
+    def as_dict(self) -> dict:
+        """As a dataset's provenance and a manifest record them."""
+        return {"distance_unit": self.unit, "range_m": self.range_m, "view": self.view}
+
+    @classmethod
+    def from_dict(cls, record: dict | None) -> Rules:
+        """The rules a provenance records; a dataset made before they were recorded
+        was made by the paper's (feet, no range, the cone)."""
+        record = record or {}
+        return cls(record.get("distance_unit", "ft"), record.get("range_m"), record.get("view", "cone"))
+
+    def records(self, obj: RoadObject) -> bool:
+        """Whether a road user is recorded and becomes a node: a sign always (it is in
+        the road), another within the range and the view."""
+        if obj.kind == SIGN:
+            return True
+        if self.range_m is not None and math.hypot(obj.x, obj.y) > self.range_m * FEET_PER_METRE:
+            return False
+        # The cone's formula adds the heading's unit length to a distance, so it depends on the unit.
+        return self.view == "around" or in_view(obj.x / self.feet_per_unit, obj.y / self.feet_per_unit)
+
+
+def paper_text_departures(rules: Rules) -> list[str]:
+    """Where ``rules`` depart from the paper's text, each with its reason."""
+    said = []
+    if rules.unit == "m":
+        said.append(
+            "the distance thresholds (4, 7, 10, 16, 25) and the ego-car gate (16) in metres, not the feet of the "
+            "paper's text: the public code's CARLA path applied them to CARLA's world locations, which are metres "
+            "(AICPS/roadscene2vec lane_change_recorder.py stores int() of each actor's location)"
+        )
+    if rules.range_m is not None:
+        said.append(
+            f"road users beyond {rules.range_m:g} m of the ego are not recorded, as the public code's CARLA recorder "
+            "kept only the vehicles within 100 m (the paper's text names no range)"
+        )
+    if rules.view == "around":
+        said.append("every road user in range becomes a node, not only those in the view cone ahead")
+    return said
+
+
+# The rules of camera data (``extract``, the public pickles): the paper's text, whose
+# bird's-eye view is scaled to feet.
+CAMERA_RULES = Rules()
+# The rules of simulated data: the public code's CARLA path, whose thresholds met
+# metres and whose recorder kept the vehicles within 100 m of the ego.
+SIMULATION_RULES = Rules(unit="m", range_m=100.0)
 # Where these rules depart from the public code's, for the manifest and the README.
 DEPARTURES = (
     "distances in the ground plane (the public code's include height, which a top-down simulator and a camera's "
     "ground point lack)",
     "an object without a lane index (a camera's box) takes its side from y: left below -6 ft, right above 6 ft",
     "an object without a heading (a camera's box) heads as the ego does",
+)
+# Where rules that read the thresholds in metres depart from the public code's CARLA path.
+METRIC_DEPARTURE = (
+    "the lanes' bounds (6 and 9) stay in feet where the distance thresholds are read in metres: they are half a "
+    "12 ft lane and its edge, and in metres they would put a car two lanes over in the ego's lane"
 )
 
 
@@ -139,7 +228,8 @@ def _rounded(degrees: float) -> float:
 
 
 def in_view(x: float, y: float) -> bool:
-    """Whether the public code keeps a road user at (x, y) as a node (``VIEW_DEGREES``)."""
+    """Whether the public code keeps a road user at (x, y) as a node (``VIEW_DEGREES``),
+    x and y in the unit its thresholds are read in."""
     return _rounded(math.degrees(math.acos(x / (1.0 + math.hypot(x, y))))) <= VIEW_DEGREES
 
 
@@ -162,10 +252,10 @@ def direction(heading: float, dx: float, dy: float) -> int:
     return _SECTORS[bisect.bisect_left(_SECTOR_ENDS, degrees)]
 
 
-def _car_and_ego(car: RoadObject, node: int) -> list[tuple[int, int, int]]:
+def _car_and_ego(car: RoadObject, node: int, feet_per_unit: float) -> list[tuple[int, int, int]]:
     """The public code's relations between the ego and a car, both ways."""
-    d = math.hypot(car.x, car.y)
-    if d > NEAR_FT:
+    d = math.hypot(car.x, car.y) / feet_per_unit
+    if d > NEAR_GATE:
         return []
     relation = proximity(d)
     edges = [(EGO, node, relation), (node, EGO, relation)]
@@ -177,9 +267,9 @@ def _car_and_ego(car: RoadObject, node: int) -> list[tuple[int, int, int]]:
     return edges
 
 
-def frame_graph(objects: list[RoadObject]) -> SceneGraph:
-    """One frame's scene graph from the road users around the ego."""
-    users = [o for o in objects if o.kind == SIGN or in_view(o.x, o.y)]
+def frame_graph(objects: list[RoadObject], rules: Rules = CAMERA_RULES) -> SceneGraph:
+    """One frame's scene graph from the road users around the ego, by ``rules``."""
+    users = [o for o in objects if rules.records(o)]
     types = list(SKELETON) + [o.kind for o in users]
     edges = [(lane, 0, IS_IN) for lane in (1, 2, 3)] + [(EGO, 2, IS_IN)]
     for i, obj in enumerate(users):
@@ -189,11 +279,11 @@ def frame_graph(objects: list[RoadObject]) -> SceneGraph:
             continue
         edges.extend((node, 1 + lane, IS_IN) for lane in lanes_of(obj.y))
         if obj.kind == CAR:
-            edges.extend(_car_and_ego(obj, node))
+            edges.extend(_car_and_ego(obj, node, rules.feet_per_unit))
     pedestrians = [(EGO + 1 + i, o) for i, o in enumerate(users) if o.kind == PED]
     for k, (a, pa) in enumerate(pedestrians):
         for b, pb in pedestrians[k + 1 :]:
-            if math.hypot(pa.x - pb.x, pa.y - pb.y) < PEDESTRIANS_NEAR_FT:
+            if math.hypot(pa.x - pb.x, pa.y - pb.y) / rules.feet_per_unit < PEDESTRIANS_NEAR:
                 edges.extend([(a, b, NEAR), (b, a, NEAR)])
     features = np.zeros((len(types), SG_COLLISION.num_features), np.float32)
     features[np.arange(len(types)), types] = 1.0

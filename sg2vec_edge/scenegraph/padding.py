@@ -12,12 +12,13 @@ The models mask features and both sides of the adjacency themselves, so what a
 padded slot holds (zeros here, anything finite from a C++ caller) never changes an
 output.
 
-Default ``N_max = 56``, chosen from the simulated dataset (``suggested_max_nodes``):
+Default ``N_max = 32``, chosen from the simulated dataset (``suggested_max_nodes``):
 every graph has the 5-node skeleton (road, three relative lanes, ego) and the road
-users in the view cone ahead, at any distance, as the public code keeps them, so that
-99.9% of the frames of ``simulate`` have at most 25 nodes (``simulate`` prints the
-counts); 56 is the multiple of 8 that holds twice that. Dense aggregation costs O(R * N_max^2) per frame, so a larger
-N_max is a speed trade-off: choose it with ``--max-nodes`` at export.
+users the public code's CARLA recorder keeps (within 100 m of the ego) and its view
+cone shows, so that 99.9% of the frames of ``simulate`` have at most 13 nodes (15 with
+``--view around``; ``simulate`` prints the counts); 32 is the multiple of 8 that holds
+twice that. Dense aggregation costs O(R * N_max^2) per frame, so a larger N_max is a
+speed trade-off: choose it with ``--max-nodes`` at export.
 
 A graph with more than ``N_max`` nodes is refused (there is no silent dropping).
 """
@@ -31,7 +32,7 @@ import numpy as np
 
 from ..errors import GraphError
 
-DEFAULT_MAX_NODES = 56
+DEFAULT_MAX_NODES = 32
 # How N_max is chosen from node counts: room for HEADROOM times the node count that
 # holds COVERAGE of the frames, in multiples of 8.
 COVERAGE = 0.999
