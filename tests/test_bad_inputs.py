@@ -499,6 +499,41 @@ CASES = [
         ["train", "--model", "sg2vec", "--data", "ds", "--learning-rate", "0", "--out", "r"],
         "must be in (0, 1], got 0",
     ),
+    # The scene graphs' rules and view, the epoch's validation share, the weight decay
+    ("an unknown view", {}, ["simulate", "--clips", "1", "--view", "up", "--out", "ds"], "invalid choice: 'up'"),
+    ("a range of 0 m", {}, ["simulate", "--clips", "1", "--range", "0", "--out", "ds"], "must be more than 0"),
+    ("yards", {}, ["simulate", "--clips", "1", "--distance-unit", "yd", "--out", "ds"], "invalid choice: 'yd'"),
+    (
+        "one fold",
+        {},
+        ["train", "--model", "sg2vec", "--data", "ds", "--folds", "1", "--out", "r"],
+        "1 fold tests on nothing: give 2 or more, or 0 for no cross-validation",
+    ),
+    (
+        "a validation share of the whole",
+        {},
+        ["train", "--model", "sg2vec", "--data", "ds", "--validation-share", "1", "--out", "r"],
+        "must be in (0, 0.5], got 1",
+    ),
+    (
+        "a negative weight decay",
+        {},
+        ["train", "--model", "dpm", "--data", "ds", "--weight-decay", "-0.1", "--out", "r"],
+        "must be in [0, 1], got -0.1",
+    ),
+    # evaluate's intervals and the file it is compared against
+    (
+        "a negative bootstrap",
+        {},
+        ["evaluate", "export/sg2vec.onnx", "--data", "ds", "--bootstrap", "-5"],
+        "must be at least 0, got -5",
+    ),
+    (
+        "a missing file to compare against",
+        {},
+        ["evaluate", "export/sg2vec.onnx", "--data", "ds", "--against", "export/none.onnx"],
+        "export/none.onnx does not exist: give an exported .onnx or .torchscript.pt file",
+    ),
     # --workers and --cluster: a count within the CPUs, an address of a scheduler, not both
     ("no workers", {}, ["simulate", "--clips", "1", "--workers", "0", "--out", "ds"], "must be at least 1, got 0"),
     (
@@ -580,7 +615,7 @@ CASES = [
         "an ONNX file whose facts say n_max 8",
         {"export/sg2vec.onnx": "FACTS n_max=8"},
         ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
-        "its metadata says n_max is 8, its node_features tensor holds 56",
+        "its metadata says n_max is 8, its node_features tensor holds 32",
     ),
     (
         "an ONNX file whose facts lack weights",

@@ -135,11 +135,29 @@ def test_training_steps_at_the_papers_learning_rate(model, paper):
     assert moved.min().item() == pytest.approx(paper, rel=1e-3) and moved.max().item() == pytest.approx(paper, rel=1e-3)
 
 
+@pytest.mark.parametrize("model", ["sg2vec", "dpm"])
+def test_training_decays_the_weights_as_the_public_trainer(model):
+    """Adam's L2 penalty adds decay * p to each gradient: with a zero loss, one step
+    moves every parameter against its own sign by the learning rate."""
+    entry = registry.get(model)
+    module = entry.new(entry.config())
+    before = [p.detach().clone() for p in module.parameters()]
+    optimizer = optimizer_for(module, Settings(model))
+    assert optimizer.param_groups[0]["weight_decay"] == 5e-4
+    sum((p * 0).sum() for p in module.parameters()).backward()
+    optimizer.step()
+    for p, b in zip(module.parameters(), before):
+        moved = (p.detach() - b)[b != 0]
+        assert (torch.sign(moved) == -torch.sign(b[b != 0])).all()
+
+
 @pytest.mark.parametrize(
     "args, message",
     [
         (["--model", "sg2vec", "--data", "/nonexistent"], "has no dataset.json"),
-        (["--model", "sg2vec", "--data", ".", "--folds", "1"], "must be at least 2"),
+        (["--model", "sg2vec", "--data", ".", "--folds", "1"], "1 fold tests on nothing"),
+        (["--model", "sg2vec", "--data", ".", "--validation-share", "0.6"], "--validation-share"),
+        (["--model", "sg2vec", "--data", ".", "--weight-decay", "-1"], "--weight-decay"),
     ],
 )
 def test_train_refuses_bad_input_in_one_line(tmp_path, args, message):
@@ -182,3 +200,75 @@ def test_evaluate_finds_the_recorded_checkpoint_by_name_or_by_a_01_path(tmp_path
     monkeypatch.chdir(checkpoint.parent)
     assert _checkpoint_file({"file": "sg2vec.pt", "sha256": digest}, artifact).resolve() == checkpoint
     assert _checkpoint_file({"file": "sg2vec.pt", "sha256": "0" * 64}, artifact) is None  # changed since
+
+
+def graphs_and_frames(count: int = 12, seed: int = 0) -> list[Clip]:
+    """Clips with both models' inputs: the separable graphs and noise frames."""
+    rng = np.random.default_rng(seed)
+    return [
+        Clip(c.name, c.label, c.impact_frame, c.graphs, rng.integers(0, 256, (c.length, 64, 64), dtype=np.uint8))
+        for c in separable(count, seed).clips
+    ]
+
+
+def test_train_without_folds_fits_once_on_a_validation_share_it_is_given(tmp_path):
+    write_dataset(tmp_path / "ds", separable(12).clips, SG_COLLISION, 15, {"source": "test"})
+    result = run_cli(
+        "train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--folds", "0", "--epochs", "2",
+        "--validation-share", "0.4", "--weight-decay", "1e-3", "--threads", "1", "--out", str(tmp_path / "run"),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "fold pooled" not in result.stdout
+    assert "final fit: validation frame AUC" in result.stdout
+    assert "(5 validation clips, 2 of them collisions)" in result.stdout
+    metrics = json.loads((tmp_path / "run" / "sg2vec-metrics.json").read_text())
+    assert metrics["folds"] == [] and metrics["pooled"] is None and metrics["fold_mean"] is None
+    assert metrics["settings"]["weight_decay"] == 1e-3 and metrics["final"]["validation_clips"] == 5
+    assert "--folds 0" in metrics["command"] and "--weight-decay 0.001 --validation-share 0.4" in metrics["command"]
+
+
+def test_evaluate_gives_intervals_and_the_paired_difference_against_another_file(default_export, tmp_path):
+    clips = graphs_and_frames(12)
+    write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {"horizon_s": 1.0})
+    export = default_export[0]
+    result = run_cli(
+        "evaluate", str(export / "sg2vec.onnx"), "--data", str(tmp_path / "ds"), "--against", str(export / "dpm.onnx"),
+        "--bootstrap", "40", "--no-reference", "--out", str(tmp_path / "e.json"),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    assert "collision clips ending 1 s before the impact; the model trained at horizon 1 s" in result.stdout
+    assert "95% intervals over 40 draws of the clips, stratified by label:" in result.stdout
+    assert "  sg2vec minus dpm, paired: frame AUC" in result.stdout
+    report = json.loads((tmp_path / "e.json").read_text())
+    assert report["against"]["model"] == "dpm" and report["horizon_s"] == 1.0
+    assert set(report["bootstrap"]["intervals"]) == {"model", "against", "rule closest_proximity", "rule node_count"}
+    difference = report["bootstrap"]["differences"]["model - against"]["frame_roc_auc"]
+    want = report["metrics"]["roc_auc"] - report["against"]["metrics"]["roc_auc"]
+    assert difference["value"] == pytest.approx(want) and difference["interval"][0] <= want <= difference["interval"][1]
+    assert "NaN" not in (tmp_path / "e.json").read_text()
+
+
+def test_evaluate_refuses_a_bootstrap_of_one_label(default_export, tmp_path):
+    clips = [c for c in graphs_and_frames(12) if c.label == 0]
+    write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
+    evaluated = run_cli(
+        "evaluate", str(default_export[0] / "sg2vec.onnx"), "--data", str(tmp_path / "ds"), "--bootstrap", "10"
+    )
+    assert_user_error(evaluated, "clips of one label only")
+
+
+@pytest.mark.parametrize("model", ["sg2vec", "dpm"])
+def test_the_bundled_training_record_says_the_rules_view_and_departures(model):
+    from sg2vec_edge.models.weights import bundled_weights
+
+    training = bundled_weights(model).source["training"]
+    data = training["data"]
+    assert data["scene_graph_rules"] == {"distance_unit": "m", "range_m": 100.0, "view": "cone"}
+    assert data["view"] == "forward" and data["horizon_s"] == 1.0 and data["clips"] >= 1000
+    assert any("metres" in d for d in data["departures_from_paper_text"])
+    assert any("100 m" in d for d in data["departures_from_paper_text"])
+    assert any("lanes' bounds" in d for d in data["departures_from_public_code"])
+    assert training["held_out"]["horizon_s"] == 1.0 and training["held_out_horizon_0"]["horizon_s"] == 0.0
+    figures = training["held_out"]["intervals"]["figures"]
+    low, high = figures["frame_roc_auc"]["interval"]
+    assert low <= training["held_out"]["frame_roc_auc"] <= high

@@ -7,7 +7,16 @@ from pathlib import Path
 
 from ..datasets.detections import extract_dataset
 from ..datasets.public import convert_dataset
-from ..datasets.simulation import DEFAULT_HORIZON_S, DEFAULT_RISKY, FPS, HORIZONS_S, simulate_dataset
+from ..datasets.simulation import (
+    DEFAULT_HORIZON_S,
+    DEFAULT_RISKY,
+    DEFAULT_VIEW,
+    FPS,
+    HORIZONS_S,
+    VIEWS,
+    simulate_dataset,
+)
+from ..scenegraph.extraction import SIMULATION_RULES, UNITS_FT, Rules
 from ..scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, fitting_max_nodes
 from .arguments import add_workers, chosen_workers, given_path, number
 
@@ -30,6 +39,28 @@ def register(commands) -> None:
         metavar="S",
         help=f"seconds from a collision clip's end to its impact, rounded to whole frames of 1/{FPS} s (default "
         f"{DEFAULT_HORIZON_S}; 0 ends it at the impact)",
+    )
+    simulate.add_argument(
+        "--view",
+        choices=tuple(VIEWS),
+        default=DEFAULT_VIEW,
+        help="what both models see: forward, the public code's view cone (graph) and a forward camera's view of it "
+        f"(DPM); around, every vehicle in range (graph) and the view from above (DPM) (default {DEFAULT_VIEW})",
+    )
+    simulate.add_argument(
+        "--distance-unit",
+        choices=tuple(UNITS_FT),
+        default=SIMULATION_RULES.unit,
+        help="the unit the public code's distance thresholds (4, 7, 10, 16) are read in (default "
+        f"{SIMULATION_RULES.unit}, as its CARLA path; ft as the paper's text)",
+    )
+    simulate.add_argument(
+        "--range",
+        type=number(float, 0, low_open=True),
+        default=SIMULATION_RULES.range_m,
+        metavar="M",
+        help=f"metres from the ego beyond which vehicles are not recorded (default {SIMULATION_RULES.range_m:g}, "
+        "as the public code's recorder)",
     )
     add_workers(simulate, "the episodes")
     simulate.add_argument("--out", type=given_path, required=True, help="the new dataset folder")
@@ -56,7 +87,10 @@ def run(args) -> int:
 def _simulate(args) -> int:
     started = time.monotonic()
     workers = chosen_workers(args)
-    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share, args.horizon, workers)
+    rules = Rules(args.distance_unit, args.range)
+    clips = simulate_dataset(
+        args.out, args.clips, args.seed, args.risky_share, args.horizon, workers, args.view, rules
+    )
     collisions = sum(c.label for c in clips)
     frames = sum(c.length for c in clips)
     print(

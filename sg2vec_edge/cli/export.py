@@ -95,15 +95,19 @@ def export_models(
         elif w.source["kind"] == "bundled":
             training = w.source["training"]
             cv, held = training["cross_validation"], training["held_out"]
-            scored = (
-                f"; on {held['clips']} held-out clips ROC AUC {_auc(held['frame_roc_auc'])} over frames, "
-                f"{_auc(held['clip_level']['roc_auc_last_frame'])} over clips by their last frame"
-                if held
-                else ""
-            )
+            scored = ""
+            if held:
+                at = f" (horizon {held['horizon_s']:g} s)" if held.get("horizon_s") is not None else ""
+                scored = (
+                    f"; on {held['clips']} held-out clips{at} ROC AUC {_auc(held['frame_roc_auc'])} over frames, "
+                    f"{_auc(held['clip_level']['roc_auc_last_frame'])} over clips by their last frame"
+                )
+            crossed = f"; {cv['folds']}-fold pooled ROC AUC {_auc(cv['pooled']['roc_auc'])}" if cv["pooled"] else ""
+            horizon = training["data"].get("horizon_s")
+            ending = f", each collision clip ending {horizon:g} s before its impact" if horizon is not None else ""
             print(
-                f"{w.model}: bundled weights, trained on {training['data']['clips']} simulated highway-env clips; "
-                f"{cv['folds']}-fold pooled ROC AUC {_auc(cv['pooled']['roc_auc'])}{scored}"
+                f"{w.model}: bundled weights, trained on {training['data']['clips']} simulated highway-env clips"
+                f"{ending}{crossed}{scored}"
             )
     manifest = run_export(ExportRequest(weights, target, out, max_nodes), progress=print)
     for artifact in manifest["artifacts"]:

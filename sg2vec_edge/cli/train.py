@@ -4,6 +4,7 @@ with PyTorch)."""
 
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
@@ -11,7 +12,15 @@ from ..datasets.format import read_dataset
 from ..errors import UserError
 from ..models import registry
 from ..training.evaluation import evaluate
-from ..training.protocol import Settings, first_names, format_anticipation, format_metrics, run_files, write_run
+from ..training.protocol import (
+    Settings,
+    first_names,
+    format_anticipation,
+    format_intervals,
+    format_metrics,
+    run_files,
+    write_run,
+)
 from ..util.files import check_writable, path_kind, write_atomic
 from .arguments import add_models, add_workers, chosen_workers, given_path, number, threads, usable_cpus
 
@@ -26,7 +35,13 @@ def register(commands) -> None:
     add_models(train, all_too=False, required=True)
     train.add_argument("--data", type=given_path, required=True, help="a dataset folder (simulate, extract or convert)")
     train.add_argument("--mode", choices=MODES, default="full", help="sg2vec's LSTM history (default full)")
-    train.add_argument("--folds", type=number(int, 2), default=5, help="stratified folds over clips (default 5)")
+    train.add_argument(
+        "--folds",
+        type=folds,
+        default=5,
+        help="stratified folds over clips (default 5); 0: no cross-validation, the final fit alone (to score it on "
+        "held-out clips with evaluate)",
+    )
     train.add_argument("--seed", type=number(int, 0), default=0)
     defaults = ", ".join(f"{m.name} {m.training.epochs}" for m in registry.MODELS)
     train.add_argument("--epochs", type=number(int, 1), help=f"most epochs per training (default {defaults})")
@@ -46,6 +61,18 @@ def register(commands) -> None:
         "--learning-rate",
         type=number(float, 0, 1, low_open=True),
         help=f"Adam's learning rate (default the paper's: {default_rates})",
+    )
+    default_decays = ", ".join(f"{m.name} {m.training.weight_decay:g}" for m in registry.MODELS)
+    train.add_argument(
+        "--weight-decay",
+        type=number(float, 0, 1),
+        help=f"Adam's weight decay (default the public trainer's: {default_decays})",
+    )
+    train.add_argument(
+        "--validation-share",
+        type=number(float, 0, 0.5, low_open=True),
+        default=Settings.validation_share,
+        help=f"share of the training clips (stratified) that chooses the epoch (default {Settings.validation_share:g})",
     )
     train.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
     add_workers(train, "the folds and the final fit")
@@ -67,9 +94,36 @@ def register(commands) -> None:
     )
     evaluate_.add_argument("--no-reference", action="store_true", help="skip the comparison with PyTorch")
     evaluate_.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    evaluate_.add_argument(
+        "--bootstrap",
+        type=number(int, 0),
+        default=0,
+        metavar="N",
+        help="a 95%% interval for every figure from N draws of the clips, stratified by label (1000 is usual; "
+        "default 0, none)",
+    )
+    evaluate_.add_argument(
+        "--against",
+        type=given_path,
+        metavar="ARTIFACT",
+        help="another exported file scored on the same clips (without the comparison with PyTorch: evaluate it "
+        "alone for that): its figures, and with --bootstrap the paired intervals of this file's figures minus its",
+    )
     add_workers(evaluate_, "the clips")
     evaluate_.add_argument("--out", type=given_path, help="also write the result as JSON to this file")
     evaluate_.set_defaults(run=run)
+
+
+def folds(text: str) -> int:
+    """``--folds``: 0 (none), or 2 or more."""
+    value = number(int, 0)(text)
+    if value == 1:
+        raise argparse.ArgumentTypeError("1 fold tests on nothing: give 2 or more, or 0 for no cross-validation")
+    return value
+
+
+def _auc(value) -> str:
+    return "n/a" if value is None else f"{value:.4f}"
 
 
 def run(args) -> int:
@@ -92,6 +146,32 @@ def _said(result: dict, record) -> None:
         print(f"skipped {count} the model cannot use ({names}){where}")
     for warning in result["warnings"]:
         print(f"warning: {warning}", file=sys.stderr)
+
+
+def _horizons(result: dict) -> str:
+    """At which horizon the clips end, and the model's were, where known."""
+    parts = []
+    if result["horizon_s"] is not None:
+        parts.append(f"collision clips ending {result['horizon_s']:g} s before the impact")
+    if result["trained_horizon_s"] is not None:
+        parts.append(f"the model trained at horizon {result['trained_horizon_s']:g} s")
+    return f" ({'; '.join(parts)})" if parts else ""
+
+
+def _against(result: dict) -> str | None:
+    return result["against"]["model"] if result["against"] else None
+
+
+def _print_scored(result: dict, artifact, rules) -> None:
+    mode = f", {result['mode']}" if _has_modes(result["model"]) else ""
+    print(f"{result['model']} ({artifact.name}{mode}): {format_metrics(result['metrics'])}")
+    print("\n".join(format_anticipation(result["metrics"], rules)))
+    agreement = result.get("agreement")
+    if agreement:
+        print(
+            f"  decisions agree with PyTorch on {agreement['decisions_agree']:.2%} of {agreement['frames']} frames "
+            f"(largest |diff| in p(collision) {agreement['max_abs_diff_p_collision']:.2e})"
+        )
 
 
 def _train(args) -> int:
@@ -117,21 +197,31 @@ def _train(args) -> int:
         threads=args.threads,
         skip_unusable=args.skip_unusable,
         learning_rate=args.learning_rate,
+        weight_decay=args.weight_decay,
+        validation_share=args.validation_share,
     )
     metrics = write_run(dataset, settings, args.out, progress=print, workers=workers)
     name = f"{args.model} ({args.mode})" if _has_modes(args.model) else args.model
-    print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
-    print("\n".join(format_anticipation(metrics["pooled"], metrics["baselines"])))
+    if metrics["pooled"] is not None:
+        print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
+        print("\n".join(format_anticipation(metrics["pooled"], metrics["baselines"])))
+    final = metrics["final"]
+    best = final["history"][final["best_epoch"] - 1]["roc_auc"]
+    print(
+        f"{name}, final fit: validation frame AUC {_auc(best)} at epoch {final['best_epoch']} of {final['epochs_run']} "
+        f"({final['validation_clips']} validation clips, {final['validation_collision_clips']} of them collisions)"
+    )
     _said(metrics, metrics_file)
     print(f"wrote {checkpoint} and {metrics_file} in {metrics['seconds']['total']:.0f} s")
     return 0
 
 
 def _evaluate(args) -> int:
-    kind = path_kind(args.artifact)
-    if kind != "file":
-        what = "does not exist" if kind == "missing" else "is not a file (a folder, FIFO or device)"
-        raise UserError(f"{args.artifact} {what}: give an exported .onnx or .torchscript.pt file (sg2vec-edge export)")
+    for given in (args.artifact, args.against):
+        kind = path_kind(given) if given is not None else "file"
+        if kind != "file":
+            what = "does not exist" if kind == "missing" else "is not a file (a folder, FIFO or device)"
+            raise UserError(f"{given} {what}: give an exported .onnx or .torchscript.pt file (sg2vec-edge export)")
     if args.out is not None:
         if args.out.exists():
             raise UserError(f"--out {args.out} already exists: choose another file")
@@ -147,18 +237,15 @@ def _evaluate(args) -> int:
         not args.no_reference,
         args.skip_unusable,
         chosen_workers(args),
+        args.bootstrap,
+        args.against,
     )
-    mode = f", {result['mode']}" if _has_modes(result["model"]) else ""
-    print(
-        f"{result['model']} ({args.artifact.name}{mode}) on {result['clips']} clips: {format_metrics(result['metrics'])}"
-    )
-    print("\n".join(format_anticipation(result["metrics"], result["baselines"])))
-    agreement = result["agreement"]
-    if agreement:
-        print(
-            f"decisions agree with PyTorch on {agreement['decisions_agree']:.2%} of {agreement['frames']} frames "
-            f"(largest |diff| in p(collision) {agreement['max_abs_diff_p_collision']:.2e})"
-        )
+    print(f"{result['clips']} clips of {args.data}{_horizons(result)}")
+    _print_scored(result, args.artifact, result["baselines"])
+    if result["against"]:
+        _print_scored(result["against"], args.against, None)
+    if result["bootstrap"]:
+        print("\n".join(format_intervals(result["bootstrap"], {"model": result["model"], "against": _against(result)})))
     _said(result, args.out)
     if args.out is not None:
         write_atomic(args.out, json.dumps(result, indent=1) + "\n")

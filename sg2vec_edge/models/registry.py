@@ -26,6 +26,7 @@ class TrainingDefaults:
 
     learning_rate: float  # the paper's, for Adam
     epochs: int
+    weight_decay: float  # Adam's L2 penalty
     patience: int  # epochs without a better validation AUC before stopping
     batch: int  # clips (a graph stream) or windows per step
     threads: int  # torch threads
@@ -140,7 +141,7 @@ SG2VEC = ModelEntry(
     label="sg2vec",
     queries=GraphStream(),
     # One thread: a second does not speed up its small graphs.
-    training=TrainingDefaults(learning_rate=5e-5, epochs=100, patience=20, batch=8, threads=1),
+    training=TrainingDefaults(learning_rate=5e-5, epochs=100, weight_decay=5e-4, patience=20, batch=8, threads=1),
     checkpoint=CheckpointLayout(
         trained="conv.",
         bug=(
@@ -193,7 +194,7 @@ DPM = ModelEntry(
     name="dpm",
     label="DPM",
     queries=FrameWindows(),
-    training=TrainingDefaults(learning_rate=1e-4, epochs=6, patience=3, batch=16, threads=2),
+    training=TrainingDefaults(learning_rate=1e-4, epochs=6, weight_decay=5e-4, patience=3, batch=16, threads=2),
     checkpoint=CheckpointLayout(
         trained="convlstm",
         bug=(

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from ..data import bundled
 from ..errors import CheckpointError, UserError, first_line
-from ..scenegraph.extraction import DEPARTURES
+from ..scenegraph.extraction import DEPARTURES, METRIC_DEPARTURE, Rules, paper_text_departures
 from ..util.files import file_sha256, path_kind
 from . import registry
 from .config import Sg2vecConfig
@@ -54,10 +54,26 @@ def held_out_summary(evaluation: dict) -> dict:
         "clips": evaluation["clips"],
         "simulation_seed": evaluation["seed"],
         "horizon_frames": evaluation["horizon_frames"],
+        "horizon_s": evaluation.get("horizon_s"),
         "frame_roc_auc": metrics["roc_auc"],
         "clip_level": metrics["clip_level"],
         "by_horizon": metrics["by_horizon"],
         "baselines": evaluation["baselines"],
+        # The model's own intervals and its paired difference from the file it was scored against, if any.
+        "intervals": _own_intervals(evaluation),
+    }
+
+
+def _own_intervals(evaluation: dict) -> dict | None:
+    bootstrap = evaluation.get("bootstrap")
+    if not bootstrap:
+        return None
+    against = (evaluation.get("against") or {}).get("model")
+    return {
+        "draws": bootstrap["draws"],
+        "level": bootstrap["level"],
+        "figures": bootstrap["intervals"]["model"],
+        "minus": {against: bootstrap["differences"]["model - against"]} if against else {},
     }
 
 
@@ -66,6 +82,7 @@ def training_summary(metrics: dict) -> dict:
     the seeds, the commit, and the cross-validated metrics (from a metrics file of
     ``sg2vec-edge train``)."""
     provenance = metrics["dataset"]["provenance"]
+    rules = Rules.from_dict(provenance.get("scene_graph_rules"))
     return {
         "command": metrics.get("command"),
         "mode": metrics["mode"],
@@ -79,8 +96,16 @@ def training_summary(metrics: dict) -> dict:
             "simulation_seed": provenance.get("seed"),
             "horizon_s": provenance.get("horizon_s"),
             "scene_graphs": provenance.get("scene_graphs"),
+            # The rules' unit, range and view; a dataset that records none was made by the paper's text.
+            "scene_graph_rules": rules.as_dict(),
+            "view": provenance.get("view"),
             "lane_change_time_constant_s": provenance.get("lane_change_time_constant_s"),
-            "departures_from_public_code": [*provenance.get("departures_from_public_code", ()), *DEPARTURES],
+            "departures_from_public_code": [
+                *provenance.get("departures_from_public_code", ()),
+                *DEPARTURES,
+                *([METRIC_DEPARTURE] if rules.unit == "m" else []),
+            ],
+            "departures_from_paper_text": paper_text_departures(rules),
         },
         "training_seed": metrics["settings"]["seed"],
         "sg2vec_edge": metrics["sg2vec_edge"],
@@ -105,6 +130,8 @@ def bundled_weights(model: str) -> Weights:
     metrics = json.loads(metrics_file.read_text())
     # None only while the weights' own evaluation is being made, from an export of them.
     held_out = held_out_summary(json.loads(held_out_file.read_text())) if held_out_file.is_file() else None
+    at_impact = held_out_file.with_name(f"{model}-held-out-h0.json")  # clips that end at the impact
+    held_out_h0 = held_out_summary(json.loads(at_impact.read_text())) if at_impact.is_file() else None
     config = registry.get(model).config(metrics["sg2vec_config"])
     source = {
         "kind": "bundled",
@@ -112,7 +139,7 @@ def bundled_weights(model: str) -> Weights:
         "sha256": hashlib.sha256(data).hexdigest(),
         "description": "trained by sg2vec-edge train on simulated highway-env lane-change clips "
         "(not the paper's CARLA clips)",
-        "training": {**training_summary(metrics), "held_out": held_out},
+        "training": {**training_summary(metrics), "held_out": held_out, "held_out_horizon_0": held_out_h0},
     }
     return Weights(model, state, source, config)
 

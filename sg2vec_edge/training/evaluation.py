@@ -24,7 +24,8 @@ from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
 from ..util.files import file_sha256, read_input
 from ..util.workers import Workers, per_process, run_tasks
-from .baselines import baselines
+from .baselines import RULES, baselines, rule_scores
+from .bootstrap import intervals
 from .metrics import ClipPredictions, clip_metrics, scored
 from .protocol import recorded_warnings, usable_clips
 
@@ -109,26 +110,18 @@ def reference_weights(facts: dict, checkpoint: Path | None, artifact: Path):
     return load_checkpoint(path, model, ratio)
 
 
-def evaluate(
-    artifact: Path,
-    dataset,
-    mode: str = "full",
-    checkpoint: Path | None = None,
-    reference: bool = True,
-    skip_unusable: bool = False,
-    workers: Workers = Workers(),
-) -> dict:
-    """The metrics of ``artifact`` on the clips of ``dataset`` its model can use (with
-    ``skip_unusable``; else every clip must be usable), and its agreement with PyTorch;
-    the clips run by ``workers``."""
-    facts = read_facts(artifact)
-    model = facts["model"]
-    entry = registry.get(model)
-    if mode not in entry.queries.modes:
-        owners = " or ".join(e.name for e in registry.MODELS if mode in e.queries.modes)
-        raise UserError(f"--mode {mode} is an {owners} mode: {entry.label} always sees {entry.queries.per_query}")
-    positions, skipped = usable_clips(dataset, model, skip_unusable, "evaluate")
-    clips = [dataset.clips[p] for p in positions]
+def _usable_positions(dataset, models: list[str], skip_unusable: bool) -> tuple[list[int], list[dict]]:
+    """The clips every model can use, and those skipped (with the first model's reason)."""
+    usable, skipped = None, {}
+    for model in models:
+        positions, left = usable_clips(dataset, model, skip_unusable, "evaluate")
+        usable = set(positions) if usable is None else usable & set(positions)
+        for clip in left:
+            skipped.setdefault(clip["name"], clip)
+    return sorted(usable), list(skipped.values())
+
+
+def _check_vocabulary(facts: dict, dataset, artifact: Path) -> None:
     vocab = facts.get("vocabulary") or {}
     if vocab:
         names = [dataset.vocabulary.get(k) for k in ("relations", "node_types")]
@@ -137,35 +130,119 @@ def evaluate(
                 f"{dataset.folder} uses the {dataset.vocabulary.get('name')} vocabulary but {artifact} was made for "
                 f"{vocab.get('name')}: the ids mean different things; use a dataset in the model's vocabulary"
             )
+
+
+def _mode_of(facts: dict, mode: str) -> str:
+    entry = registry.get(facts["model"])
+    if mode not in entry.queries.modes:
+        owners = " or ".join(e.name for e in registry.MODELS if mode in e.queries.modes)
+        raise UserError(f"--mode {mode} is an {owners} mode: {entry.label} always sees {entry.queries.per_query}")
+    return mode
+
+
+def _trained_horizon(facts: dict) -> float | None:
+    """The horizon (s) of the clips the file's weights were trained on, where its metadata says."""
+    training = (facts.get("weights") or {}).get("training") or {}
+    return (training.get("data") or {}).get("horizon_s")
+
+
+def _run(artifact: Path, facts: dict, clips, mode: str, weights, workers: Workers):
+    """Every clip's predictions by the file (and by PyTorch, with ``weights``): the
+    predictions, the agreement and the warnings."""
+    shared = (artifact.name, read_input(artifact, "exported file"), facts, mode, weights)
+    per_clip = run_tasks(_predict_clip, clips, workers, shared, describe=f"evaluate {artifact.name}", unit="clip")
+    predictions = [runs[0] for runs, _ in per_clip]
+    agreement = None
+    if weights is not None:
+        expected = [runs[1] for runs, _ in per_clip]
+        got = np.concatenate([p.p_collision for p in predictions])
+        want = np.concatenate([p.p_collision for p in expected])
+        keep = ~np.isnan(want)
+        agreement = {
+            "frames": int(keep.sum()),
+            "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
+            "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
+        }
+    return predictions, agreement, [n for _, task in per_clip for n in task]
+
+
+def evaluate(
+    artifact: Path,
+    dataset,
+    mode: str = "full",
+    checkpoint: Path | None = None,
+    reference: bool = True,
+    skip_unusable: bool = False,
+    workers: Workers = Workers(),
+    bootstrap: int = 0,
+    against: Path | None = None,
+) -> dict:
+    """The metrics of ``artifact`` on the clips of ``dataset`` its model can use (with
+    ``skip_unusable``; else every clip must be usable), and its agreement with PyTorch;
+    the clips run by ``workers``. With ``bootstrap`` draws, an interval for every
+    figure; with ``against`` (another exported file), its metrics on the same clips
+    and the paired intervals of the differences (this file's figure minus its)."""
+    facts = read_facts(artifact)
+    mode = _mode_of(facts, mode)
+    other = read_facts(against) if against is not None else None
+    models = [facts["model"]] + ([other["model"]] if other else [])
+    positions, skipped = _usable_positions(dataset, models, skip_unusable)
+    clips = [dataset.clips[p] for p in positions]
+    if bootstrap and len({c.label for c in clips}) < 2:
+        raise UserError(
+            f"{dataset.folder} has clips of one label only: --bootstrap draws collision and safe clips, give a "
+            "dataset with both"
+        )
+    for file, file_facts in ((artifact, facts), (against, other)):
+        if file_facts:
+            _check_vocabulary(file_facts, dataset, file)
     # The weights to compare with are found (or refused) before the artifact runs.
     weights = reference_weights(facts, checkpoint, artifact) if reference else None
-    shared = (artifact.name, read_input(artifact, "exported file"), facts, mode, weights)
+    other_mode = (mode if mode in registry.get(other["model"]).queries.modes else "full") if other else None
     with recorded_warnings() as notes:
-        per_clip = run_tasks(_predict_clip, clips, workers, shared, describe="evaluate", unit="clip")
-        predictions = [runs[0] for runs, _ in per_clip]
+        predictions, agreement, warned = _run(artifact, facts, clips, mode, weights, workers)
         result = {
             "artifact": str(artifact),
-            "model": model,
+            "model": facts["model"],
             "mode": mode,
             "dataset": str(dataset.folder),
-            # How the clips were made, where the dataset says (simulate's seed, and its horizon in frames).
+            # How the clips were made, where the dataset says (simulate's seed, and its horizon).
             "seed": dataset.provenance.get("seed"),
             "horizon_frames": dataset.provenance.get("horizon_frames"),
+            "horizon_s": dataset.provenance.get("horizon_s"),
+            "view": dataset.provenance.get("view"),
+            "trained_horizon_s": _trained_horizon(facts),
+            # The weights scored, by the sha256 the file records: a quoted figure is of these.
+            "weights_sha256": (facts.get("weights") or {}).get("sha256"),
             "clips": len(clips),
             "skipped_clips": skipped,
             "metrics": clip_metrics(predictions, dataset.fps),
             "baselines": baselines(clips, dataset.vocabulary, dataset.fps),
-            "agreement": None,
+            "agreement": agreement,
+            "against": None,
+            "bootstrap": None,
         }
-        if weights is not None:
-            expected = [runs[1] for runs, _ in per_clip]
-            got = np.concatenate([p.p_collision for p in predictions])
-            want = np.concatenate([p.p_collision for p in expected])
-            keep = ~np.isnan(want)
-            result["agreement"] = {
-                "frames": int(keep.sum()),
-                "decisions_agree": float(np.mean((got[keep] > 0.5) == (want[keep] > 0.5))),
-                "max_abs_diff_p_collision": float(np.max(np.abs(got[keep] - want[keep]))),
+        runs = {"model": predictions}
+        if other:
+            # Its agreement with PyTorch is its own evaluation's: here it is only scored.
+            other_predictions, _, other_warned = _run(against, other, clips, other_mode, None, workers)
+            warned += other_warned
+            result["against"] = {
+                "artifact": str(against),
+                "model": other["model"],
+                "mode": other_mode,
+                "trained_horizon_s": _trained_horizon(other),
+                "weights_sha256": (other.get("weights") or {}).get("sha256"),
+                "metrics": clip_metrics(other_predictions, dataset.fps),
             }
+            runs["against"] = other_predictions
+        if bootstrap:
+            if all(c.graphs is not None for c in clips):
+                runs.update({f"rule {rule}": rule_scores(clips, dataset.vocabulary, rule) for rule in RULES})
+            others = [name for name in runs if name != "model"]
+            pairs = [("model", name) for name in others]
+            if other:
+                pairs += [("against", name) for name in others if name.startswith("rule ")]
+            result["bootstrap"] = intervals(runs, dataset.fps, bootstrap, pairs=tuple(pairs))
     # The clips' own warnings first, in clip order, then this process's.
-    return {**result, "warnings": list(dict.fromkeys([n for _, task in per_clip for n in task] + notes))}
+    return {**result, "warnings": list(dict.fromkeys(warned + notes))}

@@ -1,9 +1,11 @@
 """Training and cross-validation of sg2vec and DPM by the paper's protocol.
 
-Adam at the paper's learning rates (sg2vec 5e-5, DPM 1e-4), an NLL loss weighted by
-the "balanced" class weights of the training frames, stratified k-fold over clips
-(never over windows: windows of one clip overlap, and splitting them leaks the test
-fold into training, as the public DPM code does). The epoch kept is chosen on a
+Adam at the paper's learning rates (sg2vec 5e-5, DPM 1e-4) with the public trainer's
+weight decay (5e-4), an NLL loss weighted by the "balanced" class weights of the
+training frames, stratified k-fold over clips (never over windows: windows of one clip
+overlap, and splitting them leaks the test fold into training, as the public DPM code
+does), or none (``folds`` 0: the final fit alone, for a study that holds out clips of
+its own). The epoch kept is chosen on a
 stratified validation split of the training folds, never on the test fold: the one
 with the highest validation ROC AUC over frames, with early stopping after
 ``patience`` epochs without a better one. (Not the lowest validation loss: on clips
@@ -54,6 +56,9 @@ from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, frame_metrics, scored
 
 
+DEFAULT_VALIDATION = 0.15  # the share of the training clips that chooses the epoch
+
+
 @dataclass(frozen=True)
 class Settings:
     model: str
@@ -64,7 +69,8 @@ class Settings:
     epochs: int | None = None
     patience: int | None = None
     batch: int | None = None  # clips (sg2vec) or windows (dpm) per step
-    validation_share: float = 0.15
+    validation_share: float = DEFAULT_VALIDATION
+    weight_decay: float | None = None
     windows_per_clip: int = 3
     threads: int | None = None
     skip_unusable: bool = False  # train on the clips the model can use, skipping the others
@@ -72,7 +78,9 @@ class Settings:
 
     def resolved(self) -> Settings:
         defaults = registry.get(self.model).training
-        given = {k: getattr(self, k) for k in ("epochs", "patience", "batch", "threads", "learning_rate")}
+        given = {
+            k: getattr(self, k) for k in ("epochs", "patience", "batch", "threads", "learning_rate", "weight_decay")
+        }
         return Settings(**{**asdict(self), **{k: getattr(defaults, k) if v is None else v for k, v in given.items()}})
 
 
@@ -384,10 +392,11 @@ def _loss(predictions: list[ClipPredictions], weights: np.ndarray) -> float:
 
 
 def optimizer_for(model, settings: Settings):
-    """Adam at the settings' learning rate (by default the paper's)."""
+    """Adam at the settings' learning rate (by default the paper's) and weight decay."""
     import torch
 
-    return torch.optim.Adam(model.parameters(), lr=settings.resolved().learning_rate)
+    resolved = settings.resolved()
+    return torch.optim.Adam(model.parameters(), lr=resolved.learning_rate, weight_decay=resolved.weight_decay)
 
 
 def _fit(task, clips, indices, settings: Settings, seed: int, describe: str, bars: bool):
@@ -429,6 +438,7 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str, bar
     return model.eval(), {
         "fit_clips": len(fit_idx),
         "validation_clips": len(val_idx),
+        "validation_collision_clips": int(sum(clips[i].label for i in val_idx)),
         "class_weights": [float(w) for w in class_weights],
         "epochs_run": len(history),
         "best_epoch": best_epoch,
@@ -451,7 +461,7 @@ def train(dataset, settings: Settings, progress=print, workers: Workers = Worker
     positions, skipped = usable_clips(dataset, settings.model, settings.skip_unusable, "train")
     dataset = replace(dataset, clips=[dataset.clips[p] for p in positions])
     least = min(int((dataset.labels == label).sum()) for label in (0, 1))
-    if least < 2 * settings.folds:
+    if least < 2 * max(settings.folds, 1):
         usable = f" usable by {registry.get(settings.model).label} ({len(skipped)} skipped)" if skipped else ""
         raise UserError(
             f"{dataset.folder} has {int(dataset.labels.sum())} collision and {int((dataset.labels == 0).sum())} safe "
@@ -504,11 +514,15 @@ def _cross_validate(dataset, settings: Settings, positions: list[int], progress,
 
     clips, labels = dataset.clips, dataset.labels
     started = time.monotonic()
-    splitter = StratifiedKFold(n_splits=settings.folds, shuffle=True, random_state=settings.seed)
-    jobs = [_Job(fold, fit, test) for fold, (fit, test) in enumerate(splitter.split(np.zeros(len(labels)), labels))]
+    jobs = []
+    if settings.folds:
+        splitter = StratifiedKFold(n_splits=settings.folds, shuffle=True, random_state=settings.seed)
+        split = splitter.split(np.zeros(len(labels)), labels)
+        jobs = [_Job(fold, fit, test) for fold, (fit, test) in enumerate(split)]
     jobs.append(_Job(None, np.arange(len(clips)), None))
     threads = f"{settings.threads} torch thread{'s' if settings.threads > 1 else ''}"
-    progress(f"training {settings.folds} folds and the final fit on {workers.describe()}, {threads} each")
+    what = f"{settings.folds} folds and the final fit" if settings.folds else "the final fit (no cross-validation)"
+    progress(f"training {what} on {workers.describe()}, {threads} each")
 
     def finished(index: int, result) -> None:
         predictions, fit, _ = result
@@ -532,10 +546,10 @@ def _cross_validate(dataset, settings: Settings, positions: list[int], progress,
         "settings": asdict(settings),
         "sg2vec_config": config.as_dict() if config else None,
         "folds": folds,
-        "pooled": clip_metrics(pooled, dataset.fps),
+        "pooled": clip_metrics(pooled, dataset.fps) if folds else None,
         # The rules on the same clips, the pooled test clips being all of them.
         "baselines": baselines(clips, dataset.vocabulary, dataset.fps),
-        "fold_mean": _summary(folds),
+        "fold_mean": _summary(folds) if folds else None,
         "final": final,
         "task_warnings": [note for _, _, notes in results for note in notes],
         # How long and where: the only entries that differ between runs of the same options.
@@ -586,6 +600,45 @@ def format_anticipation(metrics: dict, rules: dict | None) -> list[str]:
     return lines
 
 
+# How ``format_intervals`` names the bootstrap's figures.
+FIGURE_NAMES = {
+    "frame_roc_auc": "frame AUC",
+    "clip_roc_auc_last_frame": "clip AUC (last frame)",
+    "clip_roc_auc_max": "clip AUC (highest)",
+    "atp_ratio": "ATP ratio",
+}
+
+
+def _figure_name(key: str) -> str:
+    if key in FIGURE_NAMES:
+        return FIGURE_NAMES[key]
+    return "clip AUC " + key.removeprefix("clip_roc_auc_").replace("_s_before_end", " s before the end")
+
+
+def format_intervals(bootstrap: dict, names: dict) -> list[str]:
+    """Lines of a ``bootstrap.intervals`` result: each run's figures with their
+    intervals, then each paired difference; ``names`` says what "model" and
+    "against" are."""
+
+    def named(run: str) -> str:
+        return names.get(run) or run
+
+    def figures(values: dict) -> str:
+        return "; ".join(
+            f"{_figure_name(k)} {v['value']:.3f} [{v['interval'][0]:.3f}, {v['interval'][1]:.3f}]"
+            for k, v in values.items()
+            if v["value"] is not None
+        )
+
+    level = f"{bootstrap['level']:.0%}"
+    lines = [f"{level} intervals over {bootstrap['draws']} draws of the {bootstrap['resampled']}:"]
+    lines += [f"  {named(run)}: {figures(values)}" for run, values in bootstrap["intervals"].items()]
+    for pair, values in bootstrap["differences"].items():
+        a, b = pair.split(" - ")
+        lines.append(f"  {named(a)} minus {named(b)}, paired: {figures(values)}")
+    return lines
+
+
 def command_line(settings: Settings, data: Path, out: Path) -> str:
     """The ``train`` command of a run as the metrics file records it: the options given
     (``settings`` before defaults are resolved), its folders by name only, so that the
@@ -601,6 +654,9 @@ def command_line(settings: Settings, data: Path, out: Path) -> str:
         "windows-per-clip": settings.windows_per_clip,
         "threads": settings.threads,
         "learning-rate": settings.learning_rate,
+        "weight-decay": settings.weight_decay,
+        # Named only where it is not the default, so that the records of earlier runs keep their command.
+        "validation-share": settings.validation_share if settings.validation_share != DEFAULT_VALIDATION else None,
         "out": Path(out).resolve().name,
     }
     flags = " --skip-unusable" if settings.skip_unusable else ""
