@@ -25,9 +25,10 @@ from performance import ait
 
 from sg2vec_edge.exporters.pipeline import ExportRequest, run_export
 from sg2vec_edge.models import registry
-from sg2vec_edge.models.weights import default_weights
+from sg2vec_edge.models.weights import bundled_weights
 from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.timing import TimingSettings
+from sg2vec_edge.report.facts import export_facts
 from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES
 from sg2vec_edge.targets import load_target
 
@@ -47,8 +48,8 @@ def measure(args) -> dict:
     rows = []
     with tempfile.TemporaryDirectory() as scratch:
         folder = Path(scratch)
-        weights = tuple(default_weights(m) for m in registry.NAMES)
-        run_export(ExportRequest(weights, load_target("host"), folder, DEFAULT_MAX_NODES))
+        weights = tuple(bundled_weights(m) for m in registry.NAMES)
+        manifest = run_export(ExportRequest(weights, load_target("host"), folder, DEFAULT_MAX_NODES))
         for model in registry.NAMES:
             for python, cpp in PAIRS:
                 means = {python: [], cpp: []}
@@ -70,6 +71,8 @@ def measure(args) -> dict:
                 )
     return {
         "n_max": DEFAULT_MAX_NODES,
+        # What the figures were measured with, held to today's default export by tests/test_docs.py.
+        "facts": export_facts(manifest),
         "command": " ".join(["python benchmarks/cpp_vs_python.py", *sys.argv[1:]]),
         "date": time.strftime("%Y-%m-%d"),
         "host": host_metadata(),

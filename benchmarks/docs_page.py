@@ -21,13 +21,23 @@ machines.
 """
 
 
+def facts_line(facts: dict) -> str:
+    """What a run measured with (``sg2vec_edge.report.facts``), as a sentence."""
+    weights = ", ".join(f"{model} {sha[:12]}" for model, sha in facts["weights_sha256"].items())
+    return (
+        f"Measured with the export's N_max {facts['n_max']}, F {facts['F']}, R {facts['R']}, the weights of sha256 "
+        f"{weights}..., at commit {(facts['commit'] or 'unknown')[:12]}."
+    )
+
+
 def run_heading(results: dict) -> str:
-    """Where and how a run was made: its command, date, CPU and versions."""
+    """Where and how a run was made: its command, date, CPU, versions and facts."""
     host, versions = results["host"], results["host"].get("versions") or {}
     libraries = ", ".join(f"{k} {v}" for k, v in sorted(versions.items()) if v and k != "sg2vec_edge")
     return (
         f"`{results['command']}`, {results['date']}, on {host['cpu']} ({host['cpu_count']} cores, "
-        f"{host['machine']}); sg2vec-edge {versions.get('sg2vec_edge')}, {libraries}.\n\n"
+        f"{host['machine']}); sg2vec-edge {versions.get('sg2vec_edge')}, {libraries}. {facts_line(results['facts'])}"
+        "\n\n"
     )
 
 

@@ -56,13 +56,14 @@ from sg2vec_edge.meters.base import NullMeter
 from sg2vec_edge.meters.rapl import RaplMeter
 from sg2vec_edge.models import registry
 from sg2vec_edge.models.config import DPM_FRAMES, DPM_HIDDEN, DPM_SIZE, Sg2vecConfig
-from sg2vec_edge.models.weights import default_weights
+from sg2vec_edge.models.weights import bundled_weights
 from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import RecordedClip, dataset_clips, model_inputs
 from sg2vec_edge.profiling.runners import prepare_runner
 from sg2vec_edge.profiling.runners.python import make_query, open_runtime
 from sg2vec_edge.profiling.session import artifact_path, prepare_model, profile_model
 from sg2vec_edge.profiling.timing import TimingSettings
+from sg2vec_edge.report.facts import export_facts
 from sg2vec_edge.runtimes.artifacts import read_facts
 from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
 from sg2vec_edge.scenegraph.padding import DEFAULT_MAX_NODES, covering_nodes, suggested_max_nodes
@@ -314,7 +315,7 @@ def timed_clip(clips: list[list]) -> RecordedClip:
 
 
 def export(folder: Path, models: tuple[str, ...], max_nodes: int = DEFAULT_MAX_NODES, target: str = "host") -> Path:
-    weights = tuple(default_weights(m) for m in models)
+    weights = tuple(bundled_weights(m) for m in models)
     run_export(ExportRequest(weights, load_target(target), folder, max_nodes))
     return folder
 
@@ -322,7 +323,7 @@ def export(folder: Path, models: tuple[str, ...], max_nodes: int = DEFAULT_MAX_N
 def sg2vec_group(folder: Path, clip: RecordedClip, queries: int, rounds: int) -> dict:
     facts = read_facts(folder / "sg2vec.onnx", "sg2vec")
     inputs = model_inputs(registry.SG2VEC, facts, clip)
-    module = default_weights("sg2vec").build()
+    module = bundled_weights("sg2vec").build()
     theirs = pyg_query(public_reference(module.state_dict()), inputs.source)
     # The same frames through both, one clip from a zero state: the same log-probabilities.
     runtime = OnnxRuntime(folder / "sg2vec.onnx", intra_op_threads=1)
@@ -654,6 +655,8 @@ def measure(args) -> dict:
             "command": " ".join(["python benchmarks/performance.py", *sys.argv[1:]]),
             "date": time.strftime("%Y-%m-%d"),
             "host": host_metadata(),
+            # What the figures were measured with, held to today's default export by tests/test_docs.py.
+            "facts": export_facts(json.loads((folder / "manifest.json").read_text())),
             "rounds": rounds,
             "coverage": coverage(clips),
             "sg2vec": sg2vec_group(folder, clip, 50 if args.quick else 400, rounds),

@@ -30,6 +30,7 @@ from docs_page import run
 from sg2vec_edge.cli.arguments import usable_cpus
 from sg2vec_edge.datasets.simulation import simulate_dataset
 from sg2vec_edge.profiling.host import host_metadata
+from sg2vec_edge.report.facts import default_export_facts
 from sg2vec_edge.util.workers import Workers
 
 TITLE = "simulate on worker processes and on a Dask cluster"  # of its section of docs/benchmarks.md
@@ -84,6 +85,8 @@ def measure(args) -> dict:
         "command": " ".join(["python benchmarks/workers.py", *sys.argv[1:]]),
         "date": time.strftime("%Y-%m-%d"),
         "host": host_metadata(),
+        # The code the figures were measured with, held to today's default export by tests/test_docs.py.
+        "facts": default_export_facts(),
         "cores_available": len(usable_cpus()),
         "clips": args.clips,
         "seed": SEED,

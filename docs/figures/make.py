@@ -8,8 +8,10 @@ The power trace comes from a second sg2vec run whose power is a stand-in
 NX burn-in log, its CPU-only load until the warm-up begins and its CPU and GPU load
 after: it shows how a board's trace is drawn, not this machine's power, and it is kept
 out of the comparison.
-Writes ``docs/figures/*.png`` and ``docs/figures/README.md`` (what ran, and the
-table).
+Writes ``docs/figures/*.png``, ``docs/figures/README.md`` (what ran, and the
+table) and ``docs/figures/results.json`` (the figures the README quotes, with the
+facts of the export they were measured with, which ``tests/test_docs.py`` holds to
+today's default export).
 
     .venv/bin/python docs/figures/make.py
 """
@@ -24,7 +26,10 @@ import subprocess
 import sys
 import tempfile
 import textwrap
+import time
 from pathlib import Path
+
+from sg2vec_edge.report.facts import export_facts
 
 REPO = Path(__file__).resolve().parents[2]
 HERE = Path(__file__).resolve().parent
@@ -92,6 +97,19 @@ def main() -> None:
         ):
             shutil.copyfile(drawn / source, HERE / name)
         measured = json.loads(sg2vec.read_text())
+        profiles = {p["model"]: p for p in (measured, json.loads(dpm.read_text()))}
+        manifest = json.loads((scratch / "export" / "manifest.json").read_text())
+        results = {
+            "command": "python docs/figures/make.py",
+            "date": time.strftime("%Y-%m-%d"),
+            "facts": export_facts(manifest),
+            "cpu": measured["host"]["cpu"],
+            "models": {
+                model: {"size_kb": p["size_kb"], "ait_ms": p["ait_ms"]["mean"], "runtime": p["runtime"]}
+                for model, p in profiles.items()
+            },
+        }
+        (HERE / "results.json").write_text(json.dumps(results, indent=1, sort_keys=True) + "\n")
         timing = measured["timing"]
         idle_mw, run_mw = (board_line(i).split("VDD_IN ")[1].split("/")[0] for i in (IDLE_LINE, RUN_LINE))
         about = (
