@@ -534,12 +534,14 @@ def render(results: dict) -> str:
     into the benchmarks page."""
     s, d, c = results["sg2vec"], results["dpm"], results["coverage"]
     st, dt = s["times"], d["times"]
+    # By node count, not by the text of the JSON's keys ("10" sorts before "9").
+    counts = ", ".join(f"{n}: {c['nodes'][n]:,}" for n in sorted(c["nodes"], key=int))
     lines = [
         f"{results['host']['cpu']}, {results['host']['cpu_count']} cores; 1 intra-op thread, batch 1; "
         f"median of {results['rounds']} interleaved rounds.",
         "",
-        f"Simulated frames: {c['frames']:,} of {c['clips']} clips, node counts "
-        f"{', '.join(f'{n}: {k:,}' for n, k in c['nodes'].items())}; 99.9% have at most {c['covering_99_9']} nodes, "
+        f"Simulated frames: {c['frames']:,} of {c['clips']} clips, node counts {counts}; "
+        f"99.9% have at most {c['covering_99_9']} nodes, "
         f"so N_max {c['suggested_n_max']} is suggested (the default is {c['default_n_max']}).",
         "",
         f"sg2vec, N_max={c['default_n_max']}, {s['frames']} simulated frames: {sum(s['macs'].values()):,} "

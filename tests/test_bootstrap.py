@@ -88,3 +88,12 @@ def test_runs_on_other_clips_are_a_bug_not_a_figure():
     rng = np.random.default_rng(2)
     with pytest.raises(ValueError, match="different clips"):
         intervals({"a": clips_of(rng, 12), "b": clips_of(rng, 9)}, 15, 10)
+
+
+def test_a_rules_scores_have_aucs_but_no_time_of_prediction():
+    clips = clips_of(np.random.default_rng(3), count=30)
+    ranks = [ClipPredictions(c.label, None, c.p_collision * 5) for c in clips]  # an order, not probabilities
+    result = intervals({"model": clips, "rule": ranks}, 15, 20, pairs=(("model", "rule"),), scores=("rule",))
+    assert "atp_ratio" not in result["intervals"]["rule"] and "atp_ratio" in result["intervals"]["model"]
+    assert "atp_ratio" not in result["differences"]["model - rule"]
+    assert result["differences"]["model - rule"]["frame_roc_auc"]["value"] == 0.0  # the same order

@@ -19,10 +19,11 @@ from conftest import REPO, run_cli
 
 from sg2vec_edge.cli import build_parser
 from sg2vec_edge.data import bundled
-from sg2vec_edge.models import registry
 from sg2vec_edge.profiling.store import load_profile
+from sg2vec_edge.report.facts import default_export_facts, export_facts, stale
 from sg2vec_edge.report.table import render
 from sg2vec_edge.targets import known_targets, load_target
+from sg2vec_edge.util.files import file_sha256
 from sg2vec_edge.util.tomlfile import read_toml
 
 PAGES = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
@@ -131,93 +132,47 @@ def test_the_readme_shows_the_tables_paper_rows_as_the_table_prints_them(tmp_pat
         assert line in readme, line
 
 
-def _auc(value) -> str:
-    return "-" if value is None else f"{value:.3f}"
+def study():
+    """experiments/paper_scale.py, the study behind the bundled weights, as a module."""
+    sys.path.insert(0, str(REPO / "experiments"))
+    import paper_scale
+
+    return paper_scale
 
 
-def anticipation_row(data: str, scored_by: str, scores: dict, warning: bool = True) -> str:
-    """A row of the anticipation tables: a model's metrics (``clip_metrics``) or a
-    rule's (``baselines``), as README.md and docs/training.md print it."""
-    if "clip_level" in scores:  # a model's
-        frame, level = scores["roc_auc"], scores["clip_level"]
-        last, highest = level["roc_auc_last_frame"], level["roc_auc_max"]
-        atp = scores["time_of_prediction"]["frames_before_impact"]
-        warned = "-" if atp is None or not warning else f"{atp:.1f}"
-    else:
-        frame, last, highest = scores["frame_roc_auc"], scores["clip_roc_auc_last_frame"], scores["clip_roc_auc_max"]
-        warned = "-"
-    earlier = " / ".join(_auc(h["roc_auc"]) for h in scores["by_horizon"][1:])
-    return f"| {data} | {scored_by} | {_auc(frame)} | {_auc(last)} | {_auc(highest)} | {earlier} | {warned} |"
+def study_section(page: Path, name: str) -> str:
+    begin, end = study().markers(name)
+    return page.read_text().split(begin + "\n", 1)[1].split(end, 1)[0]
 
 
-def rise_rows(label: str, metrics: dict, horizon: int, steps=(0, 8, 15, 22, 30)) -> list[str]:
-    """Mean p(collision) of collision clips ``horizon + k`` frames before their impact,
-    and of safe clips ``k`` frames before their end, for k in ``steps``."""
-    rise = metrics["rise"]
-    collision = [rise["collision_by_frames_before_impact"][horizon + k] for k in steps]
-    safe = [rise["safe_by_frames_before_end"][k] for k in steps]
-    return [
-        f"| {label}, collision clips | " + " | ".join(_auc(v) for v in collision) + " |",
-        f"| {label}, safe clips | " + " | ".join(_auc(v) for v in safe) + " |",
-    ]
+def test_the_held_out_tables_are_the_bundled_evaluations():
+    want = study().render_held_out()
+    for page in (REPO / "README.md", REPO / "docs" / "training.md"):
+        assert study_section(page, "held-out") == want, page.name
 
 
-def held_out_rows() -> list[str]:
-    """The rows of the held-out and cross-validated tables, from the bundled files."""
-    rows = []
-    for model, label in (("sg2vec", "sg2vec"), ("dpm", "DPM")):
-        held = json.loads((bundled("weights") / f"{model}-held-out.json").read_text())
-        metrics = json.loads((bundled("weights") / f"{model}-metrics.json").read_text())
-        data = f"held out: {held['clips']} clips, seed {held['seed']}"
-        rows.append(anticipation_row(data, label, held["metrics"]))
-        rows.extend(rise_rows(label, held["metrics"], held["horizon_frames"]))
-        # The training runs counted the horizon as warning for a clip never alarmed (since fixed): not shown.
-        cv = f"{metrics['settings']['folds']}-fold, {metrics['dataset']['clips']} clips"
-        rows.append(anticipation_row(cv, label, metrics["pooled"], warning=False))
-        for rule, scores in (held["baselines"] or {}).items():
-            rows.append(anticipation_row(data, f"rule: {rule}", scores))
-        for rule, scores in (metrics["baselines"] or {}).items():
-            rows.append(anticipation_row(cv, f"rule: {rule}", scores))
-    return rows
+def test_the_held_out_evaluations_are_of_the_bundled_weights_at_both_horizons():
+    weights = bundled("weights")
+    sha = {m: file_sha256(Path(str(weights / f"{m}.pt"))) for m in ("sg2vec", "dpm")}
+    for suffix, horizon in (("", 1.0), ("-h0", 0.0)):
+        for model in ("sg2vec", "dpm"):
+            held = json.loads((weights / f"{model}-held-out{suffix}.json").read_text())
+            assert held["weights_sha256"] == sha[model] and held["horizon_s"] == horizon, (model, suffix)
+            assert held["trained_horizon_s"] == 1.0 and held["bootstrap"]["draws"] >= 1000
+        assert held["clips"] >= 600 and held["metrics"]["time_of_prediction"]["collision_clips"] >= 50
+        sg2vec = json.loads((weights / f"sg2vec-held-out{suffix}.json").read_text())
+        assert sg2vec["against"]["weights_sha256"] == sha["dpm"]
 
 
-def training_lines() -> list[str]:
-    """docs/training.md's fold-to-fold spread and validation curves, from the metrics files."""
-    lines = []
-    for model in ("sg2vec", "dpm"):
-        metrics = json.loads((bundled("weights") / f"{model}-metrics.json").read_text())
-        spread = metrics["fold_mean"]["roc_auc"]
-        lines.append(f"{spread['mean']:.3f} +- {spread['std']:.3f}")
-        final = metrics["final"]
-        epochs = [
-            f"**{h['roc_auc']:.3f}**" if h["epoch"] == final["best_epoch"] else f"{h['roc_auc']:.3f}"
-            for h in final["history"]
-        ]
-        lines.append(f"- {registry.get(model).label}: " + ", ".join(epochs))
-    return lines
-
-
-def test_the_anticipation_figures_are_the_bundled_files():
-    pages = (REPO / "README.md").read_text() + (REPO / "docs" / "training.md").read_text()
-    for row in held_out_rows() + training_lines():
-        assert row in pages, row
-
-
-def test_the_training_figures_are_the_metrics_files():
-    page = (REPO / "docs" / "training.md").read_text()
-    for model, label in (("sg2vec", "sg2vec (full history)"), ("dpm", "DPM")):
-        metrics = json.loads((bundled("weights") / f"{model}-metrics.json").read_text())
-        pooled, atp = metrics["pooled"], metrics["pooled"]["time_of_prediction"]
-        row = (
-            f"| simulated highway-env, {metrics['dataset']['clips']} clips (this project) | {label} | "
-            f"{pooled['accuracy']:.4f} | {pooled['roc_auc']:.4f} | {pooled['mcc']:.4f} | "
-            f"{atp['atp_frames']:.2f} of {atp['mean_clip_frames']:.1f} ({atp['atp_ratio']:.4f}) |"
-        )
-        assert row in page, row
-        assert f"{pooled['clip_level']['roc_auc_last_frame']:.4f}" in page
-        assert f"{metrics['seconds']['total']:,.0f} s" in page
-    provenance = json.loads((bundled("weights") / "sg2vec-metrics.json").read_text())["dataset"]["provenance"]
-    assert f"`simulate` {provenance['seconds']:.0f} s for the {len(provenance['episode_seeds'])} clips" in page
+def test_the_study_section_is_its_results_file_of_the_bundled_weights():
+    paper_scale = study()
+    results = json.loads(paper_scale.RESULTS.read_text())
+    assert study_section(REPO / "docs" / "training.md", "study") == paper_scale.render(results)
+    weights = bundled("weights")
+    for model, chosen in results["bundled"].items():
+        assert chosen["checkpoint_sha256"] == file_sha256(Path(str(weights / f"{model}.pt"))), model
+    differ = stale(results["facts"], default_export_facts())
+    assert not differ, f"the study's results record another {', '.join(differ)}: run experiments/paper_scale.py"
 
 
 def test_the_targets_table_is_the_target_files():
@@ -265,3 +220,46 @@ def test_the_benchmarks_page_is_what_the_benchmarks_rendered():
             page.split(begin, 1)[1].split(end, 1)[0].strip()
             == section(module.TITLE, results, module.render(results)).strip()
         )
+
+
+# Each results file a figure of the README or docs/ comes from, and the command that measures it again.
+MEASURED = {
+    "benchmarks/results/performance.json": "python benchmarks/performance.py --docs docs/benchmarks.md",
+    "benchmarks/results/cpp_vs_python.json": "python benchmarks/cpp_vs_python.py --docs docs/benchmarks.md",
+    "benchmarks/results/workers.json": "python benchmarks/workers.py --clips 16 --rounds 2 --docs docs/benchmarks.md",
+    "docs/figures/results.json": "python docs/figures/make.py",
+}
+
+
+@pytest.mark.parametrize("results", sorted(MEASURED))
+def test_every_quoted_figure_was_measured_with_todays_default_export(results):
+    recorded = json.loads((REPO / results).read_text()).get("facts")
+    differ = stale(recorded, default_export_facts())
+    assert not differ, (
+        f"{results} was measured with another {', '.join(differ)} than today's default export records: "
+        f"measure it again with {MEASURED[results]}"
+    )
+
+
+def test_the_facts_a_figure_is_held_to_are_what_the_default_export_records(default_export):
+    manifest = json.loads((default_export[0] / "manifest.json").read_text())
+    assert export_facts(manifest) == default_export_facts()
+
+
+def test_a_figure_of_another_n_max_or_other_weights_is_stale():
+    today = default_export_facts()
+    assert stale({**today, "commit": "another"}, today) == []  # the commit is provenance, not a measured fact
+    assert stale({**today, "n_max": 16}, today) == ["n_max"]
+    assert stale({**today, "weights_sha256": {"dpm": "0" * 64}}, today) == ["weights_sha256"]
+    assert stale(None, today) == ["(no facts recorded)"]
+
+
+def test_the_main_jobs_output_in_the_readme_is_what_export_prints_and_the_figures_measured(default_export):
+    readme = (REPO / "README.md").read_text()
+    printed = default_export[1].stdout.splitlines()
+    sg2vec_line = next(line for line in printed if line.startswith("sg2vec: bundled weights"))
+    assert sg2vec_line in readme
+    figures = json.loads((REPO / "docs" / "figures" / "results.json").read_text())["models"]
+    for model, label in (("sg2vec", "sg2vec"), ("dpm", "DPM")):
+        row = f"| {label} | measured: YOUR CPU, ONNX Runtime from Python, 1 thread(s) | - | - | ... | "
+        assert f"{row}{figures[model]['size_kb']:,.0f} | - | - |" in readme, model

@@ -76,18 +76,19 @@ class _Figures:
     """Every figure of a model's clips that an interval is given for, for any weighting."""
 
     aucs: dict[str, _Weighted]
-    alarms: np.ndarray  # the first frame predicted as collision, per collision clip (ATP)
+    alarms: np.ndarray | None  # the first frame predicted as collision, per collision clip (ATP); None for scores
     lengths: np.ndarray
     collision: np.ndarray  # the clips' positions that are collision clips
 
     def values(self, weights: np.ndarray) -> dict[str, float]:
         out = {name: figure.auc(weights) for name, figure in self.aucs.items()}
-        w = weights[self.collision]
-        out["atp_ratio"] = float((w * self.alarms).sum() / (w * self.lengths).sum())
+        if self.alarms is not None:
+            w = weights[self.collision]
+            out["atp_ratio"] = float((w * self.alarms).sum() / (w * self.lengths).sum())
         return out
 
 
-def _figures(clips: list[ClipPredictions], fps: float | None) -> _Figures:
+def _figures(clips: list[ClipPredictions], fps: float | None, probabilities: bool) -> _Figures:
     labels = np.concatenate([np.full(len(c.p_collision), c.label) for c in clips])
     owners = np.concatenate([np.full(len(c.p_collision), i) for i, c in enumerate(clips)])
     aucs = {
@@ -98,6 +99,8 @@ def _figures(clips: list[ClipPredictions], fps: float | None) -> _Figures:
     for seconds in HORIZONS_S:
         aucs[f"clip_roc_auc_{seconds:g}_s_before_end"] = _clip_level(clips, _at(round(seconds * (fps or DEFAULT_FPS))))
     collision = np.array([i for i, c in enumerate(clips) if c.label == 1], int)
+    if not probabilities:  # a rule's scores: only an order, so no alarm at 0.5
+        return _Figures(aucs, None, None, collision)
     return _Figures(
         aucs,
         np.array([first_alarm(clips[i].p_collision) for i in collision], np.float64),
@@ -141,12 +144,15 @@ def intervals(
     draws: int,
     seed: int = DEFAULT_SEED,
     pairs: tuple[tuple[str, str], ...] = (),
+    scores: tuple[str, ...] = (),
 ) -> dict:
     """For each run (a model's or a rule's predictions on the same clips, in the same
     order): the percentile interval of each figure over ``draws`` stratified draws of
-    clips; for each pair (a, b), the interval of a's figure minus b's on the same draws."""
+    clips; for each pair (a, b), the interval of a's figure minus b's on the same draws.
+    The runs named in ``scores`` give scores that only order the frames (a rule's), not
+    probabilities: they have AUCs but no time of prediction."""
     labels = _check_same_clips(runs)
-    figures = {name: _figures(clips, fps) for name, clips in runs.items()}
+    figures = {name: _figures(clips, fps, name not in scores) for name, clips in runs.items()}
     samples: dict[str, list[dict[str, float]]] = {name: [] for name in runs}
     for weights in _draws(labels, draws, seed):
         for name, figure in figures.items():
@@ -157,7 +163,7 @@ def intervals(
         return {key: _summary(value[key], [d[key] for d in drawn]) for key in value}
 
     def minus(a: dict, b: dict) -> dict:
-        return {key: a[key] - b[key] for key in a}
+        return {key: a[key] - b[key] for key in a if key in b}
 
     return {
         "draws": draws,

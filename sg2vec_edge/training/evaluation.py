@@ -243,6 +243,7 @@ def evaluate(
             pairs = [("model", name) for name in others]
             if other:
                 pairs += [("against", name) for name in others if name.startswith("rule ")]
-            result["bootstrap"] = intervals(runs, dataset.fps, bootstrap, pairs=tuple(pairs))
+            rules = tuple(name for name in runs if name.startswith("rule "))
+            result["bootstrap"] = intervals(runs, dataset.fps, bootstrap, pairs=tuple(pairs), scores=rules)
     # The clips' own warnings first, in clip order, then this process's.
     return {**result, "warnings": list(dict.fromkeys(warned + notes))}
