@@ -61,14 +61,18 @@ def test_default_export_writes_every_artifact_of_the_bundled_weights(default_exp
         training = weights["training"]
         assert training["data"]["simulator"]["highway-env"] and training["data"]["simulation_seed"] == 0
         assert training["sg2vec_edge"]["commit"]  # the code that trained them
-        assert (
-            training["cross_validation"]["folds"] == 5 and 0 <= training["cross_validation"]["pooled"]["roc_auc"] <= 1
-        )
+        # Scored on held-out clips of other seeds rather than cross-validated (the study's --folds 0).
+        assert training["cross_validation"]["folds"] == 0 and training["cross_validation"]["pooled"] is None
         held = training["held_out"]
         assert held["simulation_seed"] != training["data"]["simulation_seed"] and held["horizon_frames"] == 15
+        assert training["held_out_horizon_0"]["horizon_frames"] == 0
         assert training["data"]["horizon_s"] == 1.0 and training["data"]["departures_from_public_code"]
-        assert f"{name}: bundled weights, trained on 500 simulated highway-env clips" in result.stdout
-        assert f"on {held['clips']} held-out clips ROC AUC {held['frame_roc_auc']:.3f} over frames" in result.stdout
+        clips = training["data"]["clips"]
+        assert f"{name}: bundled weights, trained on {clips} simulated highway-env clips, each collision" in result.stdout
+        assert (
+            f"on {held['clips']} held-out clips (horizon 1 s) ROC AUC {held['frame_roc_auc']:.3f} over frames"
+            in result.stdout
+        )
     assert manifest["models"]["sg2vec"]["params"] == 73_949
     assert manifest["models"]["dpm"]["params"] == 688_616
     sg2vec = manifest["models"]["sg2vec"]

@@ -60,6 +60,15 @@ def one_process(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def one_process_long(tmp_path_factory) -> Path:
+    """LONG in this one process: what a run of it on workers must equal."""
+    out = tmp_path_factory.mktemp("one-long") / "ds"
+    result = run_cli(*LONG, "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    return out
+
+
 @pytest.fixture
 def start():
     """``start(*ARGS)``: ``sg2vec-edge ARGS`` in a new interpreter, as a terminal starts
@@ -125,18 +134,34 @@ def test_simulate_is_the_same_bytes_on_two_workers_and_on_a_cluster(one_process,
         assert tree(out) == tree(one_process), where
 
 
-def test_a_local_worker_killed_mid_run_has_its_episodes_run_again(one_process, start, tmp_path):
-    run = start(*SIMULATE, "--workers", "2", "--out", str(tmp_path / "ds"))
-    victim = local_workers(run)[0]
-    # Past its imports (about 2.5 s of CPU) and into its first episode (about 2 s).
-    deadline = time.monotonic() + 120
-    while sum(victim.cpu_times()[:2]) < 3.5 and time.monotonic() < deadline:
+def first_busy(workers: list[psutil.Process], seconds: float, timeout: float = 120) -> psutil.Process:
+    """The first of ``workers`` to have used ``seconds`` of CPU. On a loaded machine one
+    worker can take every episode while the other is still importing, and the pool
+    ends that one with the batch: a worker gone is passed over, not waited on."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for worker in workers:
+            try:
+                if sum(worker.cpu_times()[:2]) >= seconds:
+                    return worker
+            except psutil.NoSuchProcess:
+                continue
         time.sleep(0.05)
+    raise AssertionError(f"no worker used {seconds} s of CPU within {timeout} s")
+
+
+def test_a_local_worker_killed_mid_run_has_its_episodes_run_again(one_process_long, start, tmp_path):
+    # LONG, not SIMULATE: SIMULATE's 4 episodes take 2 workers about 3 s of CPU each,
+    # imports (2 to 2.5 s) included, so a worker may be done before any threshold past its
+    # imports; LONG's 12 keep both busy for several more.
+    run = start(*LONG, "--workers", "2", "--out", str(tmp_path / "ds"))
+    # Past its imports and into an episode: the batch is running.
+    victim = first_busy(local_workers(run), 3.5)
     victim.kill()
     assert run.poll() is None  # mid-run
     _, err = run.communicate(timeout=300)
     assert run.returncode == 0, err
-    assert tree(tmp_path / "ds") == tree(one_process)
+    assert tree(tmp_path / "ds") == tree(one_process_long)
 
 
 def test_a_cluster_worker_killed_mid_run_has_its_episodes_run_again(one_process, cluster, client, start, tmp_path):
