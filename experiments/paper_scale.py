@@ -37,8 +37,27 @@ from sg2vec_edge.util.workers import Workers
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "data" / "paper-scale"
 # (name, clips, seed, horizon in seconds): training clips, and two held-out sets of other seeds.
-DATASETS = (("train", 1000, 0, 1.0), ("held-h1", 700, 1000, 1.0), ("held-h0", 600, 2000, 0.0))
+DATASETS = (
+    ("train", 1000, 0, 1.0),
+    ("held-h1", 700, 1000, 1.0),
+    ("held-h0", 600, 2000, 0.0),
+    ("train-h0", 1000, 0, 0.0),  # the paper's setting: clips that end at the impact, to train on
+)
 RISKY_SHARE = 0.9
+
+
+HELD_OUT = ("held-h1", "held-h0")
+# A run "VIEW@h0" trains on the clips that end at the impact (train-h0) rather than 1 s before it.
+AT_IMPACT = "@h0"
+RUN_VIEWS = (*VIEWS, "forward" + AT_IMPACT)
+
+
+def base_view(view: str) -> str:
+    return view.removesuffix(AT_IMPACT)
+
+
+def training_set(view: str) -> str:
+    return "train-h0" if view.endswith(AT_IMPACT) else "train"
 
 
 def dataset_folder(name: str, view: str) -> Path:
@@ -115,7 +134,7 @@ def job_train(model: str, view: str, seed: int) -> None:
     out = run_folder(model, view, seed)
     if (out / f"{model}.pt").exists():
         return
-    data = dataset_folder("train", view)
+    data = dataset_folder(training_set(view), base_view(view))
     args = ["train", "--model", model, "--data", str(data), "--seed", str(seed), *COMMON, *TRAINING[model]]
     _cli([*args, "--out", str(out)], RUNS / f"{out.name}.log")
 
@@ -132,7 +151,7 @@ def job_evaluate(model: str, view: str, seed: int, held: str, reference: bool = 
     export = folder / "export"
     if not (export / f"{model}.onnx").exists():
         _cli(["export", "--model", model, "--checkpoint", str(folder / f"{model}.pt"), "--out", str(export)], log)
-    args = ["evaluate", str(export / f"{model}.onnx"), "--data", str(dataset_folder(held, view)), "--workers", "1"]
+    args = ["evaluate", str(export / f"{model}.onnx"), "--data", str(dataset_folder(held, base_view(view))), "--workers", "1"]
     _cli([*args, *([] if reference else ["--no-reference"]), "--out", str(result)], log)
 
 
@@ -203,6 +222,7 @@ def runs_done() -> list[dict]:
             "view": view,
             "seed": int(seed[1:]),
             "command": metrics["command"],
+            "trained_horizon_s": metrics["dataset"]["provenance"]["horizon_s"],
             "seconds": metrics["seconds"]["total"],
             "ran_on": metrics["ran_on"],
             "checkpoint_sha256": _file_sha256(folder / f"{model}.pt"),
@@ -214,7 +234,7 @@ def runs_done() -> list[dict]:
             "validation_curve": [h["roc_auc"] for h in final["history"]],
             "held_out": {},
         }
-        for held, *_ in DATASETS[1:]:
+        for held in HELD_OUT:
             if (folder / f"{held}.json").exists():
                 run["held_out"][held] = _scores(json.loads((folder / f"{held}.json").read_text()))
         runs.append(run)
@@ -308,7 +328,8 @@ def render(results: dict) -> str:
     lines += [
         "",
         "Each run on held-h1 (frame AUC; clip AUC by the last frame and 1 s before the end; ATP ratio), "
-        "with the validation AUC that chose its epoch:",
+        "with the validation AUC that chose its epoch (a view marked @h0 trained on train-h0, whose clips end at "
+        "the impact, and is scored on held-h0 only):",
         "",
     ]
     lines.append(
@@ -335,6 +356,17 @@ def render(results: dict) -> str:
                     f"{_mean_sd([s['clip_roc_auc_1_s_before_end'] for s in scored])} | "
                     f"{_mean_sd([s['atp_ratio'] for s in scored])} |"
                 )
+    at_impact = [r for r in results["runs"] if "held-h0" in r["held_out"]]
+    if at_impact:
+        lines += ["", "Scored at the impact (held-h0), by the horizon each run was trained at:", ""]
+        lines.append("| model | view | seed | trained at | frame AUC | clip AUC, last frame | ATP ratio |")
+        lines.append("|---|---|---|---|---|---|---|")
+        for r in sorted(at_impact, key=lambda r: (r["model"] != "sg2vec", -r["trained_horizon_s"], r["view"], r["seed"])):
+            h = r["held_out"]["held-h0"]
+            lines.append(
+                f"| {LABELS[r['model']]} | {base_view(r['view'])} | {r['seed']} | {r['trained_horizon_s']:g} s | "
+                f"{_f(h['frame_roc_auc'])} | {_f(h['clip_roc_auc_last_frame'])} | {_f(h['atp_ratio'])} |"
+            )
     lines += [
         "",
         f"The bundled weights ({results['view']} view), each model's seed of the best validation AUC, and "
@@ -409,9 +441,9 @@ def main() -> None:
     parser.add_argument("--stage", choices=("simulate", "train", "evaluate", "bundle", "summarize"), required=True)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--model", choices=tuple(TRAINING))
-    parser.add_argument("--view", choices=tuple(VIEWS))
+    parser.add_argument("--view", choices=RUN_VIEWS)
     parser.add_argument("--seed", type=int)
-    parser.add_argument("--held", choices=[name for name, *_ in DATASETS[1:]])
+    parser.add_argument("--held", choices=HELD_OUT)
     args = parser.parse_args()
     DATA.mkdir(parents=True, exist_ok=True)
     RUNS.mkdir(parents=True, exist_ok=True)
