@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import gzip
-import hashlib
 import json
 import shutil
 import statistics
@@ -32,6 +31,7 @@ from pathlib import Path
 
 from sg2vec_edge.datasets.simulation import VIEWS, SimClip, SimFrame, simulate, write_simulated
 from sg2vec_edge.scenegraph.extraction import RoadObject
+from sg2vec_edge.util.files import file_sha256
 from sg2vec_edge.util.workers import Workers
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -160,10 +160,6 @@ WEIGHTS = ROOT / "sg2vec_edge" / "data" / "weights"
 LABELS = {"sg2vec": "sg2vec", "dpm": "DPM"}
 
 
-def _file_sha256(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def _validation_auc(metrics: dict) -> float:
     final = metrics["final"]
     return final["history"][final["best_epoch"] - 1]["roc_auc"]
@@ -189,7 +185,7 @@ def _dataset_stats(name: str, view: str) -> dict:
         "collision_clips": sum(c["label"] for c in clips),
         "seed": index["provenance"]["seed"],
         "horizon_s": index["provenance"]["horizon_s"],
-        "index_sha256": _file_sha256(dataset_folder(name, view) / "dataset.json"),
+        "index_sha256": file_sha256(dataset_folder(name, view) / "dataset.json"),
     }
 
 
@@ -225,7 +221,7 @@ def runs_done() -> list[dict]:
             "trained_horizon_s": metrics["dataset"]["provenance"]["horizon_s"],
             "seconds": metrics["seconds"]["total"],
             "ran_on": metrics["ran_on"],
-            "checkpoint_sha256": _file_sha256(folder / f"{model}.pt"),
+            "checkpoint_sha256": file_sha256(folder / f"{model}.pt"),
             "validation_clips": final["validation_clips"],
             "validation_collision_clips": final["validation_collision_clips"],
             "validation_roc_auc": _validation_auc(metrics),
