@@ -16,6 +16,7 @@ from ..training.protocol import (
     Settings,
     first_names,
     format_anticipation,
+    format_final_fit,
     format_intervals,
     format_metrics,
     run_files,
@@ -122,10 +123,6 @@ def folds(text: str) -> int:
     return value
 
 
-def _auc(value) -> str:
-    return "n/a" if value is None else f"{value:.4f}"
-
-
 def run(args) -> int:
     return {"train": _train, "evaluate": _evaluate}[args.command](args)
 
@@ -205,12 +202,7 @@ def _train(args) -> int:
     if metrics["pooled"] is not None:
         print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
         print("\n".join(format_anticipation(metrics["pooled"], metrics["baselines"])))
-    final = metrics["final"]
-    best = final["history"][final["best_epoch"] - 1]["roc_auc"]
-    print(
-        f"{name}, final fit: validation frame AUC {_auc(best)} at epoch {final['best_epoch']} of {final['epochs_run']} "
-        f"({final['validation_clips']} validation clips, {final['validation_collision_clips']} of them collisions)"
-    )
+    print(f"{name}, final fit: {format_final_fit(metrics['final'])}")
     _said(metrics, metrics_file)
     print(f"wrote {checkpoint} and {metrics_file} in {metrics['seconds']['total']:.0f} s")
     return 0

@@ -571,6 +571,15 @@ def format_metrics(metrics: dict) -> str:
     )
 
 
+def format_final_fit(final: dict) -> str:
+    """What the final fit's validation chose (``metrics["final"]``), in a few words."""
+    best = final["history"][final["best_epoch"] - 1]["roc_auc"]
+    return (
+        f"validation frame AUC {_text(best)} at epoch {final['best_epoch']} of {final['epochs_run']} "
+        f"({final['validation_clips']} validation clips, {final['validation_collision_clips']} of them collisions)"
+    )
+
+
 def format_anticipation(metrics: dict, rules: dict | None) -> list[str]:
     """Lines of the AUCs a model is read by (over frames, over clips by the last frame
     and by the highest score, and k seconds before each clip's end), the
