@@ -35,8 +35,10 @@ from conftest import (
     stand_in_trtexec,
 )
 
+from sg2vec_edge import board as board_side
 from sg2vec_edge.models import registry
 from sg2vec_edge.profiling import remote
+from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import model_inputs
 from sg2vec_edge.profiling.runners import cpp_harness
 from sg2vec_edge.profiling.runners.python import make_query
@@ -46,7 +48,7 @@ from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
 from sg2vec_edge.util.files import file_sha256
 from sg2vec_edge.util.ssh import receiving
 
-BOARD = REPO / "sg2vec_edge" / "data" / "board"
+BOARD = REPO / "sg2vec_edge" / "board"
 DATA = Path(__file__).parent / "data" / "tegrastats"
 PYTHON36 = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions" / "3.6.15" / "bin" / "python3.6"
 needs_sshd = pytest.mark.skipif(
@@ -158,6 +160,11 @@ def test_a_board_profile_holds_the_boards_power_windows_and_what_was_copied(lab,
     assert "board/runner.py --model artifacts/sg2vec.onnx" in command["run"] and command["before"] is None
     assert command["meter"]["command"] == ["tegrastats", "--interval", "100"]
     assert profile["host"]["versions"]["onnxruntime"] and profile["host"]["machine"] == os.uname().machine
+    # The board is this machine: its host is described as a local profile describes it.
+    local = host_metadata()
+    assert set(profile["host"]) == set(local)
+    same = ("hostname", "machine_id", "machine", "kernel", "os", "cpu", "cpu_count", "memory_bytes", "nvpmodel")
+    assert {k: profile["host"][k] for k in same} == {k: local[k] for k in same}
     assert profile["providers"] == ["CPUExecutionProvider"]
     assert "orin-nano (board-a) AIT (ms)" in result.stdout  # the table
     assert no_board_processes(lab) == []
@@ -451,25 +458,41 @@ def test_the_board_runner_gives_the_outputs_of_the_local_runtime(default_export,
 # --- the supervisor, on the oldest Python at hand, and its syntax held to Python 3.5's -------
 
 
-def test_the_supervisor_is_python_35():
-    """No f-strings, annotations or other syntax after Python 3.5 (a DRIVE PX 2's)."""
-    source = (BOARD / "supervisor.py").read_text()
+def _later_syntax(source: str, python36: bool) -> list[str]:
+    """What of ``source`` is syntax after Python 3.5 (``python36``: after 3.6)."""
     tokens = list(tokenize.generate_tokens(io.StringIO(source).readline))
-    assert not [t for t in tokens if t.type == tokenize.STRING and re.match(r"(?i)[rb]*f", t.string)]
-    assert not [t for t in tokens if getattr(tokenize, "FSTRING_START", None) == t.type]
+    strings = [t.string for t in tokens if t.type == tokenize.STRING and re.match(r"(?i)[rb]*f", t.string)]
+    strings += [t.string for t in tokens if getattr(tokenize, "FSTRING_START", None) == t.type]
+    found = [] if python36 else strings
     tree = ast.parse(source)
-    later = (ast.AnnAssign, ast.NamedExpr, ast.AsyncFunctionDef, ast.Await)
-    assert not [type(n).__name__ for n in ast.walk(tree) if isinstance(n, later)]
-    assert not [
+    later = (ast.AnnAssign, ast.NamedExpr) + (() if python36 else (ast.AsyncFunctionDef, ast.Await))
+    found += [type(n).__name__ for n in ast.walk(tree) if isinstance(n, later)]
+    found += [
         n.name
         for n in ast.walk(tree)
         if isinstance(n, ast.FunctionDef) and (n.returns or any(a.annotation for a in n.args.args))
     ]
-    assert not [
-        n
+    found += [
+        str(ast.get_source_segment(source, n))
         for n in ast.walk(tree)
         if isinstance(n, ast.Constant) and isinstance(n.value, int) and "_" in str(ast.get_source_segment(source, n))
     ]
+    return found
+
+
+@pytest.mark.parametrize("name", [*board_side.SUPERVISOR, board_side.RUNNER])
+def test_the_board_side_is_python_35_and_its_runner_36(name):
+    """No f-strings, annotations or other syntax after Python 3.5 (a DRIVE PX 2's) in
+    the supervisor's modules, nor after 3.6 (JetPack 4's) in the runner's; and no import
+    of the package's other rooms, which a board does not have."""
+    source = (BOARD / name).read_text()
+    assert not _later_syntax(source, python36=name == board_side.RUNNER)
+    tree = ast.parse(source)
+    modules = [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+    modules += [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 0]
+    allowed = set(sys.stdlib_module_names) | ({"numpy", "onnxruntime"} if name == board_side.RUNNER else set())
+    assert not [m for m in modules if m.split(".")[0] not in allowed]
+    assert not [n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level > 1]
 
 
 def _supervise(python: str, job: dict, tmp_path: Path, bin_dir: Path) -> subprocess.Popen:

@@ -10,12 +10,12 @@ Joules are computed from samples by :mod:`sg2vec_edge.meters.energy`, never here
 
 from __future__ import annotations
 
-import threading
 import time
 from typing import Callable
 
 import numpy as np
 
+from ..board import poller
 from ..errors import MeterDataError, first_line
 from .energy import Samples
 
@@ -73,10 +73,9 @@ class NullMeter(Meter):
         return Samples("power", np.zeros(0), {})
 
 
-class Poller:
-    """Calls ``read()`` every ``interval_s`` on a thread, stamping each reading with
-    ``clock()``. A read error ends the session with that error (as a one-line
-    MeterDataError naming ``source``), never a 0."""
+class Poller(poller.Poller):
+    """The board side's poller (``board.poller``), its readings as arrays, and a read
+    error as a one-line MeterDataError naming ``source``, never a 0."""
 
     def __init__(
         self,
@@ -85,23 +84,8 @@ class Poller:
         source: str,
         clock: Callable[[], float] = time.monotonic,
     ):
-        self.read, self.interval_s, self.source, self.clock = read, interval_s, source, clock
-        self.times: list[float] = []
-        self.readings: list[dict] = []
-        self.error: BaseException | None = None
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
-
-    def _sample(self) -> None:
-        self.readings.append(self.read())
-        self.times.append(self.clock())
-
-    def _loop(self) -> None:
-        try:
-            while not self._stop.wait(self.interval_s):
-                self._sample()
-        except BaseException as exc:  # noqa: BLE001 - handed to stop()
-            self.error = exc
+        super().__init__(read, interval_s, clock)
+        self.source = source
 
     def _failed(self, exc: BaseException) -> MeterDataError:
         return MeterDataError(
@@ -111,21 +95,14 @@ class Poller:
 
     def start(self) -> None:
         try:
-            self._sample()  # a reading at the very start, so the first window is covered
+            super().start()  # a reading at the very start, so the first window is covered
         except Exception as exc:  # noqa: BLE001 - sysfs, NVML: whatever the reader raises
             raise self._failed(exc) from exc
-        self._thread = threading.Thread(target=self._loop, daemon=True)
-        self._thread.start()
 
-    def stop(self) -> tuple[np.ndarray, dict]:
-        self._stop.set()
-        if self._thread:
-            self._thread.join()
+    def stop(self) -> tuple[np.ndarray, dict]:  # type: ignore[override]
         try:
-            if self.error:
-                raise self.error
-            self._sample()
+            times, readings = super().stop()
         except Exception as exc:  # noqa: BLE001 - as in start()
             raise self._failed(exc) from exc
-        names = list(self.readings[0])
-        return np.array(self.times), {n: np.array([r[n] for r in self.readings], dtype=np.float64) for n in names}
+        names = list(readings[0])
+        return np.array(times), {n: np.array([r[n] for r in readings], dtype=np.float64) for n in names}

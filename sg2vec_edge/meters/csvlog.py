@@ -10,8 +10,8 @@ clock is not the device's: ``offset_s`` is added to every meter time.
 from __future__ import annotations
 
 import csv
+import io
 import re
-import tempfile
 import time
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
@@ -153,15 +153,24 @@ def load_format(name_or_path: str) -> CsvFormat:
     )
 
 
-def detect_format(path: Path) -> CsvFormat:
-    """The preset whose layout the log's first line has."""
+def _text(path: Path) -> str:
     try:
         with open(path, newline="") as handle:
-            first = next((line.strip() for line in handle if line.strip()), "")
+            return handle.read()
     except (OSError, UnicodeDecodeError) as exc:
         raise _unreadable(path, exc) from exc
+
+
+def detect_format(path: Path) -> CsvFormat:
+    """The preset whose layout the log's first line has."""
+    return format_of(_text(path), path)
+
+
+def format_of(text: str, where: str | Path) -> CsvFormat:
+    """The preset whose layout the first line of ``text`` (the log ``where``) has."""
+    first = next((line.strip() for line in text.splitlines() if line.strip()), "")
     if not first:
-        raise MeterDataError(f"the meter log {path} is empty: did the meter write during the run?")
+        raise MeterDataError(f"the meter log {where} is empty: did the meter write during the run?")
     cells = [c.strip() for c in first.split(";" if ";" in first else ",")]
     if cells[0] == "Time" and "Watts" in cells:
         return PRESETS["ptdaemon"]
@@ -172,7 +181,7 @@ def detect_format(path: Path) -> CsvFormat:
     if "timestamp" in cells and "power" in cells:
         return PRESETS["generic"]
     raise MeterDataError(
-        f"{path}: the first line '{first[:60]}' matches no known log layout: "
+        f"{where}: the first line '{first[:60]}' matches no known log layout: "
         f"name it with --csv-format ({', '.join(PRESETS)}, or a format .toml file)"
     )
 
@@ -241,10 +250,9 @@ def _unreadable(path: Path, exc: Exception) -> MeterDataError:
     return MeterDataError(f"the meter log {path} is not a text CSV file ({first_line(exc)}): give the meter's CSV log")
 
 
-def _rows(path: Path, fmt: CsvFormat) -> list[dict]:
-    with open(path, newline="") as handle:
-        reader = csv.reader(handle, delimiter=fmt.delimiter)
-        rows = [[c.strip() for c in row] for row in reader if any(c.strip() for c in row)]
+def _rows(text: str, fmt: CsvFormat) -> list[dict]:
+    reader = csv.reader(io.StringIO(text, newline=""), delimiter=fmt.delimiter)
+    rows = [[c.strip() for c in row] for row in reader if any(c.strip() for c in row)]
     if fmt.key_value:
         return [dict(zip(row[0::2], row[1::2])) for row in rows]
     if not fmt.header:
@@ -256,14 +264,26 @@ def _rows(path: Path, fmt: CsvFormat) -> list[dict]:
 def parse_log(path: str | Path, fmt: CsvFormat, offset_s: float = 0.0, start_s: float | None = None) -> Samples:
     """Samples (host clock = meter clock + ``offset_s``) from a whole log."""
     path = Path(path)
+    _needs_start(fmt, start_s)
+    return parse_text(_text(path), fmt, path, offset_s, start_s)
+
+
+def _needs_start(fmt: CsvFormat, start_s: float | None) -> None:
     if fmt.time_format[0] == "ms_since_start" and start_s is None:
         raise UserError(
             f"the {fmt.name} log counts milliseconds from its start: give its start time "
             "with --csv-start (Unix seconds)"
         )
+
+
+def parse_text(
+    text: str, fmt: CsvFormat, path: str | Path, offset_s: float = 0.0, start_s: float | None = None
+) -> Samples:
+    """Samples from the text of a whole log (read here, or on a board), named ``path`` in errors."""
+    _needs_start(fmt, start_s)
     try:
-        rows = _rows(path, fmt)
-    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        rows = _rows(text, fmt)
+    except csv.Error as exc:
         raise _unreadable(path, exc) from exc
     if not rows:
         raise MeterDataError(f"the meter log {path} has no data rows: did the meter write during the run?")
@@ -367,14 +387,9 @@ class CsvMeter(Meter):
 
     def from_board(self, record: dict) -> Samples:
         """The log as the board read it, with the board's wall clock as the windows have it."""
-        with tempfile.TemporaryDirectory(prefix="sg2vec-edge-log-") as folder:
-            copy = Path(folder) / (self.path.name or "log.csv")
-            copy.write_text(record["log"])
-            try:
-                self.fmt = self.fmt or detect_format(copy)
-                return parse_log(copy, self.fmt, self.offset_s, self.start_s)
-            except UserError as exc:  # it names the copy: name the log
-                raise type(exc)(str(exc).replace(str(copy), f"{self.path} (read from the board)")) from None
+        where = f"{self.path} (read from the board)"
+        self.fmt = self.fmt or format_of(record["log"], where)
+        return parse_text(record["log"], self.fmt, where, self.offset_s, self.start_s)
 
     def describe(self, samples: Samples) -> dict:
         return {

@@ -8,6 +8,7 @@ import time
 
 import numpy as np
 
+from ..board import children
 from ..errors import MeterDataError
 from ..util.children import StampedLines
 from .base import Meter
@@ -104,13 +105,10 @@ class TegrastatsMeter(Meter):
         # The first line is waited for, and must name the rails to count, so that a
         # tegrastats that prints nothing or no rails fails before the idle window.
         self._child = StampedLines([self.command, "--interval", str(self.interval_ms)], MeterDataError)
-        deadline = time.monotonic() + self.first_line_s
-        while not self._child.lines and time.monotonic() < deadline and self._child.process.poll() is None:
-            time.sleep(0.005)
         try:
-            if not self._child.lines:
+            if not children.first_line(self._child, self.first_line_s):
                 raise MeterDataError(
-                    f"'{self.command}' printed nothing in {deadline - self._child.started:.1f} s: "
+                    f"'{self.command}' printed nothing in {time.monotonic() - self._child.started:.1f} s: "
                     "check that it runs on this board"
                 )
             self.check_first_line(self._child.lines[0][1])
@@ -120,13 +118,9 @@ class TegrastatsMeter(Meter):
 
     def stop(self) -> Samples:
         # Wait for one line past the end, so the last window is covered.
-        ended = time.monotonic()
-        lines = self._child.lines
-        deadline = time.monotonic() + self.tail_s
-        while lines[-1][0] <= ended and time.monotonic() < deadline and self._child.process.poll() is None:
-            time.sleep(0.005)
+        children.line_past(self._child, time.monotonic(), self.tail_s)
         self._child.stop(grace_s=5)
-        return self.from_lines(lines)
+        return self.from_lines(self._child.lines)
 
     def channels(self, samples: Samples) -> list[str]:
         return select_rails(list(samples.channels), self.rails, self.total_rails, "tegrastats")

@@ -1,10 +1,11 @@
 """Profiles measured on a board from the workstation (``profile --remote DEST``).
 
-The board needs no sg2vec-edge: a supervisor (``data/board/supervisor.py``, Python 3.5's
-standard library) runs each model's windows there, the board's meter sampling on the
-board's monotonic clock as the runtime runs; the runtime is the board's own (a small
-ONNX Runtime runner, ``data/board/runner.py``, for Python 3.6+ with NumPy and ONNX
-Runtime; the C++ harness built there; its trtexec). The raw data comes back, and the
+The board needs no sg2vec-edge: the package's board side (``sg2vec_edge/board/``,
+copied there) has a supervisor (Python 3.5's standard library) that runs each model's
+windows there, the board's meter sampling on the board's monotonic clock as the
+runtime runs; the runtime is the board's own (a small ONNX Runtime runner,
+``board/runner.py``, for Python 3.6+ with NumPy and ONNX Runtime; the C++ harness
+built there; its trtexec). The raw data comes back, and the
 workstation computes statistics, power and energy with the code of a local run, into
 the same profile, with a ``remote`` block saying how it got there. Files are copied
 only when the board's copy differs (by sha256).
@@ -31,7 +32,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..data import bundled
+from .. import board as board_side
+from ..board.runner import providers_missing
 from ..errors import HarnessError, MeterDataError, RemoteError, TrtexecError, telling_line
 from ..meters import choose
 from ..meters.base import Meter, NullMeter
@@ -77,7 +79,7 @@ print(json.dumps(found))
 
 
 def board_files() -> Path:
-    return Path(str(bundled("board")))
+    return Path(board_side.__file__).parent
 
 
 def parse_env(values: list[str]) -> dict[str, str]:
@@ -317,7 +319,7 @@ def open_board(connection: Connection, route: "Route", progress) -> Board:
             )
         folder = made.stdout.strip().splitlines()[-1]
         board = Board(destination, connection, folder, env, python, str(route.ssh_config) if route.ssh_config else None)
-        board.sync({f"board/{name}": board_files() / name for name in ("supervisor.py",)})
+        board.sync({f"board/{name}": board_files() / name for name in board_side.SUPERVISOR})
         board.host = _host(board.job({"do": "facts"}, "reading what the board is", JOB_LIMIT_S), said)
         return board
     except BaseException:
@@ -328,7 +330,6 @@ def open_board(connection: Connection, route: "Route", progress) -> Board:
 def _host(facts: dict, python: str) -> dict:
     """The profile's ``host`` of a board: what its supervisor read (each fact may be missing)."""
     host = {k: v for k, v in facts.items() if k != "schema"}
-    host["cpu"] = host.get("cpu") or "unknown"
     host["versions"] = {"python": python}
     return host
 
@@ -375,7 +376,8 @@ def harness_on_board(board: Board, runtime: str, progress) -> str:
     """The C++ harness for ``runtime`` built on ``board`` from the shipped sources (once
     per sources, runtime and --remote-env): its path there."""
     sources = cpp_harness.source_files()
-    board.sync({f"cpp/{p.name}": p for p in sources} | {"board/build-harness.sh": board_files() / "build-harness.sh"})
+    build = f"board/{board_side.HARNESS_BUILD}"
+    board.sync({f"cpp/{p.name}": p for p in sources} | {build: board_files() / board_side.HARNESS_BUILD})
     key = hashlib.sha256(
         json.dumps(
             {"runtime": runtime, "sources": {p.name: file_sha256(p) for p in sources}, "env": board.env},
@@ -385,7 +387,7 @@ def harness_on_board(board: Board, runtime: str, progress) -> str:
     library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
     progress(f"{board.destination}: the C++ harness for {runtime} (built there once, cached by its sources)")
     done = board.run(
-        ["sh", "board/build-harness.sh", library, "cpp", f"harness/{runtime}-{key}", board.python],
+        ["sh", build, library, "cpp", f"harness/{runtime}-{key}", board.python],
         f"building the C++ harness for {runtime}",
         cpp_harness.BUILD_LIMIT_S,
     )
@@ -417,12 +419,9 @@ def check_runner(board: Board, version: str, providers: tuple[str, ...]) -> None
             "onnxruntime, or NVIDIA's onnxruntime-gpu wheel for JetPack), or give --remote-python"
         )
     available = json.loads(done["stdout"].strip().splitlines()[-1])
-    missing = [p for p in providers if p not in available]
+    missing = providers_missing(providers, available, f"ONNX Runtime on {board.destination}")
     if missing:
-        raise RemoteError(
-            f"ONNX Runtime on {board.destination} has no {', '.join(missing)}: it has {', '.join(available)} (a Jetson "
-            "needs NVIDIA's onnxruntime-gpu wheel for CUDA and TensorRT)"
-        )
+        raise RemoteError(missing)
 
 
 def plan(
@@ -453,11 +452,12 @@ def plan(
         np.savez(
             feeds, **{f"{i}/{name}": a for i, feed in enumerate(inputs.feeds) for name, a in {**feed, **start}.items()}
         )
-        files = {"board/runner.py": board_files() / "runner.py", artifact: path, f"inputs/{model}/feeds.npz": feeds}
-        command = [board.python, "board/runner.py", "--model", artifact, "--feeds", f"inputs/{model}/feeds.npz"]
+        runner = f"board/{board_side.RUNNER}"
+        files = {runner: board_files() / board_side.RUNNER, artifact: path, f"inputs/{model}/feeds.npz": feeds}
+        command = [board.python, runner, "--model", artifact, "--feeds", f"inputs/{model}/feeds.npz"]
         command += ["--carried", json.dumps(queries.carried)]
         command += ["--providers", ",".join(providers or ("CPUExecutionProvider",))]
-        label = f"{board.destination}:{board.folder}/board/runner.py"
+        label = f"{board.destination}:{board.folder}/{runner}"
     else:
         cpp_harness.write_inputs(model, inputs.source, folder)
         files = {artifact: path, **{f"inputs/{model}/{p.name}": p for p in sorted(folder.iterdir())}}

@@ -11,6 +11,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from ..board.runner import providers_missing, queries, session_options
 from ..errors import UserError
 
 Arrays = dict[str, np.ndarray]
@@ -34,13 +35,9 @@ def provider_names(text: str, here: bool = True) -> tuple[str, ...]:
         return wanted
     import onnxruntime as ort
 
-    available = ort.get_available_providers()
-    missing = [p for p in wanted if p not in available]
+    missing = providers_missing(wanted, ort.get_available_providers(), f"ONNX Runtime {ort.__version__} here")
     if missing:
-        raise UserError(
-            f"ONNX Runtime {ort.__version__} here has no {', '.join(missing) or 'provider named'}: it has "
-            f"{', '.join(available)} (a Jetson needs NVIDIA's onnxruntime-gpu wheel for CUDA and TensorRT)"
-        )
+        raise UserError(missing)
     return wanted
 
 
@@ -60,12 +57,7 @@ class OnnxRuntime:
     ):
         import onnxruntime as ort
 
-        options = ort.SessionOptions()
-        options.graph_optimization_level = (
-            ort.GraphOptimizationLevel.ORT_ENABLE_ALL if optimize else ort.GraphOptimizationLevel.ORT_DISABLE_ALL
-        )
-        options.intra_op_num_threads = intra_op_threads
-        options.log_severity_level = 3
+        options = session_options(ort, intra_op_threads, optimize)
         model = path if isinstance(path, bytes) else str(path)  # a file, or a serialized model
         self.session = ort.InferenceSession(model, options, providers=list(providers))
         # A provider that fails to start is dropped with a log line only: refuse that.
@@ -84,27 +76,6 @@ class OnnxRuntime:
         return dict(zip(self.output_names, values))
 
     def queries(self, feeds: Sequence[Arrays], carried: Mapping[str, str] = {}) -> Callable[[int], Arrays]:
-        """``queries`` through one I/O binding per feed, made beforehand: the inputs
-        bound to the feed's arrays and the outputs to arrays allocated once, so that a
-        query converts and allocates nothing (``run`` wraps every input and output
-        anew on each call). The outputs a query returns are overwritten by the next."""
-        outputs = {name: np.empty_like(value) for name, value in self.run(feeds[0]).items()}
-        state = {name: np.array(feeds[0][name]) for name in carried}  # one buffer each, bound in every binding
-        bindings = []  # each with the arrays it points at, kept alive with it
-        for feed in feeds:
-            binding = self.session.io_binding()
-            arrays = [state[name] if name in state else np.ascontiguousarray(feed[name]) for name in self.input_names]
-            for name, array in zip(self.input_names, arrays):
-                binding.bind_cpu_input(name, array)
-            for name, array in outputs.items():
-                binding.bind_output(name, "cpu", 0, array.dtype, list(array.shape), array.ctypes.data)
-            bindings.append((binding, arrays))
-
-        def query(i: int) -> Arrays:
-            index = i % len(bindings)
-            for name, output in carried.items():
-                np.copyto(state[name], feeds[0][name] if index == 0 else outputs[output])
-            self.session.run_with_iobinding(bindings[index][0])
-            return outputs
-
-        return query
+        """The timed loop's query, as the board's runner makes it (one I/O binding per
+        feed, the state carried: see ``board.runner.queries``)."""
+        return queries(self.session, feeds, carried)

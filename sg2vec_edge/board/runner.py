@@ -9,9 +9,9 @@ read without pickle), run in order and cycled, the inputs named in ``--carried``
 (input -> output) taking the previous query's output except at feed 0; the warm-up,
 then the SingleStream run until both ``--min-queries`` and ``--duration`` are reached;
 one JSON object on stdout (``sg2vec-edge.harness/1``), or one line on stderr and exit 2.
-The session and the query are made as sg2vec-edge's own ONNX Runtime runtime makes
-them (every graph optimization, one I/O binding per feed), so that the timed call is
-the same call.
+The session and the query are those of sg2vec-edge's own ONNX Runtime runtime
+(``session_options``, ``queries``: the runtime imports them from here), so that the
+timed call is the same call.
 """
 
 import argparse
@@ -40,22 +40,37 @@ def load_feeds(path):
     return [feeds[i] for i in range(len(feeds))]
 
 
+def providers_missing(wanted, available, where):
+    """The line for the providers of ``wanted`` that ``available`` lacks, or None where
+    none is lacking (``where`` names the ONNX Runtime): never a silent fall-back to the CPU."""
+    missing = [p for p in wanted if p not in available]
+    if not missing:
+        return None
+    return "{} has no {}: it has {} (a Jetson needs NVIDIA's onnxruntime-gpu wheel for CUDA and TensorRT)".format(
+        where, ", ".join(missing), ", ".join(available)
+    )
+
+
+def session_options(ort, threads, optimize=True):
+    """The options of every session sg2vec-edge makes (this runner's, and its own ONNX
+    Runtime runtime's): every graph optimization, as a deployment runs (or none,
+    ``optimize=False``: the graph as written), ``threads`` intra-op threads, errors only."""
+    options = ort.SessionOptions()
+    level = ort.GraphOptimizationLevel
+    options.graph_optimization_level = level.ORT_ENABLE_ALL if optimize else level.ORT_DISABLE_ALL
+    options.intra_op_num_threads = threads
+    options.log_severity_level = 3
+    return options
+
+
 def session(model, providers, threads):
     import onnxruntime as ort
 
-    available = ort.get_available_providers()
-    missing = [p for p in providers if p not in available]
+    missing = providers_missing(providers, ort.get_available_providers(), "the board's ONNX Runtime " + ort.__version__)
     if missing:
-        fail(
-            "the board's ONNX Runtime {} has no {}: it has {} (a Jetson needs NVIDIA's onnxruntime-gpu wheel for "
-            "CUDA and TensorRT)".format(ort.__version__, ", ".join(missing), ", ".join(available))
-        )
-    options = ort.SessionOptions()
-    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    options.intra_op_num_threads = threads
-    options.log_severity_level = 3
+        fail(missing)
     try:
-        made = ort.InferenceSession(model, options, providers=providers)
+        made = ort.InferenceSession(model, session_options(ort, threads), providers=providers)
     except Exception as exc:  # ONNX Runtime's own errors have no common class before 1.x
         fail(
             "the board's ONNX Runtime {} cannot load {}: {}".format(
@@ -72,15 +87,21 @@ def session(model, providers, threads):
 
 
 def queries(made, feeds, carried):
-    """Query i: feed i % len(feeds) through its I/O binding, made beforehand."""
+    """The timed loop's query of the ONNX Runtime session ``made`` (this runner's, and
+    sg2vec-edge's own ONNX Runtime runtime's): query i runs feed ``i % len(feeds)``
+    through one I/O binding per feed, made beforehand, the inputs bound to the feed's
+    arrays and the outputs to arrays allocated once, so that a query converts and
+    allocates nothing; each input named in ``carried`` (input -> output) takes the
+    previous query's output except at feed 0 (a clip's start, which gives its own).
+    The outputs a query returns (name -> array) are overwritten by the next."""
     import numpy as np
 
     names = [i.name for i in made.get_inputs()]
     output_names = [o.name for o in made.get_outputs()]
-    first = made.run(output_names, {name: feeds[0][name] for name in names})
-    outputs = {name: np.empty_like(value) for name, value in zip(output_names, first)}
-    state = {name: np.array(feeds[0][name]) for name in carried}
-    bindings = []
+    first = made.run(output_names, dict((name, feeds[0][name]) for name in names))
+    outputs = dict((name, np.empty_like(value)) for name, value in zip(output_names, first))
+    state = dict((name, np.array(feeds[0][name])) for name in carried)  # one buffer each, bound in every binding
+    bindings = []  # each with the arrays it points at, kept alive with it
     for feed in feeds:
         binding = made.io_binding()
         arrays = [state[name] if name in state else np.ascontiguousarray(feed[name]) for name in names]
@@ -95,14 +116,14 @@ def queries(made, feeds, carried):
         for name, output in carried.items():
             np.copyto(state[name], feeds[0][name] if index == 0 else outputs[output])
         made.run_with_iobinding(bindings[index][0])
-        return outputs[output_names[0]]
+        return outputs
 
     return query
 
 
-def single_stream(query, count, warmup, min_queries, duration_s):
-    """As ``harness.hpp``'s single_stream: the warm-up, the timed run, and the first
-    output of every input."""
+def single_stream(query, first, count, warmup, min_queries, duration_s):
+    """As ``harness.hpp``'s single_stream: the warm-up, the timed run, and the output
+    ``first`` of each of the ``count`` inputs."""
     run = {"warmup_ns": [], "latencies_ns": [], "outputs": []}
     i = 0
 
@@ -112,7 +133,7 @@ def single_stream(query, count, warmup, min_queries, duration_s):
         out = query(i)
         latency = CLOCK_NS() - begin
         if i < count:
-            run["outputs"].append([float(v) for v in out.reshape(-1)])
+            run["outputs"].append([float(v) for v in out[first].reshape(-1)])
         i += 1
         return latency
 
@@ -156,9 +177,9 @@ def main():
         )
     feeds = load_feeds(args.feeds)
     made = session(args.model, args.providers.split(","), args.threads)
-    run = single_stream(
-        queries(made, feeds, json.loads(args.carried)), len(feeds), args.warmup, args.min_queries, args.duration
-    )
+    query = queries(made, feeds, json.loads(args.carried))
+    first = made.get_outputs()[0].name
+    run = single_stream(query, first, len(feeds), args.warmup, args.min_queries, args.duration)
     run.update(
         schema=SCHEMA,
         library="onnxruntime",
