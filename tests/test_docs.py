@@ -263,3 +263,19 @@ def test_the_main_jobs_output_in_the_readme_is_what_export_prints_and_the_figure
     for model, label in (("sg2vec", "sg2vec"), ("dpm", "DPM")):
         row = f"| {label} | measured: YOUR CPU, ONNX Runtime from Python, 1 thread(s) | - | - | ... | "
         assert f"{row}{figures[model]['size_kb']:,.0f} | - | - |" in readme, model
+
+
+def test_each_room_names_every_module_it_holds():
+    """A room's ``__init__`` is its map: every module and room inside it is named there,
+    as ``name`` (docs/architecture.md draws the house; this, each room)."""
+    package = REPO / "sg2vec_edge"
+    unnamed = []
+    for init in sorted(package.rglob("__init__.py")):
+        room = init.parent
+        if room == package:
+            continue  # the house: docs/architecture.md, checked above
+        text = ast.get_docstring(ast.parse(init.read_text())) or ""
+        held = [p.stem for p in room.glob("*.py") if p.name != "__init__.py"]
+        held += [p.name for p in room.iterdir() if (p / "__init__.py").is_file()]
+        unnamed += [f"{room.relative_to(package)}/{name}" for name in held if f"``{name}``" not in text]
+    assert not unnamed

@@ -16,6 +16,9 @@ Python 3.5's standard library only (a DRIVE PX 2's): no f-strings or annotations
 import of sg2vec-edge's other rooms (a test holds both to that).
 """
 
+import os
+
+FOLDER = os.path.dirname(os.path.abspath(__file__))  # this package's files, which a board's board/ holds
 # What a board's folder holds of this package, under board/.
 SUPERVISOR = ("__init__.py", "children.py", "poller.py", "facts.py", "supervisor.py")
 RUNNER = "runner.py"

@@ -17,7 +17,7 @@ from ..meters.energy import Window
 from ..models import registry
 from ..profiling import remote
 from ..profiling.inputs import recorded_clip
-from ..profiling.runners import RUNTIMES, check_options, prepare_runner, runtime_device
+from ..profiling.runners import BOARD_RUNTIMES, RUNTIMES, check_options, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
 from ..profiling.store import check_new, load_profile, run_windows, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
@@ -264,10 +264,10 @@ def _route(args) -> remote.Route | None:
         if given:
             raise UserError(f"{given[0]} says how to reach a board: it needs --remote DEST")
         return None
-    if args.runtime not in remote.BOARD_RUNTIMES:
+    if args.runtime not in BOARD_RUNTIMES:
         raise UserError(
             f"--runtime {args.runtime} runs PyTorch, which stays on the workstation: on a board, time "
-            f"{', '.join(remote.BOARD_RUNTIMES)}"
+            f"{', '.join(BOARD_RUNTIMES)}"
         )
     if args.cpus:
         raise UserError("--cpus pins this machine's CPUs, not a board's: leave it out with --remote")

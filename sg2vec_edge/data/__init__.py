@@ -1,7 +1,8 @@
 """Files shipped inside the package (in the wheel as in a checkout), read through
 ``importlib.resources``: ``targets/`` (one TOML file per board; the checkout's
-top-level ``targets/`` links here) and ``reference_profiles/`` (the paper's figures;
-``profiles/reference/`` links here)."""
+top-level ``targets/`` links here), ``reference_profiles/`` (the paper's figures;
+``profiles/reference/`` links here), ``cpp/`` (the C++ harness's sources) and
+``weights/`` (the bundled weights and their records)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,7 @@
-"""Power meters, one module each, behind one shape (:class:`base.Meter`).
+"""Power meters, one module each (``rapl``, ``tegrastats``, ``ina3221``, ``nvml``,
+``csvlog``), behind one shape (``base``: :class:`base.Meter`, and the polling loop);
+which Tegra rails count (``rails``); joules from their samples, pure functions
+(``energy``).
 
 ``--meter`` names one: ``none``, ``rapl``, ``tegrastats``, ``ina3221``, ``nvml``,
 ``csv:PATH``, or ``auto``, which tries the meters the target file lists, in its

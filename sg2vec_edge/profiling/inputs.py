@@ -7,6 +7,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from ..datasets.format import read_dataset
 from ..datasets.public import load_dpm_clips, load_scene_graph_clips
 from ..errors import UserError
@@ -22,7 +24,7 @@ class RecordedClip:
 
     name: str
     label: int
-    source: object
+    source: list | np.ndarray  # sg2vec's scene graphs, DPM's windows
     origin: str  # the file or folder it came from
 
 
@@ -30,7 +32,7 @@ class RecordedClip:
 class Inputs:
     feeds: list  # one dict of named arrays per query, cycled
     description: dict
-    source: object  # what the feeds were made of: sg2vec's scene graphs, DPM's windows [n, 5, 64, 64]
+    source: list | np.ndarray  # what the feeds were made of: sg2vec's scene graphs, DPM's windows [n, 5, 64, 64]
 
 
 def dataset_clips(folder: Path, entry: ModelEntry) -> list[RecordedClip]:

@@ -14,8 +14,6 @@ only when the board's copy differs (by sha256).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import hashlib
 import json
 import os
 import queue
@@ -30,29 +28,26 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Callable
 
-import numpy as np
-
 from .. import board as board_side
-from ..board.runner import providers_missing
-from ..errors import HarnessError, MeterDataError, RemoteError, TrtexecError, telling_line
-from ..meters import choose
+from ..errors import MeterDataError, RemoteError, telling_line
+from ..meters import MeterOptions, choose
 from ..meters.base import Meter, NullMeter
 from ..meters.energy import Window
 from ..models import registry
 from ..runtimes.artifacts import read_facts
+from ..targets import Target
 from ..util.files import file_sha256
 from ..util.ssh import Connection, quoted
-from .inputs import RecordedClip, model_inputs
-from .runners import cpp_harness, trtexec
+from ..util.versions import parse_version
+from .inputs import model_inputs
+from .runners import RUNTIMES
+from .runners.plan import BoardRun
 from .session import Measured, Prepared, artifact_path, check_windows, profile_of
-from .timing import TimedRun, TimingSettings
+from .timing import TimingSettings
 
 # The board's folder, unless --remote-dir: under the remote user's cache folder.
 CACHE_FOLDER = "sg2vec-edge/board"
-# What a board can time (PyTorch runs only on the workstation).
-BOARD_RUNTIMES = ("onnxruntime", "cpp-onnxruntime", "cpp-libtorch", "trtexec")
 SUPERVISOR_PYTHON = (3, 5)  # the DRIVE PX 2's Ubuntu 16.04
-RUNNER_PYTHON = (3, 6)  # JetPack 4
 _ENV_NAME = re.compile(r"[A-Za-z_][A-Za-z0-9_]*\Z")
 COPY_LIMIT_S = 1800  # an artifact of a few MB over a slow link
 JOB_LIMIT_S = 120  # a job that is not a measurement or a build (facts, a probe)
@@ -186,7 +181,7 @@ class Board:
         stale = sorted(name for name in files if there.get(name) != local[name])
         if stale:
             parents = sorted({str(PurePosixPath(name).parent) for name in stale})
-            self._shell(["mkdir", "-p", "--", *parents], "making its folders")
+            self.shell(["mkdir", "-p", "--", *parents], "making its folders")
             for name in stale:  # each whole under a name of its own, then renamed into place
                 self.connection.send(files[name], self.folder, name, COPY_LIMIT_S)
         for name, path in files.items():
@@ -194,7 +189,7 @@ class Board:
             self.copied[name] = {"sha256": local[name], "bytes": path.stat().st_size, "copied": name in stale or before}
         self.transfer_s += time.monotonic() - started
 
-    def _shell(self, words: list[str], what: str) -> None:
+    def shell(self, words: list[str], what: str) -> None:
         self._shell_line(quoted(words), what)
 
     def _shell_line(self, line: str, what: str) -> None:
@@ -209,7 +204,7 @@ class Board:
         """The ``remote`` block of ``plan``'s profile: what its model needed there (and what
         every model does: the supervisor, runner and harness sources), how it ran."""
         model = plan.prepared.model
-        needed = {*plan.files, *(name for name in self.copied if name.startswith(("board/", "cpp/")))}
+        needed = {*plan.run.files, *(name for name in self.copied if name.startswith(("board/", "cpp/")))}
         return {
             "destination": self.destination,
             "ssh_config": self.ssh_config,
@@ -255,11 +250,6 @@ def _end(process) -> None:
     process.wait()
 
 
-def _version(text: str) -> tuple[int, ...] | None:
-    found = re.fullmatch(r"(\d+)\.(\d+)\.(\d+)\S*", text.strip())
-    return tuple(int(v) for v in found.groups()) if found else None
-
-
 # What the first command on a board prints, each line marked so that what its login
 # shell prints too is left aside: its login folder, its cache folder, its Python's version.
 _MARK = "sg2vec-edge:"
@@ -300,7 +290,7 @@ def open_board(connection: Connection, route: "Route", progress) -> Board:
         env_words = ["env", *(f"{k}={v}" for k, v in env.items())]
         done = connection.run(f"sh -c {shlex.quote(_VERSION)} sh {quoted([*env_words, python])}")
         (said,) = _marked(done, 1, destination)
-        version = _version(said)
+        version = parse_version(said)
         if version is None:
             raise RemoteError(
                 f"{destination} has no Python '{route.python}' ({telling_line(done.stderr)}): install python3 on the "
@@ -359,191 +349,32 @@ def meter_reason(board: Board, meter: Meter) -> str | None:
 
 @dataclass(frozen=True)
 class Plan:
-    """One model's measurement on a board: the files it needs there, what runs once
-    before its windows (an engine build), the command that times it, the files it
-    writes, and how its result becomes a timed run."""
+    """One model's measurement on a board: the model ready (its artifact, facts and
+    inputs, made here as a local run makes them) and how its runtime times it there."""
 
     prepared: Prepared
-    files: dict[str, Path]
-    command: list[str]
-    result: Callable[[dict, dict], TimedRun]  # (the supervisor's record of the run, the files it wrote)
-    before: list[str] | None = None
-    stamped: bool = False  # the run's lines stamped as they come (trtexec says when its timed queries ran)
-    written: tuple[str, ...] = ()
+    run: BoardRun
 
 
-def harness_on_board(board: Board, runtime: str, progress) -> str:
-    """The C++ harness for ``runtime`` built on ``board`` from the shipped sources (once
-    per sources, runtime and --remote-env): its path there."""
-    sources = cpp_harness.source_files()
-    build = f"board/{board_side.HARNESS_BUILD}"
-    board.sync({f"cpp/{p.name}": p for p in sources} | {build: board_files() / board_side.HARNESS_BUILD})
-    key = hashlib.sha256(
-        json.dumps(
-            {"runtime": runtime, "sources": {p.name: file_sha256(p) for p in sources}, "env": board.env},
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()[:16]
-    library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
-    progress(f"{board.destination}: the C++ harness for {runtime} (built there once, cached by its sources)")
-    done = board.run(
-        ["sh", build, library, "cpp", f"harness/{runtime}-{key}", board.python],
-        f"building the C++ harness for {runtime}",
-        cpp_harness.BUILD_LIMIT_S,
-    )
-    if done["returncode"] == 3:
-        raise RemoteError(f"{board.destination}: {telling_line(done['stderr'])}")
-    if done["returncode"] != 0:
-        raise HarnessError(
-            f"building the C++ harness for {runtime} on {board.destination} failed: "
-            f"{telling_line(done['stderr'], cpp_harness.BUILD_FAILURE_MARKERS)}"
-        )
-    return done["stdout"].strip().splitlines()[-1]
-
-
-def check_runner(board: Board, version: str, providers: tuple[str, ...]) -> None:
-    """The board's Python runs the ONNX Runtime runner: 3.6 or later, with NumPy and ONNX
-    Runtime, which has ``providers``."""
-    if _version(version)[:2] < RUNNER_PYTHON:
-        raise RemoteError(
-            f"{board.python} on {board.destination} is Python {version}: the ONNX Runtime runner needs 3.6 or later "
-            "(JetPack 4's); give --remote-python, or time the board with --runtime trtexec"
-        )
-    providers_there = "import json, numpy, onnxruntime; print(json.dumps(onnxruntime.get_available_providers()))"
-    done = board.run([board.python, "-c", providers_there], "importing ONNX Runtime")
-    if done["returncode"] != 0:
-        missing = re.search(r"No module named '?([\w.]+)", done["stderr"])
-        name = missing.group(1) if missing else "numpy or onnxruntime"
-        raise RemoteError(
-            f"{board.python} on {board.destination} cannot import {name}: install it there (pip3 install numpy "
-            "onnxruntime, or NVIDIA's onnxruntime-gpu wheel for JetPack), or give --remote-python"
-        )
-    available = json.loads(done["stdout"].strip().splitlines()[-1])
-    missing = providers_missing(providers, available, f"ONNX Runtime on {board.destination}")
-    if missing:
-        raise RemoteError(missing)
-
-
-def plan(
-    board: Board,
-    model: str,
-    runtime: str,
-    artifacts: Path,
-    timing: TimingSettings,
-    folder: Path,
-    recorded: RecordedClip | None,
-    providers: tuple[str, ...],
-    tool,
-) -> Plan:
+def plan(board: Board, model: str, work: "Work", folder: Path, tool) -> Plan:
     """What measuring ``model`` on ``board`` needs, its inputs made here (as a local
-    run makes them) and written into ``folder``; ``tool``: the harness's path on the
-    board, or its trtexec."""
-    path = artifact_path(artifacts, model, runtime)
+    run makes them) and written into ``folder``; ``tool``: what the runtime's
+    ``ready`` gave (the harness's path on the board, its trtexec)."""
+    path = artifact_path(work.artifacts, model, work.runtime)
     facts = read_facts(path, model)
-    inputs = model_inputs(registry.get(model), facts, recorded)
-    prepared = Prepared(model, runtime, path, facts, inputs, None)
-    artifact = f"artifacts/{path.name}"
-    if runtime == "trtexec":
-        return _trtexec_plan(board, prepared, artifact, timing, tool)
-    if runtime == "onnxruntime":
-        queries = registry.get(model).queries
-        start = queries.start_state(facts)
-        feeds = folder / "feeds.npz"
-        np.savez(
-            feeds, **{f"{i}/{name}": a for i, feed in enumerate(inputs.feeds) for name, a in {**feed, **start}.items()}
-        )
-        runner = f"board/{board_side.RUNNER}"
-        files = {runner: board_files() / board_side.RUNNER, artifact: path, f"inputs/{model}/feeds.npz": feeds}
-        command = [board.python, runner, "--model", artifact, "--feeds", f"inputs/{model}/feeds.npz"]
-        command += ["--carried", json.dumps(queries.carried)]
-        command += ["--providers", ",".join(providers or ("CPUExecutionProvider",))]
-        label = f"{board.destination}:{board.folder}/{runner}"
-    else:
-        cpp_harness.write_inputs(model, inputs.source, folder)
-        files = {artifact: path, **{f"inputs/{model}/{p.name}": p for p in sorted(folder.iterdir())}}
-        command = [tool, "--model", artifact, "--inputs", f"inputs/{model}/inputs.txt"]
-        label = f"{board.destination}:{board.folder}/{tool}"
-
-    def result(child: dict, written: dict) -> TimedRun:
-        returncode = child["returncode"]
-        if returncode != 0:
-            killed = f" (killed by {signal.Signals(-returncode).name})" if returncode < 0 else ""
-            raise HarnessError(f"{label} failed{killed}: {telling_line(child['stderr'])}")
-        lifetime = (child["started"], child["ended"])
-        if runtime == "onnxruntime":
-            fix, name = "report a bug", "the ONNX Runtime runner"
-        else:
-            fix, name = f"remove {PurePosixPath(label).parent} to rebuild it", "the C++ harness"
-        timed = cpp_harness.parse(
-            child["stdout"], PurePosixPath(label), len(inputs.feeds), timing.min_queries, lifetime, fix, name
-        )
-        ran = timed.facts["harness"]
-        if runtime != "onnxruntime":
-            return timed
-        return dataclasses.replace(timed, facts={"providers": str(ran.pop("providers")).split(","), "runner": ran})
-
-    return Plan(prepared, files, command + cpp_harness.timing_options(timing), result)
-
-
-def _trtexec_plan(board: Board, prepared: Prepared, artifact: str, timing: TimingSettings, trt) -> Plan:
-    """trtexec on the board: its engine built there before the windows, then run."""
-    engine, times = f"inputs/{prepared.model}/model.engine", f"inputs/{prepared.model}/times.json"
-
-    def result(child: dict, written: dict) -> TimedRun:
-        def text() -> str:
-            if times not in written:
-                raise TrtexecError(
-                    f"trtexec wrote no timing file {times} on {board.destination}: its version may lack --exportTimes"
-                )
-            return written[times]
-
-        lifetime = (child["started_wall"], child["started"], child["ended"])
-        lines = [(stamp, line) for stamp, line in child["lines"]]
-        return trt.result(artifact, child["returncode"], lines, lifetime, text, f"{board.destination}:{times}")
-
-    return Plan(
-        prepared,
-        {artifact: prepared.path},
-        trt.run_command(artifact, engine, times, timing),
-        result,
-        before=trt.engine_command(artifact, engine),
-        stamped=True,
-        written=(times,) if trt.export_times else (),
-    )
-
-
-def _built(board: Board, plan: Plan) -> None:
-    """``plan.before`` run on the board (the folder of what it writes made first)."""
-    board._shell(["mkdir", "-p", f"inputs/{plan.prepared.model}"], "making the engine's folder")
-    done = board.run(plan.before, f"building an engine of {plan.prepared.model}", trtexec.BUILD_LIMIT_S)
-    if done["returncode"] != 0:
-        what = f"build an engine from {plan.prepared.path.name} on {board.destination}"
-        raise trtexec.failure_of(done["returncode"], what, done["stdout"] + done["stderr"])
-
-
-def trtexec_on_board(board: Board, path: Path | None, fp16: bool) -> trtexec.Trtexec:
-    """The board's trtexec: ``--trtexec PATH`` there, else on its PATH, else where JetPack installs it."""
-    where = [shlex.quote(str(path))] if path else ['"$(command -v trtexec)"', *map(shlex.quote, trtexec.DEFAULT_PATHS)]
-    found = board.run(
-        ["sh", "-c", " ".join(f"[ -x {w} ] && echo {w} && exit 0;" for w in where) + " exit 1"], "finding trtexec"
-    )
-    if found["returncode"] != 0:
-        place = str(path) if path else f"on its PATH nor at {', '.join(trtexec.DEFAULT_PATHS)}"
-        raise TrtexecError(
-            f"{board.destination} has no trtexec {place}: it ships with TensorRT on JetPack and DRIVE OS; give its "
-            "path there with --trtexec, or its folder in --remote-env PATH=..."
-        )
-    program = found["stdout"].strip().splitlines()[-1]
-    helped = board.run([program, "--help"], "asking trtexec what it can do", trtexec.HELP_LIMIT_S)
-    return trtexec.driven(PurePosixPath(program), helped["stdout"] + helped["stderr"], fp16)
+    inputs = model_inputs(registry.get(model), facts, work.recorded.get(model))
+    prepared = Prepared(model, work.runtime, path, facts, inputs, None)
+    side = RUNTIMES[work.runtime].on_board
+    return Plan(prepared, side.plan(board, prepared, f"artifacts/{path.name}", work.timing, folder, work, tool))
 
 
 def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, progress) -> Measured:
     """``plan``'s windows on the board: the meter, the idle window, the timed run."""
     model, runtime = plan.prepared.model, plan.prepared.runtime
     limit, why = timing.child_limit
-    job = {"do": "measure", "idle_s": timing.idle_s, "command": plan.command, "limit_s": limit, "limit_why": why}
-    job.update(stamped=plan.stamped, files=list(plan.written))
+    run = plan.run
+    job = {"do": "measure", "idle_s": timing.idle_s, "command": run.command, "limit_s": limit, "limit_why": why}
+    job.update(stamped=run.stamped, files=list(run.written))
     sampled = meter.on_board()
     if sampled:
         job["meter"] = sampled
@@ -552,12 +383,12 @@ def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, prog
         "run": f"{board.destination}: {model}: {runtime}, {timing.warmup_queries} warm-up queries, then at least "
         f"{timing.min_queries} queries and {timing.duration_s:g} s",
     }
-    board.commands[model] = {"run": quoted(plan.command), "before": quoted(plan.before) if plan.before else None}
+    board.commands[model] = {"run": quoted(run.command), "before": quoted(run.before) if run.before else None}
     board.commands[model]["meter"] = sampled
     started = time.monotonic()
     record = board.job(job, f"the run of {model}", timing.idle_s + limit + JOB_LIMIT_S, lambda e: progress(events[e]))
     board.run_s[model] = time.monotonic() - started
-    timed = plan.result(record["child"], record["files"])
+    timed = run.result(record["child"], record["files"])
     idle = Window.from_dict("idle", record["windows"]["idle"])
     exited = (record.get("meter") or {}).get("exited")
     if exited is not None:
@@ -586,13 +417,13 @@ class Route:
 class Work:
     """What every board measures, and how (the command line's, checked)."""
 
-    target: object  # targets.Target
+    target: Target
     names: tuple[str, ...]
     runtime: str
     providers: tuple[str, ...]
     device: str
     meter: str  # --meter
-    meter_options: object  # meters.MeterOptions
+    meter_options: MeterOptions
     artifacts: Path
     timing: TimingSettings
     recorded: dict  # model -> RecordedClip
@@ -611,30 +442,17 @@ def _profile_board(connection: Connection, route: Route, work: Work, progress, c
         work.meter, work.target.power.meters, work.meter_options, work.device, lambda m: meter_reason(board, m), where
     )
     check_windows(meter, work.timing)
-    if work.runtime == "onnxruntime":
-        check_runner(board, board.host["versions"]["python"], work.providers)
-    if work.runtime in cpp_harness.BINARIES:
-        tool = harness_on_board(board, work.runtime, progress)
-    elif work.runtime == "trtexec":
-        tool = trtexec_on_board(board, work.trtexec, work.fp16)
-    else:
-        tool = None
-    profiles = []
+    tool = RUNTIMES[work.runtime].on_board.ready(board, work, progress)
     plans = []
     for name in work.names:
         (scratch / name).mkdir()
-        plans.append(
-            plan(
-                board, name, work.runtime, work.artifacts, work.timing, scratch / name,
-                work.recorded.get(name), work.providers, tool,
-            )
-        )  # fmt: skip
+        plans.append(plan(board, name, work, scratch / name, tool))
     for each in plans:
-        board.sync(each.files)
-        if each.before:  # an engine built from the file just copied, outside the windows
-            progress(f"{where}: building a TensorRT engine from {each.prepared.path.name} with trtexec (not timed)")
-            _built(board, each)
+        board.sync(each.run.files)
+        if each.run.build:  # an engine built from the file just copied, outside the windows
+            each.run.build(progress)
     progress(f"{where}: {reason}")
+    profiles = []
     for each in plans:
         measured = measure(board, each, meter, work.timing, progress)
         host = dict(board.host, versions=dict(board.host["versions"], **_versions(measured.timed.facts)))

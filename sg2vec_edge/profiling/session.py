@@ -16,7 +16,7 @@ from typing import Callable
 
 from ..errors import UserError
 from ..meters.base import Meter, NullMeter
-from ..meters.energy import MIN_SAMPLES, check_samples, summarize, window_energy
+from ..meters.energy import MIN_SAMPLES, Samples, check_samples, summarize, window_energy
 from ..models import registry
 from ..runtimes.artifacts import artifact_names, read_facts
 from ..targets import Target
@@ -103,7 +103,7 @@ def pinned(cpus: tuple[int, ...] | None):
 class Measured:
     windows: dict  # name -> Window
     timed: TimedRun
-    samples: object  # the meter's Samples
+    samples: Samples  # the meter's
 
 
 def _measure(model: str, runtime: str, timed: Callable[[], TimedRun], meter: Meter, timing: TimingSettings, progress):

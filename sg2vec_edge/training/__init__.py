@@ -1,2 +1,4 @@
 """The paper's protocol: training and cross-validation (``protocol``), its metrics
-(``metrics``), and an exported file on a dataset (``evaluation``)."""
+(``metrics``), bootstrap intervals of held-out figures and of two models' difference
+(``bootstrap``), the zero-parameter rules a model is read against (``baselines``), and
+an exported file on a dataset (``evaluation``)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import platform
+import re
 import subprocess
 from importlib import metadata
 from pathlib import Path
@@ -55,3 +56,9 @@ def source_commit() -> str | None:
     except (OSError, subprocess.TimeoutExpired):
         return None
     return commit.stdout.strip() or None
+
+
+def parse_version(text: str) -> tuple[int, ...] | None:
+    """``3.6.15`` (or ``3.10.0rc1``) as (3, 6, 15); None where it is not a version."""
+    found = re.fullmatch(r"(\d+)\.(\d+)\.(\d+)\S*", text.strip())
+    return tuple(int(v) for v in found.groups()) if found else None

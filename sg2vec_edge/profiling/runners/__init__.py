@@ -2,7 +2,8 @@
 runs, the device it computes on and how the table labels it, and the runner that times
 it. The Python runtimes run in this process (``python``); the C++ harness
 (``cpp_harness``) and trtexec (``trtexec``) run as child processes that report their
-timed run. Every runner has one shape, ``Runner``, and gives one result, ``TimedRun``."""
+timed run. Every runner has one shape, ``Runner``, and gives one result, ``TimedRun``;
+a runtime that can time a model on a board says how (``plan``: ``OnBoard``)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ from ...errors import UserError
 from ...runtimes.onnx_runtime import GPU_PROVIDERS
 from ..timing import TimedRun, TimingSettings
 from . import cpp_harness, trtexec
-from .python import PythonRunner
+from .plan import OnBoard
+from .python import PythonRunner, RunnerOnBoard
 
 
 @dataclass(frozen=True)
@@ -22,17 +24,20 @@ class RuntimeInfo:
     artifact: str  # the format it runs: "onnx" or "torchscript"
     device: str  # what it computes on, which a meter must cover for its power to be the model's
     label: str  # how the table names it: C++ and TensorRT rows apart from Python's
+    on_board: OnBoard | None = None  # how it times a model on a board (profile --remote); None: here only
 
 
 # ``profile --runtime`` names.
 RUNTIMES = {
-    "onnxruntime": RuntimeInfo("onnx", "cpu", "ONNX Runtime from Python"),
+    "onnxruntime": RuntimeInfo("onnx", "cpu", "ONNX Runtime from Python", RunnerOnBoard()),
     "torchscript": RuntimeInfo("torchscript", "cpu", "TorchScript from Python"),
     "eager": RuntimeInfo("torchscript", "cpu", "eager PyTorch"),
-    "cpp-onnxruntime": RuntimeInfo("onnx", "cpu", "ONNX Runtime from the C++ harness"),
-    "cpp-libtorch": RuntimeInfo("torchscript", "cpu", "LibTorch from the C++ harness"),
-    "trtexec": RuntimeInfo("onnx", "gpu", "TensorRT (trtexec)"),
+    "cpp-onnxruntime": RuntimeInfo("onnx", "cpu", "ONNX Runtime from the C++ harness", cpp_harness.HarnessOnBoard()),
+    "cpp-libtorch": RuntimeInfo("torchscript", "cpu", "LibTorch from the C++ harness", cpp_harness.HarnessOnBoard()),
+    "trtexec": RuntimeInfo("onnx", "gpu", "TensorRT (trtexec)", trtexec.TrtexecOnBoard()),
 }
+# What a board can time (PyTorch runs only on the workstation).
+BOARD_RUNTIMES = tuple(name for name, info in RUNTIMES.items() if info.on_board)
 
 
 def runtime_device(runtime: str, providers: Sequence[str] = ()) -> str:

@@ -14,19 +14,21 @@ import signal
 import tempfile
 import time
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Callable
 
 import numpy as np
 
+from ... import board as board_side
 from ...data import bundled
-from ...errors import HarnessError, telling_line
+from ...errors import HarnessError, RemoteError, telling_line
 from ...meters.energy import Window
 from ...models import registry
 from ...util import children
-from ...util.files import cannot
+from ...util.files import cannot, file_sha256
 from ...util.typed import is_number
 from ..timing import Measurement, TimedRun, TimingSettings
+from .plan import Board, BoardRun
 
 HARNESS_SCHEMA = "sg2vec-edge.harness/1"
 INPUTS_HEADER = "sg2vec-edge-inputs 1"
@@ -349,3 +351,63 @@ class HarnessRunner:
     def prepare(self, artifact: Path, facts: dict, inputs, timing: TimingSettings, folder: Path, progress):
         inputs_file = write_inputs(facts["model"], inputs.source, folder)
         return lambda: run(self.binary, artifact, inputs_file, len(inputs.feeds), timing)
+
+
+def board_result(
+    label: str, count: int, timing: TimingSettings, fix: str, name: str
+) -> Callable[[dict, dict], TimedRun]:
+    """How the supervisor's record of a run of the harness's protocol on a board (this
+    harness, or the board side's ONNX Runtime runner, at ``label``) becomes a timed run."""
+
+    def result(child: dict, written: dict) -> TimedRun:
+        returncode = child["returncode"]
+        if returncode != 0:
+            killed = f" (killed by {signal.Signals(-returncode).name})" if returncode < 0 else ""
+            raise HarnessError(f"{label} failed{killed}: {telling_line(child['stderr'])}")
+        lifetime = (child["started"], child["ended"])
+        return parse(child["stdout"], PurePosixPath(label), count, timing.min_queries, lifetime, fix, name)
+
+    return result
+
+
+class HarnessOnBoard:
+    """``--runtime cpp-onnxruntime`` and ``cpp-libtorch`` on a board: the harness built
+    there from the shipped sources, on the inputs file made here."""
+
+    def ready(self, board: Board, work, progress: Callable[[str], None]) -> str:
+        """The harness for ``work.runtime`` built on ``board`` (once per sources, runtime
+        and --remote-env): its path there."""
+        runtime = work.runtime
+        sources = source_files()
+        build = f"board/{board_side.HARNESS_BUILD}"
+        board.sync({f"cpp/{p.name}": p for p in sources} | {build: Path(board_side.FOLDER) / board_side.HARNESS_BUILD})
+        key = hashlib.sha256(
+            json.dumps(
+                {"runtime": runtime, "sources": {p.name: file_sha256(p) for p in sources}, "env": board.env},
+                sort_keys=True,
+            ).encode()
+        ).hexdigest()[:16]
+        library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
+        progress(f"{board.destination}: the C++ harness for {runtime} (built there once, cached by its sources)")
+        done = board.run(
+            ["sh", build, library, "cpp", f"harness/{runtime}-{key}", board.python],
+            f"building the C++ harness for {runtime}",
+            BUILD_LIMIT_S,
+        )
+        if done["returncode"] == 3:
+            raise RemoteError(f"{board.destination}: {telling_line(done['stderr'])}")
+        if done["returncode"] != 0:
+            raise HarnessError(
+                f"building the C++ harness for {runtime} on {board.destination} failed: "
+                f"{telling_line(done['stderr'], BUILD_FAILURE_MARKERS)}"
+            )
+        return done["stdout"].strip().splitlines()[-1]
+
+    def plan(self, board: Board, prepared, artifact: str, timing: TimingSettings, folder: Path, work, tool) -> BoardRun:
+        model = prepared.model
+        write_inputs(model, prepared.inputs.source, folder)
+        files = {artifact: prepared.path, **{f"inputs/{model}/{p.name}": p for p in sorted(folder.iterdir())}}
+        command = [tool, "--model", artifact, "--inputs", f"inputs/{model}/inputs.txt", *timing_options(timing)]
+        label = f"{board.destination}:{board.folder}/{tool}"
+        fix = f"remove {PurePosixPath(label).parent} to rebuild it"
+        return BoardRun(files, command, board_result(label, len(prepared.inputs.feeds), timing, fix, "the C++ harness"))

@@ -1,17 +1,31 @@
 """``--runtime onnxruntime``, ``torchscript`` and ``eager``: the warm-up and the timed
-SingleStream run in this process, through the runtimes' ``queries``."""
+SingleStream run in this process, through the runtimes' ``queries``; and
+``onnxruntime`` on a board (``profile --remote``), by the board side's runner."""
 
 from __future__ import annotations
 
+import dataclasses
+import json
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
+import numpy as np
+
+from ... import board as board_side
+from ...board.runner import providers_missing
+from ...errors import RemoteError
 from ...models import registry
 from ...runtimes.artifacts import tensor_names
 from ...runtimes.onnx_runtime import OnnxRuntime
 from ...runtimes.torch_runtime import TorchModuleRuntime, load_torchscript
+from ...util.versions import parse_version
 from ..timing import TimedRun, TimingSettings, single_stream, timed_window, warm_up
+from . import cpp_harness
+from .plan import Board, BoardRun
+
+RUNNER_PYTHON = (3, 6)  # JetPack 4's; the board side's runner needs no later
 
 
 def open_runtime(path: Path, name: str, providers: tuple[str, ...], facts: dict, threads: int):
@@ -66,3 +80,55 @@ class PythonRunner:
             return TimedRun(warm, measurement, window, ran)
 
         return timed
+
+
+class RunnerOnBoard:
+    """``--runtime onnxruntime`` on a board: the board side's runner
+    (``board/runner.py``) in the board's Python, on feeds made here."""
+
+    def ready(self, board: Board, work, progress: Callable[[str], None]) -> None:
+        """The board's Python runs the runner: 3.6 or later, with NumPy and ONNX Runtime,
+        which has ``work.providers``."""
+        version = board.host["versions"]["python"]
+        if parse_version(version)[:2] < RUNNER_PYTHON:
+            raise RemoteError(
+                f"{board.python} on {board.destination} is Python {version}: the ONNX Runtime runner needs 3.6 or "
+                "later (JetPack 4's); give --remote-python, or time the board with --runtime trtexec"
+            )
+        providers_there = "import json, numpy, onnxruntime; print(json.dumps(onnxruntime.get_available_providers()))"
+        done = board.run([board.python, "-c", providers_there], "importing ONNX Runtime")
+        if done["returncode"] != 0:
+            missing = re.search(r"No module named '?([\w.]+)", done["stderr"])
+            name = missing.group(1) if missing else "numpy or onnxruntime"
+            raise RemoteError(
+                f"{board.python} on {board.destination} cannot import {name}: install it there (pip3 install numpy "
+                "onnxruntime, or NVIDIA's onnxruntime-gpu wheel for JetPack), or give --remote-python"
+            )
+        available = json.loads(done["stdout"].strip().splitlines()[-1])
+        missing = providers_missing(work.providers, available, f"ONNX Runtime on {board.destination}")
+        if missing:
+            raise RemoteError(missing)
+
+    def plan(self, board: Board, prepared, artifact: str, timing: TimingSettings, folder: Path, work, tool) -> BoardRun:
+        model, inputs = prepared.model, prepared.inputs
+        queries = registry.get(model).queries
+        start = queries.start_state(prepared.facts)
+        feeds = folder / "feeds.npz"
+        np.savez(
+            feeds, **{f"{i}/{name}": a for i, feed in enumerate(inputs.feeds) for name, a in {**feed, **start}.items()}
+        )
+        runner = f"board/{board_side.RUNNER}"
+        local = Path(board_side.FOLDER) / board_side.RUNNER
+        files = {runner: local, artifact: prepared.path, f"inputs/{model}/feeds.npz": feeds}
+        command = [board.python, runner, "--model", artifact, "--feeds", f"inputs/{model}/feeds.npz"]
+        command += ["--carried", json.dumps(queries.carried)]
+        command += ["--providers", ",".join(work.providers or ("CPUExecutionProvider",))]
+        label = f"{board.destination}:{board.folder}/{runner}"
+        parsed = cpp_harness.board_result(label, len(inputs.feeds), timing, "report a bug", "the ONNX Runtime runner")
+
+        def result(child: dict, written: dict) -> TimedRun:
+            timed = parsed(child, written)
+            ran = timed.facts["harness"]
+            return dataclasses.replace(timed, facts={"providers": str(ran.pop("providers")).split(","), "runner": ran})
+
+        return BoardRun(files, command + cpp_harness.timing_options(timing), result)

@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import math
 import re
+import shlex
 import shutil
 import signal
 import time
 from dataclasses import dataclass
-from pathlib import Path
+from pathlib import Path, PurePosixPath
 from typing import Callable
 
 from ...errors import TrtexecError, UserError, telling_line
@@ -22,6 +23,7 @@ from ...util import children
 from ...util.files import parse_json, path_kind
 from ...util.typed import is_number
 from ..timing import Measurement, RunAverages, TimedRun, TimingSettings
+from .plan import Board, BoardRun
 
 DEFAULT_PATHS = ("/usr/src/tensorrt/bin/trtexec",)
 WARMUP_MS = 500
@@ -289,3 +291,65 @@ def driven(found, text: str, fp16: bool) -> Trtexec:
     if "--onnx" not in text:
         raise TrtexecError(f"{found} --help does not list --onnx: it is not a trtexec that reads ONNX files")
     return Trtexec(found, fp16, "--exportTimes" in text, "--loadEngine" in text, "--skipInference" in text)
+
+
+class TrtexecOnBoard:
+    """``--runtime trtexec`` on a board: the board's trtexec, its engine built there
+    before the windows, then run."""
+
+    def ready(self, board: Board, work, progress: Callable[[str], None]) -> Trtexec:
+        """The board's trtexec: ``--trtexec PATH`` there, else on its PATH, else where JetPack installs it."""
+        path = work.trtexec
+        where = [shlex.quote(str(path))] if path else ['"$(command -v trtexec)"', *map(shlex.quote, DEFAULT_PATHS)]
+        found = board.run(
+            ["sh", "-c", " ".join(f"[ -x {w} ] && echo {w} && exit 0;" for w in where) + " exit 1"], "finding trtexec"
+        )
+        if found["returncode"] != 0:
+            place = str(path) if path else f"on its PATH nor at {', '.join(DEFAULT_PATHS)}"
+            raise TrtexecError(
+                f"{board.destination} has no trtexec {place}: it ships with TensorRT on JetPack and DRIVE OS; give its "
+                "path there with --trtexec, or its folder in --remote-env PATH=..."
+            )
+        program = found["stdout"].strip().splitlines()[-1]
+        helped = board.run([program, "--help"], "asking trtexec what it can do", HELP_LIMIT_S)
+        return driven(PurePosixPath(program), helped["stdout"] + helped["stderr"], work.fp16)
+
+    def plan(
+        self, board: Board, prepared, artifact: str, timing: TimingSettings, folder: Path, work, trt: Trtexec
+    ) -> BoardRun:
+        model = prepared.model
+        engine, times = f"inputs/{model}/model.engine", f"inputs/{model}/times.json"
+        before = trt.engine_command(artifact, engine)
+
+        def build(progress: Callable[[str], None]) -> None:
+            progress(
+                f"{board.destination}: building a TensorRT engine from {prepared.path.name} with trtexec (not timed)"
+            )
+            board.shell(["mkdir", "-p", f"inputs/{model}"], "making the engine's folder")
+            done = board.run(before, f"building an engine of {model}", BUILD_LIMIT_S)
+            if done["returncode"] != 0:
+                what = f"build an engine from {prepared.path.name} on {board.destination}"
+                raise failure_of(done["returncode"], what, done["stdout"] + done["stderr"])
+
+        def result(child: dict, written: dict) -> TimedRun:
+            def text() -> str:
+                if times not in written:
+                    raise TrtexecError(
+                        f"trtexec wrote no timing file {times} on {board.destination}: its version may lack "
+                        "--exportTimes"
+                    )
+                return written[times]
+
+            lifetime = (child["started_wall"], child["started"], child["ended"])
+            lines = [(stamp, line) for stamp, line in child["lines"]]
+            return trt.result(artifact, child["returncode"], lines, lifetime, text, f"{board.destination}:{times}")
+
+        return BoardRun(
+            {artifact: prepared.path},
+            trt.run_command(artifact, engine, times, timing),
+            result,
+            before=before,
+            build=build if before else None,
+            stamped=True,
+            written=(times,) if trt.export_times else (),
+        )
