@@ -105,10 +105,11 @@ class TegrastatsMeter(Meter):
         # The first line is waited for, and must name the rails to count, so that a
         # tegrastats that prints nothing or no rails fails before the idle window.
         self._child = StampedLines([self.command, "--interval", str(self.interval_ms)], MeterDataError)
+        deadline = time.monotonic() + self.first_line_s
         try:
             if not children.first_line(self._child, self.first_line_s):
                 raise MeterDataError(
-                    f"'{self.command}' printed nothing in {time.monotonic() - self._child.started:.1f} s: "
+                    f"'{self.command}' printed nothing in {deadline - self._child.started:.1f} s: "
                     "check that it runs on this board"
                 )
             self.check_first_line(self._child.lines[0][1])
