@@ -37,16 +37,16 @@ from conftest import (
 
 from sg2vec_edge import board as board_side
 from sg2vec_edge.models import registry
-from sg2vec_edge.profiling import remote
 from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import model_inputs
+from sg2vec_edge.profiling.remote import transport
+from sg2vec_edge.profiling.remote.ssh import receiving
 from sg2vec_edge.profiling.runners import cpp_harness
 from sg2vec_edge.profiling.runners.python import make_query
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.runtimes.artifacts import read_facts, tensor_names
 from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
 from sg2vec_edge.util.files import file_sha256
-from sg2vec_edge.util.ssh import receiving
 
 BOARD = REPO / "sg2vec_edge" / "board"
 DATA = Path(__file__).parent / "data" / "tegrastats"
@@ -211,8 +211,8 @@ def test_the_boards_ina3221_monitors_polled_there(lab, default_export, tmp_path)
 def test_two_boards_at_once_side_by_side_and_nothing_copied_the_second_time(lab, default_export, tmp_path, monkeypatch):
     """Each supervisor also gives up on this end after 2 s without a heartbeat: the
     measurements, longer than that, need the heartbeats to get through."""
-    monkeypatch.setattr(remote, "LIFELINE_S", 2.0)
-    monkeypatch.setattr(remote, "HEARTBEAT_S", 0.3)
+    monkeypatch.setattr(transport, "LIFELINE_S", 2.0)
+    monkeypatch.setattr(transport, "HEARTBEAT_S", 0.3)
     runs = []
     for out in (tmp_path / "first", tmp_path / "second"):
         result = profile_remote(lab, default_export[0], out, "--model", "sg2vec", "--meter", "none", "--idle", "0.3",
@@ -583,7 +583,7 @@ def test_the_connection_ends_with_this_process_however_it_ends(lab):
     """SIGKILL can not be caught: the master's lifeline (its input, a pipe from the
     process that opened it) ends it anyway."""
     opener = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from sg2vec_edge.util.ssh import Connection; "
+        [sys.executable, "-c", "import sys, time; from sg2vec_edge.profiling.remote.ssh import Connection; "
          f"c = Connection('board-a', {str(lab['config'])!r}); c.open(); print(c.master.pid, flush=True); time.sleep(600)"],
         stdout=subprocess.PIPE, text=True, cwd=REPO,
     )  # fmt: skip

@@ -15,8 +15,11 @@ from ..errors import UserError
 from ..meters import choose
 from ..meters.energy import Window
 from ..models import registry
-from ..profiling import remote
 from ..profiling.inputs import recorded_clip
+from ..profiling.remote.connect import CACHE_FOLDER, Route, parse_env
+from ..profiling.remote.fleet import profile_boards
+from ..profiling.remote.measure import Work
+from ..profiling.remote.ssh import checked_destination
 from ..profiling.runners import BOARD_RUNTIMES, RUNTIMES, check_options, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
 from ..profiling.store import check_new, load_profile, run_windows, write_profiles, write_updated
@@ -27,7 +30,6 @@ from ..runtimes.onnx_runtime import provider_names
 from ..scenegraph.padding import DEFAULT_MAX_NODES
 from ..targets import load_target
 from ..util.files import check_writable, path_kind
-from ..util.ssh import checked_destination
 from .arguments import (
     add_meter_options,
     add_models,
@@ -143,7 +145,7 @@ def register(commands) -> None:
     )
     board.add_argument("--ssh-config", type=given_path, help="the ssh config file to use (ssh -F)")
     board.add_argument(
-        "--remote-dir", help=f"the board's folder for what it is sent (default ~/.cache/{remote.CACHE_FOLDER} there)"
+        "--remote-dir", help=f"the board's folder for what it is sent (default ~/.cache/{CACHE_FOLDER} there)"
     )
     board.add_argument(
         "--remote-env",
@@ -230,9 +232,9 @@ def _profile(args) -> int:
         export_models(tuple(missing), target, artifacts, DEFAULT_MAX_NODES)
     progress = lambda message: print(message, flush=True)  # noqa: E731
     if route is not None:
-        work = remote.Work(target, names, args.runtime, providers, device, args.meter, options, artifacts, timing,
+        work = Work(target, names, args.runtime, providers, device, args.meter, options, artifacts, timing,
                            recorded, args.trtexec, args.fp16)  # fmt: skip
-        _write_and_show(remote.profile_boards(route, work, progress), args)
+        _write_and_show(profile_boards(route, work, progress), args)
         return 0
     with contextlib.ExitStack() as stack, pinned(timing.cpus):
         # Every model's artifact, inputs and runtime (an engine built) first: a bad one
@@ -255,7 +257,7 @@ def _profile(args) -> int:
     return 0
 
 
-def _route(args) -> remote.Route | None:
+def _route(args) -> Route | None:
     """The boards to measure on (``--remote``), or None for this machine; the SSH
     options checked against what they go with."""
     given = [o for o, v in (("--ssh-config", args.ssh_config), ("--remote-dir", args.remote_dir),
@@ -283,11 +285,11 @@ def _route(args) -> remote.Route | None:
         raise UserError("--remote names a board twice: give each once")
     if args.ssh_config is not None and path_kind(args.ssh_config, "--ssh-config") != "file":
         raise UserError(f"--ssh-config {args.ssh_config} is not a file: give your ssh config's path")
-    return remote.Route(
+    return Route(
         tuple(args.remote),
         args.ssh_config,
         args.remote_dir,
-        remote.parse_env(args.remote_env or []),
+        parse_env(args.remote_env or []),
         args.remote_python or "python3",
     )
 

@@ -55,7 +55,6 @@ from ..util.workers import Workers, per_process, run_tasks
 from .baselines import baselines
 from .metrics import ClipPredictions, clip_metrics, frame_metrics, scored
 
-
 DEFAULT_VALIDATION = 0.15  # the share of the training clips that chooses the epoch
 
 

@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from ..errors import RemoteError, telling_line
-from . import children
+from ...errors import RemoteError, telling_line
+from ...util import children
 
 CONNECT_TIMEOUT_S = 20
 # Keep-alives every 5 s, and the connection given up after 3 unanswered: 15 s.
