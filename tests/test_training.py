@@ -16,7 +16,8 @@ from sg2vec_edge.models.sg2vec import Sg2vec
 from sg2vec_edge.models.weights import load_checkpoint
 from sg2vec_edge.scenegraph.extraction import CAR, RoadObject, frame_graph
 from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
-from sg2vec_edge.training.protocol import Settings, _batch, _clip_tensors, optimizer_for, sg2vec_log_probs, train
+from sg2vec_edge.training.protocol import Settings, optimizer_for, train
+from sg2vec_edge.training.tasks import _batch, _clip_tensors, sg2vec_log_probs
 
 
 def approaching_clip(rng, collision: bool, frames: int = 12) -> list:

@@ -7,21 +7,15 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from ..datasets.format import read_dataset
 from ..errors import UserError
 from ..models import registry
+from ..training.clips import first_names
 from ..training.evaluation import evaluate
-from ..training.protocol import (
-    Settings,
-    first_names,
-    format_anticipation,
-    format_final_fit,
-    format_intervals,
-    format_metrics,
-    run_files,
-    write_run,
-)
+from ..training.records import run_files, write_run
+from ..training.settings import DEFAULT_VALIDATION, Settings
 from ..util.files import check_writable, path_kind, write_atomic
 from .arguments import add_models, add_workers, chosen_workers, given_path, number, threads, usable_cpus
 
@@ -197,7 +191,13 @@ def _train(args) -> int:
         weight_decay=args.weight_decay,
         validation_share=args.validation_share,
     )
-    metrics = write_run(dataset, settings, args.out, progress=print, workers=workers)
+
+    def fold_done(index: int, metrics: dict, fit: dict) -> None:
+        epochs = f"epoch {fit['best_epoch']} of {fit['epochs_run']}"
+        print(f"fold {index + 1}/{settings.folds}: {format_metrics(metrics)} ({epochs})")
+
+    command = command_line(settings, args.data, args.out)
+    metrics = write_run(dataset, settings, args.out, command, print, workers, fold_done)
     name = f"{args.model} ({args.mode})" if _has_modes(args.model) else args.model
     if metrics["pooled"] is not None:
         print(f"{name}, {args.folds}-fold pooled: {format_metrics(metrics['pooled'])}")
@@ -243,3 +243,119 @@ def _evaluate(args) -> int:
         write_atomic(args.out, json.dumps(result, indent=1) + "\n")
         print(f"wrote {args.out}")
     return 0
+
+
+# ---- what train and evaluate print, and the command a run's record says ran ----
+
+
+def _text(value) -> str:
+    return "n/a" if value is None else f"{value:.4f}"
+
+
+def format_metrics(metrics: dict) -> str:
+    """One line of ``metrics.clip_metrics``."""
+    atp = metrics["time_of_prediction"]
+    return f"accuracy {metrics['accuracy']:.4f}, ROC AUC {_text(metrics['roc_auc'])}, MCC {metrics['mcc']:.4f}" + (
+        f", ATP {atp['atp_frames']:.2f} of {atp['mean_clip_frames']:.1f} frames ({atp['atp_ratio']:.4f})" if atp else ""
+    )
+
+
+def format_final_fit(final: dict) -> str:
+    """What the final fit's validation chose (``metrics["final"]``), in a few words."""
+    best = final["history"][final["best_epoch"] - 1]["roc_auc"]
+    return (
+        f"validation frame AUC {_text(best)} at epoch {final['best_epoch']} of {final['epochs_run']} "
+        f"({final['validation_clips']} validation clips, {final['validation_collision_clips']} of them collisions)"
+    )
+
+
+def format_anticipation(metrics: dict, rules: dict | None) -> list[str]:
+    """Lines of the AUCs a model is read by (over frames, over clips by the last frame
+    and by the highest score, and k seconds before each clip's end), the
+    zero-parameter rules' beside them."""
+    level = metrics["clip_level"]
+
+    def line(name: str, frame, last, highest, horizons) -> str:
+        ahead = ", ".join(f"{h['seconds_before_end']:g} s {_text(h['roc_auc'])}" for h in horizons)
+        return (
+            f"{name}: frame AUC {_text(frame)}, clip AUC {_text(last)} (last frame) {_text(highest)} (highest); "
+            f"clip AUC before the end: {ahead}"
+        )
+
+    lines = [
+        line("  model", metrics["roc_auc"], level["roc_auc_last_frame"], level["roc_auc_max"], metrics["by_horizon"])
+    ]
+    for rule, scores in (rules or {}).items():
+        lines.append(
+            line(
+                f"  rule {rule}",
+                scores["frame_roc_auc"],
+                scores["clip_roc_auc_last_frame"],
+                scores["clip_roc_auc_max"],
+                scores["by_horizon"],
+            )
+        )
+    return lines
+
+
+# How ``format_intervals`` names the bootstrap's figures.
+FIGURE_NAMES = {
+    "frame_roc_auc": "frame AUC",
+    "clip_roc_auc_last_frame": "clip AUC (last frame)",
+    "clip_roc_auc_max": "clip AUC (highest)",
+    "atp_ratio": "ATP ratio",
+}
+
+
+def _figure_name(key: str) -> str:
+    if key in FIGURE_NAMES:
+        return FIGURE_NAMES[key]
+    return "clip AUC " + key.removeprefix("clip_roc_auc_").replace("_s_before_end", " s before the end")
+
+
+def format_intervals(bootstrap: dict, names: dict) -> list[str]:
+    """Lines of a ``bootstrap.intervals`` result: each run's figures with their
+    intervals, then each paired difference; ``names`` says what "model" and
+    "against" are."""
+
+    def named(run: str) -> str:
+        return names.get(run) or run
+
+    def figures(values: dict) -> str:
+        return "; ".join(
+            f"{_figure_name(k)} {v['value']:.3f} [{v['interval'][0]:.3f}, {v['interval'][1]:.3f}]"
+            for k, v in values.items()
+            if v["value"] is not None
+        )
+
+    level = f"{bootstrap['level']:.0%}"
+    lines = [f"{level} intervals over {bootstrap['draws']} draws of the {bootstrap['resampled']}:"]
+    lines += [f"  {named(run)}: {figures(values)}" for run, values in bootstrap["intervals"].items()]
+    for pair, values in bootstrap["differences"].items():
+        a, b = pair.split(" - ")
+        lines.append(f"  {named(a)} minus {named(b)}, paired: {figures(values)}")
+    return lines
+
+
+def command_line(settings: Settings, data: Path, out: Path) -> str:
+    """The ``train`` command of a run as the metrics file records it: the options given
+    (``settings`` before defaults are resolved), its folders by name only, so that the
+    record holds no path of the machine that trained."""
+    options = {
+        "model": settings.model,
+        "data": Path(data).resolve().name,
+        "mode": settings.mode,
+        "folds": settings.folds,
+        "seed": settings.seed,
+        "epochs": settings.epochs,
+        "patience": settings.patience,
+        "windows-per-clip": settings.windows_per_clip,
+        "threads": settings.threads,
+        "learning-rate": settings.learning_rate,
+        "weight-decay": settings.weight_decay,
+        # Named only where it is not the default, so that the records of earlier runs keep their command.
+        "validation-share": settings.validation_share if settings.validation_share != DEFAULT_VALIDATION else None,
+        "out": Path(out).resolve().name,
+    }
+    flags = " --skip-unusable" if settings.skip_unusable else ""
+    return "sg2vec-edge train " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None) + flags

@@ -26,8 +26,9 @@ from ..util.files import file_sha256, read_input
 from ..util.workers import Workers, per_process, run_tasks
 from .baselines import RULES, baselines, rule_scores
 from .bootstrap import intervals
+from .clips import usable_clips
 from .metrics import ClipPredictions, clip_metrics, scored
-from .protocol import recorded_warnings, usable_clips
+from .notes import recorded_warnings
 
 
 def _runtimes(shared) -> list:
