@@ -19,7 +19,7 @@ from conftest import assert_user_error, profile_cli, run_cli
 
 from sg2vec_edge.models import registry
 from sg2vec_edge.profiling import timing
-from sg2vec_edge.profiling.runners import cpp_harness
+from sg2vec_edge.profiling.runners import cpp_harness, harness_build
 from sg2vec_edge.profiling.timing import TimingSettings
 from sg2vec_edge.runtimes.clip_runner import ClipRunner
 from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
@@ -47,7 +47,7 @@ def cache(request, tmp_path_factory):
     saved = os.environ.get("SG2VEC_EDGE_CACHE")
     os.environ["SG2VEC_EDGE_CACHE"] = str(kept)
     try:
-        built = {runtime: cpp_harness.build(runtime, print) for runtime in RUNTIMES}
+        built = {runtime: harness_build.build(runtime, print) for runtime in RUNTIMES}
     finally:
         if saved is None:
             del os.environ["SG2VEC_EDGE_CACHE"]
@@ -155,7 +155,7 @@ def test_build_is_cached_by_sources(cache, monkeypatch):
     root, binaries = cache
     monkeypatch.setenv("SG2VEC_EDGE_CACHE", str(root))
     messages = []
-    assert cpp_harness.build("cpp-libtorch", messages.append) == binaries["cpp-libtorch"]
+    assert harness_build.build("cpp-libtorch", messages.append) == binaries["cpp-libtorch"]
     assert messages == []  # no rebuild, no message
 
 
@@ -265,9 +265,9 @@ def test_a_harness_that_does_not_compile_is_one_line_with_cmake_s_output_in_a_lo
 ):
     root, _ = cache
     broken = tmp_path / "cpp"
-    shutil.copytree(cpp_harness.sources(), broken)
+    shutil.copytree(harness_build.sources(), broken)
     (broken / "inputs.hpp").write_text((broken / "inputs.hpp").read_text() + "\n#error a header broken on purpose\n")
-    monkeypatch.setattr(cpp_harness, "sources", lambda: broken)
+    monkeypatch.setattr(harness_build, "sources", lambda: broken)
     result = _profile_cpp(root, default_export[0], tmp_path / "out", "cpp-onnxruntime", "--model", "sg2vec")
     assert_user_error(
         result, "building the C++ harness for cpp-onnxruntime failed (cmake's output is in", "broken on purpose"

@@ -41,7 +41,7 @@ from sg2vec_edge.profiling.host import host_metadata
 from sg2vec_edge.profiling.inputs import model_inputs
 from sg2vec_edge.profiling.remote import transport
 from sg2vec_edge.profiling.remote.ssh import receiving
-from sg2vec_edge.profiling.runners import cpp_harness
+from sg2vec_edge.profiling.runners import harness_build
 from sg2vec_edge.profiling.runners.python import make_query
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.runtimes.artifacts import read_facts, tensor_names
@@ -255,13 +255,13 @@ def test_the_cpp_harness_built_on_the_board_times_it_with_its_power(lab, default
     saved = os.environ.get("SG2VEC_EDGE_CACHE")
     os.environ["SG2VEC_EDGE_CACHE"] = str(cache)
     try:
-        headers = cpp_harness._onnxruntime_headers(print)
+        headers = harness_build._onnxruntime_headers(print)
     finally:
         os.environ.pop("SG2VEC_EDGE_CACHE") if saved is None else os.environ.update(SG2VEC_EDGE_CACHE=saved)
     root = tmp_path / "onnxruntime"
     (root / "lib").mkdir(parents=True)
     (root / "include").symlink_to(headers)
-    library = cpp_harness._onnxruntime_library()
+    library = harness_build._onnxruntime_library()
     (root / "lib" / library.name).symlink_to(library)
     out, step = tmp_path / "profiles", tmp_path / "step"
     result = profile_remote(

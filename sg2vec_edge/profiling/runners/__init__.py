@@ -1,8 +1,8 @@
 """What ``profile --runtime`` can time: one entry per name, with the artifact format it
 runs, the device it computes on and how the table labels it, and the runner that times
 it. The Python runtimes run in this process (``python``); the C++ harness
-(``cpp_harness``) and trtexec (``trtexec``) run as child processes that report their
-timed run. Every runner has one shape, ``Runner``, and gives one result, ``TimedRun``;
+(``cpp_harness``, built by ``harness_build``) and trtexec (``trtexec``) run as child
+processes that report their timed run. Every runner has one shape, ``Runner``, and gives one result, ``TimedRun``;
 a runtime that can time a model on a board says how (``plan``: ``OnBoard``)."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Callable, Protocol, Sequence
 from ...errors import UserError
 from ...runtimes.onnx_runtime import GPU_PROVIDERS
 from ..timing import TimedRun, TimingSettings
-from . import cpp_harness, trtexec
+from . import cpp_harness, harness_build, trtexec
 from .plan import OnBoard
 from .python import PythonRunner, RunnerOnBoard
 
@@ -74,8 +74,8 @@ def prepare_runner(
 ) -> Runner:
     """Build or find what ``name`` needs, so that nothing is missing after a model was measured."""
     check_options(name, providers, fp16)
-    if name in cpp_harness.BINARIES:
-        return cpp_harness.HarnessRunner(name, cpp_harness.build(name, progress))
+    if name in harness_build.BINARIES:
+        return cpp_harness.HarnessRunner(name, harness_build.build(name, progress))
     if name == "trtexec":
         return trtexec.find(trtexec_path, fp16)
     return PythonRunner(name, providers)
