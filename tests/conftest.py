@@ -20,7 +20,8 @@ from reference_pyg import PublicMRGCN
 
 from sg2vec_edge.cli import main
 
-REPO = Path(__file__).resolve().parent.parent
+TESTS = Path(__file__).resolve().parent  # helpers, data and stand-ins; the tests are in folders mirroring the rooms
+REPO = TESTS.parent
 
 
 class _Watched(io.StringIO):

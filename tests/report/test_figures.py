@@ -14,6 +14,8 @@ import pytest
 from conftest import (
     RAPL_IDLE_W,
     RAPL_LOADED_W,
+    REPO,
+    TESTS,
     WARM_UP,
     assert_user_error,
     profile_cli,
@@ -29,9 +31,9 @@ from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.report import figures
 from sg2vec_edge.report.table import render
 
-TEGRASTATS = Path(__file__).parent / "data" / "tegrastats" / "XAVIER_NX.txt"
-OLD = sorted((Path(__file__).parent / "data" / "profiles").glob("*.json"))  # profile/1, see its SOURCES.md
-REFERENCE = sorted((Path(__file__).parent.parent / "profiles" / "reference").glob("*.json"))
+TEGRASTATS = TESTS / "data" / "tegrastats" / "XAVIER_NX.txt"
+OLD = sorted((TESTS / "data" / "profiles").glob("*.json"))  # profile/1, see its SOURCES.md
+REFERENCE = sorted((REPO / "profiles" / "reference").glob("*.json"))
 IDLE_LINE, RUN_LINE = 3, 9  # Xavier NX lines at VDD_IN 5542 mW and 13671 mW
 
 

@@ -12,9 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import REPO, WARM_UP, assert_user_error, export, logging_meter, profile_cli, run_cli
+from conftest import REPO, TESTS, WARM_UP, assert_user_error, export, logging_meter, profile_cli, run_cli
 
-DATA = Path(__file__).parent / "data" / "tegrastats"
+DATA = TESTS / "data" / "tegrastats"
 
 
 @pytest.fixture(scope="session")

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import QUICK, REPO, assert_user_error, run_cli, run_in_new_interpreter
+from conftest import QUICK, REPO, TESTS, assert_user_error, run_cli, run_in_new_interpreter
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -1424,7 +1424,7 @@ def test_export_onto_a_filesystem_that_cannot_take_it(tmp_path, state):
         assert snapshot(mountpoint) == before
 
 
-OLD_PROFILES = sorted((Path(__file__).parent / "data" / "profiles").glob("*.json"))
+OLD_PROFILES = sorted((TESTS / "data" / "profiles").glob("*.json"))
 
 
 @pytest.mark.needs_root

@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import make_rapl_tree, running_rapl, with_path
+from conftest import TESTS, make_rapl_tree, running_rapl, with_path
 
 from sg2vec_edge.errors import MeterDataError, MeterError, RailError, UserError
 from sg2vec_edge.meters import MeterOptions, choose
@@ -20,7 +19,7 @@ from sg2vec_edge.meters.nvml import NvmlMeter
 from sg2vec_edge.meters.rapl import RaplMeter
 from sg2vec_edge.meters.tegrastats import TegrastatsMeter, parse_rails
 
-DATA = Path(__file__).parent / "data" / "tegrastats"
+DATA = TESTS / "data" / "tegrastats"
 
 
 def real_lines(board: str) -> list[str]:

@@ -14,14 +14,14 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import QUICK, assert_user_error, gone, profile_cli, stand_in_trtexec, with_path
+from conftest import QUICK, TESTS, assert_user_error, gone, profile_cli, stand_in_trtexec, with_path
 
 from sg2vec_edge.errors import TrtexecError
 from sg2vec_edge.profiling import timing
 from sg2vec_edge.profiling.runners import trtexec
 from sg2vec_edge.profiling.runners.trtexec import failure, parse_averages, parse_times, timed_span, version_of
 
-DATA = Path(__file__).parent / "data" / "trtexec"
+DATA = TESTS / "data" / "trtexec"
 RUN_MS = 60_000.0  # the run the recorded outputs came from: long enough for any of their records
 
 

@@ -26,6 +26,7 @@ from conftest import (
     AS_AT_A_TERMINAL,
     QUICK,
     REPO,
+    TESTS,
     WARM_UP,
     assert_user_error,
     gone,
@@ -49,7 +50,7 @@ from sg2vec_edge.runtimes.onnx_runtime import OnnxRuntime
 from sg2vec_edge.util.files import file_sha256
 
 BOARD = REPO / "sg2vec_edge" / "board"
-DATA = Path(__file__).parent / "data" / "tegrastats"
+DATA = TESTS / "data" / "tegrastats"
 PYTHON36 = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions" / "3.6.15" / "bin" / "python3.6"
 needs_sshd = pytest.mark.skipif(
     not have_sshd(), reason="needs root and OpenSSH's sshd (apt-get install openssh-server)"

@@ -55,7 +55,7 @@ def test_a_collision_clip_ends_the_horizon_before_its_impact(env):
 
 @pytest.mark.slow
 def test_simulate_writes_clips_that_end_at_one_phase(tmp_path):
-    # The same bytes from any number of workers: tests/test_workers.py.
+    # The same bytes from any number of workers: tests/util/test_workers.py.
     result = run_cli(
         "simulate", "--clips", "8", "--seed", "3", "--horizon", "0.5", "--workers", "2", "--out", str(tmp_path / "a")
     )
