@@ -6,6 +6,8 @@ the same modules, so that what executes is written once.
   stamped as printed, each ended with its process group.
 - ``poller``: a reading taken every few milliseconds on a thread.
 - ``facts``: what a profile's ``host`` says of a machine.
+- ``sampling``: a meter sampled as it declares itself (a command, files polled),
+  started, its first line awaited, stopped past the windows.
 - ``supervisor``: the board's jobs (a profile's windows, a meter's probe, a command,
   the facts), read as a JSON line on standard input.
 - ``runner``: the ONNX Runtime runner, the C++ harness's protocol in Python.
@@ -20,6 +22,6 @@ import os
 
 FOLDER = os.path.dirname(os.path.abspath(__file__))  # this package's files, which a board's board/ holds
 # What a board's folder holds of this package, under board/.
-SUPERVISOR = ("__init__.py", "children.py", "poller.py", "facts.py", "supervisor.py")
+SUPERVISOR = ("__init__.py", "children.py", "poller.py", "facts.py", "sampling.py", "supervisor.py")
 RUNNER = "runner.py"
 HARNESS_BUILD = "build-harness.sh"

@@ -15,7 +15,6 @@ went away: Ctrl-C on the workstation, a closed connection), and when the worksta
 heartbeat, a line every few seconds, stops (a link that dropped without a word).
 """
 
-import glob
 import json
 import os
 import select
@@ -28,9 +27,8 @@ if __package__ in (None, ""):  # run as a file (python3 board/supervisor.py): it
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     __package__ = os.path.basename(os.path.dirname(os.path.abspath(__file__)))
 
-from . import children  # noqa: E402 - after the package is found
-from .facts import host_facts, read_text  # noqa: E402
-from .poller import Poller  # noqa: E402
+from . import children, sampling  # noqa: E402 - after the package is found
+from .facts import host_facts  # noqa: E402
 
 SCHEMA = "sg2vec-edge.board/1"
 STOP_GRACE_S = 2.0  # a meter or runtime asked to stop is killed after this long
@@ -117,30 +115,6 @@ def run(command, limit_s, why=""):
         raise on_board(exc, why)
 
 
-class PolledFiles(object):
-    """Files read every ``interval_s`` (sysfs power monitors), each reading a line: the
-    files' texts as JSON (null where unreadable), stamped with the monotonic clock."""
-
-    def __init__(self, spec):
-        root = spec["root"]
-        files = sorted(set(f for p in spec["files"] for f in glob.glob(os.path.join(root, p))))
-        self.poller = Poller(
-            lambda: json.dumps(dict((os.path.relpath(f, root), read_text(f)) for f in files), sort_keys=True),
-            spec["interval_s"],
-        )
-        self.poller.start()
-
-    @property
-    def lines(self):
-        return list(zip(self.poller.times, self.poller.readings))
-
-    def alive(self):
-        return self.poller.alive()
-
-    def stop(self, grace_s=0.0):
-        self.poller.stop()
-
-
 def window(sleep_s):
     start, start_monotonic = time.time(), time.monotonic()
     time.sleep(sleep_s)
@@ -150,29 +124,18 @@ def window(sleep_s):
 def start_meter(meter):
     """The meter (a command, or files polled), once it has given its first line (so
     that one that prints nothing fails before the idle window)."""
-    lines = PolledFiles(meter["poll"]) if meter.get("poll") else stamped(meter["command"])
-    if not children.first_line(lines, meter["first_line_s"]) and not lines.alive():
-        raise Failed(
-            "{} exited at once on the board (status {}) without a line: check that it runs there".format(
-                meter["command"][0], lines.process.returncode
+    try:
+        return sampling.start(meter, STOP_GRACE_S)
+    except children.CannotRun as exc:
+        raise on_board(exc)
+    except sampling.Silent as exc:
+        if exc.status is not None:
+            raise Failed(
+                "{} exited at once on the board (status {}) without a line: check that it runs there".format(
+                    exc.command[0], exc.status
+                )
             )
-        )
-    if not lines.lines:
-        lines.stop(STOP_GRACE_S)
-        raise Failed(
-            "{} printed nothing in {:.1f} s on the board: check that it runs there".format(
-                meter["command"][0], meter["first_line_s"]
-            )
-        )
-    return lines
-
-
-def stop_meter(lines, meter, ended):
-    """Wait for a line past ``ended`` (so the run window is covered), then stop it."""
-    children.line_past(lines, ended, meter["tail_s"])
-    exited = None if lines.alive() else lines.process.returncode  # it ended by itself, before being stopped
-    lines.stop(STOP_GRACE_S)
-    return {"lines": lines.lines, "exited": exited}
+        raise Failed("{} on the board: check that it runs there".format(exc))
 
 
 def read_log(path, ended_wall, grace_s):
@@ -222,7 +185,7 @@ def measure(job):
         ended_wall = time.time()
         result = {"schema": SCHEMA, "windows": {"idle": idle}, "child": ran}
         if lines:
-            result["meter"] = stop_meter(lines, meter, ran["ended"])
+            result["meter"] = sampling.stop(lines, meter, ran["ended"], STOP_GRACE_S)
             lines = None
         if meter.get("log"):
             result["meter"] = {"log": read_log(meter["log"], ended_wall, meter["grace_s"])}

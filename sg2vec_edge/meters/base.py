@@ -1,11 +1,17 @@
-"""The shape every meter has, and the polling loop the sysfs and NVML meters share.
+"""The shape every meter has, and the polling loop the RAPL and NVML meters share.
 
 A meter says whether it can be used here (``unavailable()`` returns None, or the
 reason and what to do), ``start()``s a sampling session, and ``stop()``s it,
 returning raw :class:`~sg2vec_edge.meters.energy.Samples` stamped with the host's
 monotonic clock (an external log: its own wall clock). ``channels()`` picks which of
 the sampled channels count (rails, zones).
-Joules are computed from samples by :mod:`sg2vec_edge.meters.energy`, never here.
+
+A meter that a board can run declares how it is sampled (``sampling()``: a command,
+files polled, a log) and parses what that produced from text (``parse()``), its first
+line checked (``check_first_line()``): here, ``start()`` and ``stop()`` run that
+declaration with the board side's ``sampling``, as a board's supervisor runs it, and
+the same parser reads both. Joules are computed from samples by
+:mod:`sg2vec_edge.meters.energy`, never here.
 """
 
 from __future__ import annotations
@@ -15,9 +21,11 @@ from typing import Callable
 
 import numpy as np
 
-from ..board import poller
+from ..board import children, poller, sampling
 from ..errors import MeterDataError, first_line
 from .energy import Samples
+
+STOP_GRACE_S = 5.0  # a declared meter asked to stop is killed after this long
 
 
 class Meter:
@@ -32,26 +40,44 @@ class Meter:
         external meter logs at its own rate)."""
         return getattr(self, "interval_s", None)
 
-    def start(self) -> None:
-        raise NotImplementedError
-
-    def stop(self) -> Samples:
-        raise NotImplementedError
-
-    def on_board(self) -> dict | None:
-        """How a board's supervisor samples this meter (``profile --remote``), or None
-        where it samples only on the machine that runs sg2vec-edge: ``{"command": [...],
-        "first_line_s": S, "tail_s": S}``, a program that prints a line per sample (its
-        first line awaited before the idle window, and a line past the run's end after
-        it); or ``{"log": PATH, "grace_s": S}``, an external meter's log written on the board."""
+    def sampling(self) -> dict | None:
+        """How this meter is sampled, here and by a board's supervisor (``profile
+        --remote``), or None where it samples only in this process: ``{"command":
+        [...]}``, a program that prints a line per sample, or ``{"poll": {"root", "files",
+        "interval_s"}}``, files read as text every interval (each with ``first_line_s``,
+        how long its first line may take, awaited before the idle window, and
+        ``tail_s``, how long a line past the run's end is awaited after it); or ``{"log":
+        PATH, "grace_s": S}``, an external meter's log."""
         return None
 
     def check_first_line(self, line: str) -> None:
-        """Raise when the first line of an ``on_board`` command shows it cannot measure."""
+        """Raise when the first line of a declared command or poll shows it cannot measure."""
 
-    def from_board(self, record: dict) -> Samples:
-        """The samples of what the board's supervisor recorded of ``on_board``."""
+    def parse(self, record: dict) -> Samples:
+        """The samples of what the declared sampling produced (``{"lines": [[stamp,
+        text], ...]}``, or ``{"log": TEXT}``), here or on a board."""
         raise NotImplementedError
+
+    def silent(self, exc: sampling.Silent) -> str:
+        """The line for a declared meter that gave no first line here."""
+        return f"{exc}: check that it runs on this machine"
+
+    def start(self) -> None:
+        spec = self.sampling()
+        try:
+            self._lines = sampling.start(spec, STOP_GRACE_S)
+        except children.CannotRun as exc:
+            raise MeterDataError(str(exc)) from None
+        except sampling.Silent as exc:
+            raise MeterDataError(self.silent(exc)) from None
+        try:
+            self.check_first_line(self._lines.lines[0][1])
+        except BaseException:
+            self._lines.stop(STOP_GRACE_S)
+            raise
+
+    def stop(self) -> Samples:
+        return self.parse(sampling.stop(self._lines, self.sampling(), time.monotonic(), STOP_GRACE_S))
 
     def channels(self, samples: Samples) -> list[str]:
         """The channels whose sum is the measured power; raises when none fit."""

@@ -382,10 +382,10 @@ class CsvMeter(Meter):
                     raise
             time.sleep(0.05)
 
-    def on_board(self) -> dict:
+    def sampling(self) -> dict:
         return {"log": str(self.path), "grace_s": self.grace_s}
 
-    def from_board(self, record: dict) -> Samples:
+    def parse(self, record: dict) -> Samples:
         """The log as the board read it, with the board's wall clock as the windows have it."""
         where = f"{self.path} (read from the board)"
         self.fmt = self.fmt or format_of(record["log"], where)

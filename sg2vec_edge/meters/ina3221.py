@@ -10,7 +10,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import MeterDataError
-from .base import Meter, Poller
+from .base import Meter
 from .energy import Samples
 from .rails import TOTAL_RAILS, select_rails
 
@@ -101,19 +101,12 @@ class Ina3221Meter(Meter):
                 return f"cannot read the INA3221 rail {name}: {exc}"
         return None
 
-    def start(self) -> None:
-        rails = discover(listing(self.root))
-        select_rails(list(rails), self.rails, self.total_rails, "INA3221 sysfs")  # a bad --rail fails now
-        read = lambda: {n: watts(how, self._read) for n, how in rails.items()}  # noqa: E731
-        self._poller = Poller(read, self.interval_s, self.name)
-        self._poller.start()
-
-    def on_board(self) -> dict:
+    def sampling(self) -> dict:
         poll = {"root": str(self.root), "files": list(FILES), "interval_s": self.interval_s}
         return {"poll": poll, "first_line_s": 1.0, "tail_s": 1.0 + 3 * self.interval_s}
 
     def check_first_line(self, line: str) -> None:
-        """The board's first reading: rails there, readable, and a good --rail."""
+        """The first reading (here or on a board): rails there, readable, and a good --rail."""
         files = json.loads(line)
         rails = discover(files)
         if not rails:
@@ -123,7 +116,7 @@ class Ina3221Meter(Meter):
             raise MeterDataError(f"the INA3221 rail {unreadable[0]} is readable by root only: profile as root")
         select_rails(list(rails), self.rails, self.total_rails, "INA3221 sysfs")
 
-    def from_board(self, record: dict) -> Samples:
+    def parse(self, record: dict) -> Samples:
         readings = [(stamp, json.loads(line)) for stamp, line in record["lines"]]
         rails = discover(readings[0][1])
         try:
@@ -131,10 +124,6 @@ class Ina3221Meter(Meter):
         except (TypeError, ValueError) as exc:
             raise MeterDataError(f"an INA3221 reading on the board was not a number ({exc}): check the board") from exc
         return Samples("power", np.array([stamp for stamp, _ in readings]), values)
-
-    def stop(self) -> Samples:
-        times, channels = self._poller.stop()
-        return Samples("power", times, channels)
 
     def channels(self, samples: Samples) -> list[str]:
         return select_rails(list(samples.channels), self.rails, self.total_rails, "INA3221 sysfs")

@@ -4,13 +4,10 @@ from __future__ import annotations
 
 import re
 import shutil
-import time
 
 import numpy as np
 
-from ..board import children
 from ..errors import MeterDataError
-from ..util.children import StampedLines
 from .base import Meter
 from .energy import Samples
 from .rails import TOTAL_RAILS, select_rails
@@ -36,9 +33,11 @@ def parse_rails(line: str) -> dict[str, float]:
 
 
 class TegrastatsMeter(Meter):
-    """Runs ``tegrastats --interval MS`` and stamps each line with the host's monotonic
-    clock as it is read (lines before JetPack 5 carry no time; later ones only to the
-    second), through a pseudo-terminal, where it writes each line as it is made."""
+    """Runs ``tegrastats --interval MS`` (here, or on a board), each line stamped with
+    the monotonic clock as it is read (lines before JetPack 5 carry no time; later ones
+    only to the second), through a pseudo-terminal, where it writes each line as it is
+    made; its first line must name the rails to count, so that a tegrastats that prints
+    nothing or no rails fails before the idle window."""
 
     name = "tegrastats"
     covers = ("cpu", "gpu")  # the module's input rail: CPU, GPU and memory of one SoC
@@ -68,12 +67,15 @@ class TegrastatsMeter(Meter):
         """How long to wait for a line past the end of the last window."""
         return 1.0 + 3 * self.interval_ms / 1000.0
 
-    def on_board(self) -> dict:
+    def sampling(self) -> dict:
         command = [self.command, "--interval", str(self.interval_ms)]
         return {"command": command, "first_line_s": self.first_line_s, "tail_s": self.tail_s}
 
-    def from_board(self, record: dict) -> Samples:
+    def parse(self, record: dict) -> Samples:
         return self.from_lines([(stamp, line) for stamp, line in record["lines"]])
+
+    def silent(self, exc) -> str:
+        return f"'{self.command}' printed nothing in {exc.waited_s:.1f} s: check that it runs on this board"
 
     def check_first_line(self, line: str) -> None:
         """A first line that names the rails to count, so that a tegrastats that shows
@@ -100,28 +102,6 @@ class TegrastatsMeter(Meter):
                 "elsewhere use --meter rapl or an external meter (--meter csv:PATH)"
             )
         return None
-
-    def start(self) -> None:
-        # The first line is waited for, and must name the rails to count, so that a
-        # tegrastats that prints nothing or no rails fails before the idle window.
-        self._child = StampedLines([self.command, "--interval", str(self.interval_ms)], MeterDataError)
-        deadline = time.monotonic() + self.first_line_s
-        try:
-            if not children.first_line(self._child, self.first_line_s):
-                raise MeterDataError(
-                    f"'{self.command}' printed nothing in {deadline - self._child.started:.1f} s: "
-                    "check that it runs on this board"
-                )
-            self.check_first_line(self._child.lines[0][1])
-        except BaseException:
-            self._child.stop(grace_s=5)
-            raise
-
-    def stop(self) -> Samples:
-        # Wait for one line past the end, so the last window is covered.
-        children.line_past(self._child, time.monotonic(), self.tail_s)
-        self._child.stop(grace_s=5)
-        return self.from_lines(self._child.lines)
 
     def channels(self, samples: Samples) -> list[str]:
         return select_rails(list(samples.channels), self.rails, self.total_rails, "tegrastats")

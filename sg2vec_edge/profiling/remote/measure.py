@@ -47,7 +47,7 @@ def meter_reason(board: Board, meter: Meter) -> str | None:
     runs there, and its first line must say what it samples."""
     if isinstance(meter, NullMeter):
         return None
-    sampled = meter.on_board()
+    sampled = meter.sampling()
     if sampled is None:
         return f"it samples only on the machine that runs sg2vec-edge, not on {board.destination}"
     if sampled.get("log") and not sampled["log"].startswith("/"):
@@ -93,7 +93,7 @@ def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, prog
     run = plan.run
     job = {"do": "measure", "idle_s": timing.idle_s, "command": run.command, "limit_s": limit, "limit_why": why}
     job.update(stamped=run.stamped, files=list(run.written))
-    sampled = meter.on_board()
+    sampled = meter.sampling()
     if sampled:
         job["meter"] = sampled
     events = {
@@ -115,5 +115,5 @@ def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, prog
             f"{meter.name} on {board.destination} exited during the windows (status {exited}; its last line: "
             f"'{last}'): check that it runs there"
         )
-    samples = meter.from_board(record["meter"]) if sampled else NullMeter().stop()
+    samples = meter.parse(record["meter"]) if sampled else NullMeter().stop()
     return Measured({"idle": idle, "run": timed.window}, timed, samples)
