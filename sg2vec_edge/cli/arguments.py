@@ -12,6 +12,9 @@ from pathlib import Path
 from ..errors import UserError
 from ..meters import MeterOptions
 from ..models import registry
+from ..profiling.remote.connect import Route, parse_env
+from ..profiling.remote.ssh import checked_destination
+from ..profiling.runners import BOARD_RUNTIMES
 from ..util.files import path_kind
 from ..util.typed import is_number
 from ..util.workers import Workers
@@ -196,4 +199,41 @@ def meter_options(args, total_rails: tuple[str, ...] | None = None) -> MeterOpti
         csv_offset_s=args.csv_offset,
         csv_start_s=args.csv_start,
         csv_grace_s=args.csv_grace,
+    )
+
+
+def remote_route(args) -> Route | None:
+    """The boards to measure on (``--remote``), or None for this machine; the SSH
+    options checked against what they go with."""
+    given = [o for o, v in (("--ssh-config", args.ssh_config), ("--remote-dir", args.remote_dir),
+                            ("--remote-env", args.remote_env), ("--remote-python", args.remote_python)) if v]  # fmt: skip
+    if not args.remote:
+        if given:
+            raise UserError(f"{given[0]} says how to reach a board: it needs --remote DEST")
+        return None
+    if args.runtime not in BOARD_RUNTIMES:
+        raise UserError(
+            f"--runtime {args.runtime} runs PyTorch, which stays on the workstation: on a board, time "
+            f"{', '.join(BOARD_RUNTIMES)}"
+        )
+    if args.cpus:
+        raise UserError("--cpus pins this machine's CPUs, not a board's: leave it out with --remote")
+    for destination in args.remote:
+        checked_destination(destination)
+    if args.remote_dir is not None and (not args.remote_dir or not args.remote_dir.isprintable()):
+        raise UserError(f"--remote-dir {args.remote_dir!r} is not a folder's name: give one without control characters")
+    if (args.remote_python or "").startswith("-"):
+        raise UserError(
+            f"--remote-python '{args.remote_python}' is not a program: give the board's Python, e.g. python3"
+        )
+    if len(set(args.remote)) != len(args.remote):
+        raise UserError("--remote names a board twice: give each once")
+    if args.ssh_config is not None and path_kind(args.ssh_config, "--ssh-config") != "file":
+        raise UserError(f"--ssh-config {args.ssh_config} is not a file: give your ssh config's path")
+    return Route(
+        tuple(args.remote),
+        args.ssh_config,
+        args.remote_dir,
+        parse_env(args.remote_env or []),
+        args.remote_python or "python3",
     )

@@ -88,9 +88,7 @@ def _simulate(args) -> int:
     started = time.monotonic()
     workers = chosen_workers(args)
     rules = Rules(args.distance_unit, args.range)
-    clips = simulate_dataset(
-        args.out, args.clips, args.seed, args.risky_share, args.horizon, workers, args.view, rules
-    )
+    clips = simulate_dataset(args.out, args.clips, args.seed, args.risky_share, args.horizon, workers, args.view, rules)
     collisions = sum(c.label for c in clips)
     frames = sum(c.length for c in clips)
     print(

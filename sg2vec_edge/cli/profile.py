@@ -16,15 +16,14 @@ from ..meters import choose
 from ..meters.energy import Window
 from ..models import registry
 from ..profiling.inputs import recorded_clip
-from ..profiling.remote.connect import CACHE_FOLDER, Route, parse_env
+from ..profiling.remote.connect import CACHE_FOLDER
 from ..profiling.remote.fleet import profile_boards
 from ..profiling.remote.measure import Work
-from ..profiling.remote.ssh import checked_destination
-from ..profiling.runners import BOARD_RUNTIMES, RUNTIMES, check_options, prepare_runner, runtime_device
+from ..profiling.runners import RUNTIMES, check_options, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
 from ..profiling.store import check_new, load_profile, run_windows, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
-from ..report import figures
+from ..report import figure_files, figures
 from ..report.table import FORMATS, render
 from ..runtimes.onnx_runtime import provider_names
 from ..scenegraph.padding import DEFAULT_MAX_NODES
@@ -38,6 +37,7 @@ from .arguments import (
     given_path,
     meter_options,
     number,
+    remote_route,
     threads,
 )
 from .export import export_models
@@ -195,7 +195,7 @@ def run(args: argparse.Namespace) -> int:
 def _profile(args) -> int:
     target = load_target(args.target)
     names = chosen_models(args.model)
-    route = _route(args)
+    route = remote_route(args)
     # Every input is checked before the first idle window, so that nothing fails after minutes of measuring.
     providers = provider_names(args.providers, here=route is None) if args.providers else ()
     device = runtime_device(args.runtime, providers)
@@ -255,43 +255,6 @@ def _profile(args) -> int:
         profiles = [profile_model(p, target, meter, reason, timing, progress) for p in prepared]
     _write_and_show(profiles, args)
     return 0
-
-
-def _route(args) -> Route | None:
-    """The boards to measure on (``--remote``), or None for this machine; the SSH
-    options checked against what they go with."""
-    given = [o for o, v in (("--ssh-config", args.ssh_config), ("--remote-dir", args.remote_dir),
-                            ("--remote-env", args.remote_env), ("--remote-python", args.remote_python)) if v]  # fmt: skip
-    if not args.remote:
-        if given:
-            raise UserError(f"{given[0]} says how to reach a board: it needs --remote DEST")
-        return None
-    if args.runtime not in BOARD_RUNTIMES:
-        raise UserError(
-            f"--runtime {args.runtime} runs PyTorch, which stays on the workstation: on a board, time "
-            f"{', '.join(BOARD_RUNTIMES)}"
-        )
-    if args.cpus:
-        raise UserError("--cpus pins this machine's CPUs, not a board's: leave it out with --remote")
-    for destination in args.remote:
-        checked_destination(destination)
-    if args.remote_dir is not None and (not args.remote_dir or not args.remote_dir.isprintable()):
-        raise UserError(f"--remote-dir {args.remote_dir!r} is not a folder's name: give one without control characters")
-    if (args.remote_python or "").startswith("-"):
-        raise UserError(
-            f"--remote-python '{args.remote_python}' is not a program: give the board's Python, e.g. python3"
-        )
-    if len(set(args.remote)) != len(args.remote):
-        raise UserError("--remote names a board twice: give each once")
-    if args.ssh_config is not None and path_kind(args.ssh_config, "--ssh-config") != "file":
-        raise UserError(f"--ssh-config {args.ssh_config} is not a file: give your ssh config's path")
-    return Route(
-        tuple(args.remote),
-        args.ssh_config,
-        args.remote_dir,
-        parse_env(args.remote_env or []),
-        args.remote_python or "python3",
-    )
 
 
 def _write_and_show(profiles: list[dict], args) -> None:
@@ -381,7 +344,7 @@ def _draw(paths: list[Path], out: Path, fmt: str, wanted: tuple, asked: bool, no
     figures.require_matplotlib()
     for note in notes:
         print(f"note: {note}")
-    for path in figures.write_figures(figures.rendered(planned, fmt), out):
+    for path in figure_files.write_figures(figure_files.rendered(planned, fmt), out):
         print(f"figure -> {path}")
 
 

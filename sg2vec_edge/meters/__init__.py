@@ -1,7 +1,7 @@
 """Power meters, one module each (``rapl``, ``tegrastats``, ``ina3221``, ``nvml``,
-``csvlog``), behind one shape (``base``: :class:`base.Meter`, and the polling loop);
-which Tegra rails count (``rails``); joules from their samples, pure functions
-(``energy``).
+``csvlog``, with its log formats in ``csvformat``), behind one shape (``base``:
+:class:`base.Meter`, and the polling loop); which Tegra rails count (``rails``);
+joules from their samples, pure functions (``energy``).
 
 ``--meter`` names one: ``none``, ``rapl``, ``tegrastats``, ``ina3221``, ``nvml``,
 ``csv:PATH``, or ``auto``, which tries the meters the target file lists, in its
@@ -15,8 +15,9 @@ from typing import Callable
 
 from ..errors import MeterError
 from .base import Meter, NullMeter
+from .csvformat import load_format
 from .csvlog import GRACE_S as CSV_GRACE_S
-from .csvlog import CsvMeter, load_format
+from .csvlog import CsvMeter
 from .ina3221 import DEFAULT_ROOT as INA3221_ROOT
 from .ina3221 import Ina3221Meter
 from .nvml import NvmlMeter

@@ -32,7 +32,8 @@ from hypothesis import strategies as st
 
 from sg2vec_edge.datasets.format import SCHEMA as DATASET_SCHEMA
 from sg2vec_edge.errors import UserError
-from sg2vec_edge.meters.csvlog import PRESETS, parse_log
+from sg2vec_edge.meters.csvformat import PRESETS
+from sg2vec_edge.meters.csvlog import parse_log
 from sg2vec_edge.meters.energy import Window, window_energy
 from sg2vec_edge.profiling.store import load_profile
 from sg2vec_edge.report.table import render

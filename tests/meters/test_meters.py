@@ -12,7 +12,8 @@ from conftest import TESTS, make_rapl_tree, running_rapl, with_path
 
 from sg2vec_edge.errors import MeterDataError, MeterError, RailError, UserError
 from sg2vec_edge.meters import MeterOptions, choose
-from sg2vec_edge.meters.csvlog import PRESETS, CsvMeter, detect_format, parse_log
+from sg2vec_edge.meters.csvformat import PRESETS
+from sg2vec_edge.meters.csvlog import CsvMeter, detect_format, parse_log
 from sg2vec_edge.meters.energy import Samples, Window, window_energy
 from sg2vec_edge.meters.ina3221 import Ina3221Meter
 from sg2vec_edge.meters.nvml import NvmlMeter
@@ -353,7 +354,7 @@ def test_ptdaemon_day_first_and_clock_offset(tmp_path, berlin):
 
 
 def test_cumulative_energy_column_via_a_format_file(tmp_path):
-    from sg2vec_edge.meters.csvlog import load_format
+    from sg2vec_edge.meters.csvformat import load_format
 
     spec = tmp_path / "meter.toml"
     spec.write_text('time_column = "t_ms"\ntime_format = "epoch_ms"\nenergy_column = "mWh"\nenergy_unit = "mWh"\n')
@@ -415,7 +416,7 @@ def test_a_clock_that_repeats_or_steps_back_is_refused_with_its_row(tmp_path, se
 
 
 def test_a_zone_name_from_a_format_file(tmp_path):
-    from sg2vec_edge.meters.csvlog import load_format
+    from sg2vec_edge.meters.csvformat import load_format
 
     spec = tmp_path / "meter.toml"
     spec.write_text(
@@ -462,7 +463,7 @@ def test_a_binary_file_as_a_meter_log(tmp_path):
     ],
 )
 def test_bad_format_files_are_refused_naming_the_key(tmp_path, toml, message):
-    from sg2vec_edge.meters.csvlog import load_format
+    from sg2vec_edge.meters.csvformat import load_format
 
     spec = tmp_path / "meter.toml"
     spec.write_text(toml + "\n")
