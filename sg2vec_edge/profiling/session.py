@@ -7,6 +7,7 @@ each; the idle window is always here."""
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import os
 import platform
 import time
@@ -201,12 +202,16 @@ def prepare_model(
     """Everything a model's profile needs before its windows, on ``recorded`` if
     given, else on a synthetic clip: run for every model first, so that a bad input of
     the last one fails before the first is measured."""
-    path = artifact_path(artifacts, model, runner.name)
+    read = model_to_time(model, runner.name, artifacts, recorded)
+    return dataclasses.replace(read, timed=runner.prepare(read.path, read.facts, read.inputs, timing, folder, progress))
+
+
+def model_to_time(model: str, runtime: str, artifacts: Path, recorded: RecordedClip | None = None) -> Prepared:
+    """``model``'s artifact for ``runtime``, its facts and its inputs (``recorded``, or a
+    synthetic clip), as a local and a board run both time it; no timed run yet."""
+    path = artifact_path(artifacts, model, runtime)
     facts = read_facts(path, model)
-    inputs = model_inputs(registry.get(model), facts, recorded)
-    return Prepared(
-        model, runner.name, path, facts, inputs, runner.prepare(path, facts, inputs, timing, folder, progress)
-    )
+    return Prepared(model, runtime, path, facts, model_inputs(registry.get(model), facts, recorded), None)
 
 
 def profile_model(

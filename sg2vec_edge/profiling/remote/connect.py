@@ -12,7 +12,7 @@ from ... import board as board_side
 from ...errors import RemoteError, telling_line
 from ...util.versions import parse_version
 from .ssh import Connection, quoted
-from .transport import JOB_LIMIT_S, Board, board_files
+from .transport import JOB_LIMIT_S, Board
 
 # The board's folder, unless --remote-dir: under the remote user's cache folder.
 CACHE_FOLDER = "sg2vec-edge/board"
@@ -102,7 +102,7 @@ def open_board(connection: Connection, route: "Route", progress) -> Board:
             )
         folder = made.stdout.strip().splitlines()[-1]
         board = Board(destination, connection, folder, env, python, str(route.ssh_config) if route.ssh_config else None)
-        board.sync({f"board/{name}": board_files() / name for name in board_side.SUPERVISOR})
+        board.sync({f"board/{name}": Path(board_side.FOLDER) / name for name in board_side.SUPERVISOR})
         board.host = _host(board.job({"do": "facts"}, "reading what the board is", JOB_LIMIT_S), said)
         return board
     except BaseException:

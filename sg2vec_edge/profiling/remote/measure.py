@@ -12,13 +12,10 @@ from ...errors import MeterDataError, RemoteError
 from ...meters import MeterOptions
 from ...meters.base import Meter, NullMeter
 from ...meters.energy import Window
-from ...models import registry
-from ...runtimes.artifacts import read_facts
 from ...targets import Target
-from ..inputs import model_inputs
 from ..runners import RUNTIMES
 from ..runners.plan import BoardRun
-from ..session import Measured, Prepared, artifact_path
+from ..session import Measured, Prepared, model_to_time
 from ..timing import TimingSettings
 from .ssh import quoted
 from .transport import JOB_LIMIT_S, Board
@@ -78,12 +75,10 @@ def plan(board: Board, model: str, work: "Work", folder: Path, tool) -> Plan:
     """What measuring ``model`` on ``board`` needs, its inputs made here (as a local
     run makes them) and written into ``folder``; ``tool``: what the runtime's
     ``ready`` gave (the harness's path on the board, its trtexec)."""
-    path = artifact_path(work.artifacts, model, work.runtime)
-    facts = read_facts(path, model)
-    inputs = model_inputs(registry.get(model), facts, work.recorded.get(model))
-    prepared = Prepared(model, work.runtime, path, facts, inputs, None)
+    prepared = model_to_time(model, work.runtime, work.artifacts, work.recorded.get(model))
     side = RUNTIMES[work.runtime].on_board
-    return Plan(prepared, side.plan(board, prepared, f"artifacts/{path.name}", work.timing, folder, work, tool))
+    artifact = f"artifacts/{prepared.path.name}"
+    return Plan(prepared, side.plan(board, prepared, artifact, work.timing, folder, work, tool))
 
 
 def measure(board: Board, plan: Plan, meter: Meter, timing: TimingSettings, progress) -> Measured:

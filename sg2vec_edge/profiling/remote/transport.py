@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Callable
 
-from ... import board as board_side
 from ...errors import RemoteError, telling_line
 from ...util.files import file_sha256
 from .ssh import Connection, quoted
@@ -43,10 +42,6 @@ for name in sys.argv[1:]:
         found[name] = None
 print(json.dumps(found))
 """
-
-
-def board_files() -> Path:
-    return Path(board_side.__file__).parent
 
 
 @dataclass
