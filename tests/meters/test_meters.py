@@ -173,8 +173,10 @@ def test_no_tegrastats_on_path(monkeypatch, tmp_path):
 
 
 def test_rapl_sums_packages_only_and_survives_wraps(tmp_path):
-    # 3 J: wraps every 0.3 s at 10 W, polled every 0.05 s
-    with running_rapl(tmp_path, 3_000_000) as loaded:
+    # 15 J: wraps every 1.5 s at 10 W (psys every 0.6 s), polled every 0.05 s. A counter
+    # wraps twice in the 3 s run window, and a poll stalled for less than 0.6 s on a busy
+    # machine still sees each wrap (with 3 J, a stall of 0.12 s lost one of psys's).
+    with running_rapl(tmp_path, 15_000_000) as loaded:
         meter = RaplMeter(tmp_path, interval_s=0.05)
         assert meter.unavailable() is None
         # A run window of 3 s: a counter file written late by a starved writer thread (a busy
