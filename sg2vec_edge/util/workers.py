@@ -13,6 +13,7 @@ caller, which then writes nothing.
 from __future__ import annotations
 
 import concurrent.futures
+import contextlib
 import logging
 import multiprocessing
 import platform
@@ -133,6 +134,27 @@ def _end(pool: concurrent.futures.ProcessPoolExecutor, kill: bool) -> None:
     pool.shutdown(wait=True)
 
 
+@contextlib.contextmanager
+def _sigint_held():
+    """Hold a terminal's Ctrl-C (SIGINT to the whole process group) back while submit
+    spawns the workers, then deliver it to this process. Blocked in this thread, so that
+    the workers inherit the mask (they ignore SIGINT once they run); deferred in Python
+    too, as another thread (tqdm's monitor, torch's) may take the signal: raised inside
+    ``Process.start``, a KeyboardInterrupt would leave a worker reading its start data
+    from a closed pipe (multiprocessing's EOFError traceback on stderr)."""
+    caught = []
+    previous = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
+        # signal.signal runs the handlers of signals pending, ours included, before it swaps.
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        signal.raise_signal(signal.SIGINT)
+
+
 def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finished) -> list:
     results: dict[int, object] = {}
     broken = 0
@@ -147,19 +169,13 @@ def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finis
         )
         idle = False
         try:
-            # A terminal's Ctrl-C reaches the whole process group: held back while the
-            # workers start, as submit spawns them (they inherit the mask, and ignore
-            # SIGINT once they run), then delivered to this process. After the pool is
-            # made: starting multiprocessing's resource tracker unblocks SIGINT.
-            held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-            try:
+            # After the pool is made: starting multiprocessing's resource tracker unblocks SIGINT.
+            with _sigint_held():
                 futures = {
                     pool.submit(_call, function, task): index
                     for index, task in enumerate(tasks)
                     if index not in results
                 }
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, held)
             for future in concurrent.futures.as_completed(futures):
                 try:
                     result = future.result()

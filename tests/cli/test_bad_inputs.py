@@ -10,7 +10,6 @@ read-only filesystems are real tmpfs mounts (as root; skipped elsewhere).
 
 from __future__ import annotations
 
-import contextlib
 import csv
 import hashlib
 import io
@@ -20,13 +19,13 @@ import os
 import pickle
 import shutil
 import subprocess
-import tempfile
 import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import QUICK, REPO, TESTS, assert_user_error, run_cli, run_in_new_interpreter
+from filesystems import fill, snapshot, tmpfs
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
@@ -43,17 +42,6 @@ from sg2vec_edge.util.tomlfile import read_toml
 
 T0 = 1_765_000_000.0
 LONG_NAME = "x" * 300  # past NAME_MAX (255) of every Linux filesystem
-
-
-def snapshot(root: Path) -> dict[str, str]:
-    """Every file under ``root`` -> its sha256 (folders as 'dir')."""
-    found = {}
-    for path in sorted(root.rglob("*")):
-        key = str(path.relative_to(root))
-        found[key] = (
-            "dir" if path.is_dir() else "fifo" if path.is_fifo() else hashlib.sha256(path.read_bytes()).hexdigest()
-        )
-    return found
 
 
 def measured_profile(**changes) -> dict:
@@ -1378,33 +1366,6 @@ def test_a_mutated_profile_renders_or_gives_one_line(tmp_path, key, value):
 
 
 # --- full and read-only filesystems ---------------------------------------------------------------
-
-
-@contextlib.contextmanager
-def tmpfs(size: str, readonly: bool = False):
-    """A tmpfs of ``size`` mounted on a fresh folder, unmounted and removed afterwards."""
-    if os.geteuid() != 0:
-        pytest.skip("mounting a tmpfs needs root")
-    mountpoint = Path(tempfile.mkdtemp(prefix="sg2vec-edge-tmpfs-"))
-    options = f"size={size}" + (",ro" if readonly else "")
-    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(mountpoint)], capture_output=True)
-    if mounted.returncode != 0:
-        mountpoint.rmdir()
-        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
-    try:
-        yield mountpoint
-    finally:
-        subprocess.run(["umount", "-l", str(mountpoint)], check=True)
-        mountpoint.rmdir()
-
-
-def fill(folder: Path) -> None:
-    """Write into ``folder`` until its filesystem has no byte left."""
-    with open(folder / "filler", "wb") as handle:
-        with contextlib.suppress(OSError):
-            while True:
-                handle.write(b"\0" * 65536)
-                handle.flush()
 
 
 @pytest.mark.needs_root

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import torch
 from conftest import assert_user_error, run_cli, run_in_new_interpreter
-from test_bad_inputs import fill, snapshot, tmpfs
+from filesystems import fill, snapshot, tmpfs
 
 from sg2vec_edge.datasets.format import Clip, write_dataset
 from sg2vec_edge.models import registry

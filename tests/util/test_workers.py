@@ -21,7 +21,7 @@ import pytest
 from boards import free_port
 from conftest import AS_AT_A_TERMINAL, REPO, assert_user_error, run_cli
 from dask_cluster import start_cluster
-from test_training import separable
+from separable_clips import separable
 
 from sg2vec_edge.datasets.format import write_dataset
 from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
@@ -206,6 +206,33 @@ def test_ctrl_c_as_the_workers_start_is_one_line(start, tmp_path):
     assert run.returncode == 130 and err.strip().splitlines() == INTERRUPTED, err
     _, alive = psutil.wait_procs(workers, timeout=5)
     assert not alive and list(tmp_path.iterdir()) == []
+
+
+# A worker spawned, its start data not yet written, when the group's SIGINT comes, and
+# a thread of the parent's that does not block SIGINT (as tqdm's monitor or torch's
+# threads) takes it: deterministic, where the test above needs the timing to land.
+SIGINT_INSIDE_SPAWN = """
+import multiprocessing.util, os, signal, threading, time
+threading.Thread(target=time.sleep, args=(60,), daemon=True).start()
+spawned = multiprocessing.util.spawnv_passfds
+def spawn(path, args, fds):
+    pid = spawned(path, args, fds)
+    if '--multiprocessing-fork' in args:
+        os.killpg(0, signal.SIGINT)
+        time.sleep(0.5)
+    return pid
+multiprocessing.util.spawnv_passfds = spawn
+"""
+
+
+def test_ctrl_c_inside_a_workers_spawn_is_one_line(tmp_path):
+    run = subprocess.run(
+        [sys.executable, "-c", SIGINT_INSIDE_SPAWN + AS_AT_A_TERMINAL, *SIMULATE, "--workers", "2",
+         "--out", str(tmp_path / "ds")],
+        cwd=REPO, capture_output=True, text=True, timeout=120, start_new_session=True,
+    )  # fmt: skip
+    assert run.returncode == 130 and run.stderr.strip().splitlines() == INTERRUPTED, run.stderr
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_ctrl_c_cancels_the_runs_tasks_on_the_cluster(cluster, client, start, tmp_path):
