@@ -203,6 +203,16 @@ def load_dpm_clips(path: str | Path) -> list[PublicClip]:
     return clips
 
 
+# The public pickle formats, by the name a query kind gives for the one its clips come
+# in (``public_format``): the scene-graph pickles and the DPM pickles above.
+READERS = {"scene-graph pickle": load_scene_graph_clips, "DPM pickle": load_dpm_clips}
+
+
+def load_public_clips(path: str | Path, public_format: str) -> list[PublicClip]:
+    """The clips of a public pickle of ``public_format`` (a key of ``READERS``)."""
+    return READERS[public_format](path)
+
+
 def _by_folder(clips: list[PublicClip], path: Path) -> dict[str, PublicClip]:
     """The clips of a pickle by folder name, the key that joins the two pickles; two
     of one name are refused, not one of them dropped."""

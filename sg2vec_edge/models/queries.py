@@ -7,16 +7,19 @@ and what ``evaluate`` and the clip runner run.
 - ``FrameWindows`` (DPM): one window of five consecutive frames per query, stride 1.
 
 ``run`` is any runtime's ``run(inputs) -> outputs``; ``facts`` is what an exported
-file says of itself (its manifest entry).
+file says of itself (its manifest entry). A kind also writes its queries' inputs as the
+C++ harness reads them (``inputs_lines``) and names the public pickle format its clips
+come in (``public_format``).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from ..errors import UserError
+from ..errors import HarnessError, UserError
 from ..scenegraph.extraction import SKELETON
 from ..scenegraph.padding import SceneGraph, pad_graph
 from ..scenegraph.synthetic import random_clip, synthetic_frames
@@ -38,12 +41,27 @@ def windows(images: np.ndarray, ends) -> np.ndarray:
     return images[index][:, :, None].astype(np.float32)
 
 
+def scored(p: np.ndarray, frames: np.ndarray, clip: str) -> np.ndarray:
+    """``p``, the p(collision) a model gave for ``frames`` of ``clip``, if each is a
+    number in [0, 1]: NaN marks a frame no query ends on, so a model's own NaN (from
+    inputs so large that float32 arithmetic overflows) is refused here, by name."""
+    bad = ~((p >= 0) & (p <= 1))
+    if bad.any():
+        first = int(np.argmax(bad))
+        raise UserError(
+            f"clip {clip}: the model's p(collision) for frame {int(frames[first])} is {p[first]}: its inputs are so "
+            "large that float32 arithmetic overflows; rescale them"
+        )
+    return p
+
+
 class GraphStream:
     """sg2vec's queries: a stream of padded scene graphs, the LSTM state carried."""
 
     part = "graphs"  # what of a dataset clip it reads
     noun = "scene graphs"
     option = "--clip"  # how ``profile`` is given a recorded clip
+    public_format = "scene-graph pickle"  # AICPS/sg-collision-prediction's (datasets.public.READERS)
     modes = ("full", "5-frames")
     per_query = "one frame, LSTM state carried, reset at the clip's start"
     min_frames = 1
@@ -115,6 +133,17 @@ class GraphStream:
         """p(collision) of every frame of a clip, as deployed."""
         return np.exp(self.run_clip(run, facts, frames, mode)[0][:, 1].astype(np.float64))
 
+    def inputs_lines(self, source: list[SceneGraph], folder: Path) -> list[str]:
+        """One clip as the C++ harness reads it (``inputs.hpp``): a ``clip`` line (the
+        state resets), then per frame ``graph N E``, N rows of features and E ``src dst
+        relation`` lines."""
+        lines = ["clip"]
+        for graph in source:
+            lines.append(f"graph {graph.num_nodes} {graph.edge_index.shape[1]}")
+            lines += [" ".join(repr(float(v)) for v in row) for row in graph.node_features]
+            lines += [f"{s} {d} {r}" for (s, d), r in zip(graph.edge_index.T, graph.edge_type)]
+        return lines
+
 
 class FrameWindows:
     """DPM's queries: windows of five frames, nothing carried."""
@@ -122,6 +151,7 @@ class FrameWindows:
     part = "images"
     noun = "frames"
     option = "--frames"
+    public_format = "DPM pickle"
     modes = ("full",)
     per_query = f"one {DPM_FRAMES}-frame window"
     min_frames = DPM_FRAMES
@@ -158,3 +188,20 @@ class FrameWindows:
         for end in range(DPM_FRAMES - 1, len(images)):
             p[end] = float(run({"frames": windows(images, [end])})["probs"][0, 1])
         return p
+
+    def inputs_lines(self, source: np.ndarray, folder: Path) -> list[str]:
+        """Windows [n, 5, 64, 64] as the C++ harness reads them (``inputs.hpp``):
+        ``window`` lines naming five 8-bit PGM frames written into ``folder``."""
+        windows = np.asarray(source)
+        if not (np.array_equal(windows, windows.round()) and windows.min() >= 0 and windows.max() <= 255):
+            raise HarnessError("the C++ harness reads 8-bit frames: these DPM windows hold pixels outside whole 0-255")
+        frames, lines = {}, []  # identical frames (stride-1 windows share four of five) are written once
+        for window in windows.astype(np.uint8):
+            names = []
+            for frame in window:
+                name = frames.setdefault(frame.tobytes(), f"frame{len(frames):05d}.pgm")
+                if not (folder / name).exists():
+                    (folder / name).write_bytes(b"P5\n%d %d\n255\n" % frame.shape[::-1] + frame.tobytes())
+                names.append(name)
+            lines.append("window " + " ".join(names))
+        return lines

@@ -1,7 +1,7 @@
 """One entry per model, and the lookup every other room asks instead of branching on a
 model's name (after optimum's ``TasksManager``): its configuration, how its modules are
 built, its export spec, the facts its artifacts carry and their readers use, how its
-queries are built (``queries``), its checkpoints' layout, and its training defaults.
+queries are built (``queries``) and trained (``fitting``), its checkpoints' layout, and its training defaults.
 
 Adding a model means adding an entry here (and its modules). Torch is imported only
 when a module is built, so that a board timing exported files can read the registry.
@@ -16,6 +16,7 @@ from typing import Callable
 from ..errors import CheckpointError, UserError, first_line
 from ..scenegraph.vocabulary import vocabulary_for
 from .config import DPM_FRAMES, DPM_SIZE, Sg2vecConfig
+from .fitting import StreamFitting, WindowFitting
 from .queries import FrameWindows, GraphStream
 from .specs import ModelSpec, dpm_spec, sg2vec_spec
 
@@ -53,6 +54,7 @@ class ModelEntry:
     name: str
     label: str  # how tables and messages name it
     queries: GraphStream | FrameWindows
+    fitting: type[StreamFitting] | type[WindowFitting]  # how train runs its epochs and predicts clips
     training: TrainingDefaults
     checkpoint: CheckpointLayout
     # Whole-number facts an artifact's readers use (the clip runner, the profiler, the C++
@@ -140,6 +142,7 @@ SG2VEC = ModelEntry(
     name="sg2vec",
     label="sg2vec",
     queries=GraphStream(),
+    fitting=StreamFitting,
     # One thread: a second does not speed up its small graphs.
     training=TrainingDefaults(learning_rate=5e-5, epochs=100, weight_decay=5e-4, patience=20, batch=8, threads=1),
     checkpoint=CheckpointLayout(
@@ -194,6 +197,7 @@ DPM = ModelEntry(
     name="dpm",
     label="DPM",
     queries=FrameWindows(),
+    fitting=WindowFitting,
     training=TrainingDefaults(learning_rate=1e-4, epochs=6, weight_decay=5e-4, patience=3, batch=16, threads=2),
     checkpoint=CheckpointLayout(
         trained="convlstm",

@@ -10,12 +10,9 @@ from pathlib import Path
 import numpy as np
 
 from ..datasets.format import read_dataset
-from ..datasets.public import load_dpm_clips, load_scene_graph_clips
+from ..datasets.public import load_public_clips
 from ..errors import UserError
 from ..models.registry import ModelEntry
-
-# The public pickle that holds each kind of query's clips.
-_PUBLIC = {"graphs": load_scene_graph_clips, "images": load_dpm_clips}
 
 
 @dataclass(frozen=True)
@@ -58,7 +55,10 @@ def recorded_clip(path: Path, entry: ModelEntry, index: int) -> RecordedClip:
     if path.is_dir():
         clips = dataset_clips(path, entry)
     else:
-        clips = [RecordedClip(c.folder, c.label, c.frames, str(path)) for c in _PUBLIC[entry.queries.part](path)]
+        clips = [
+            RecordedClip(c.folder, c.label, c.frames, str(path))
+            for c in load_public_clips(path, entry.queries.public_format)
+        ]
     if index >= len(clips):
         held = f"{len(clips)} clip{'s' if len(clips) != 1 else ''}"
         raise UserError(f"{path} holds {held}: --clip-index must be below {len(clips)}")

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..errors import GraphError, UserError
 from ..models import registry
+from ..models.queries import scored
 from ..models.weights import bundled_weights, default_weights, load_checkpoint
 from ..runtimes.artifacts import open_facts, read_facts
 from ..util.files import file_sha256, read_input
@@ -27,7 +28,7 @@ from ..util.workers import Workers, per_process, run_tasks
 from .baselines import RULES, baselines, rule_scores
 from .bootstrap import intervals
 from .clips import usable_clips
-from .metrics import ClipPredictions, clip_metrics, scored
+from .metrics import ClipPredictions, clip_metrics
 from .notes import recorded_warnings
 
 

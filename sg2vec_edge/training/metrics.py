@@ -21,8 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import UserError
-
 
 @dataclass(frozen=True)
 class ClipPredictions:
@@ -33,20 +31,6 @@ class ClipPredictions:
     label: int
     impact_frame: int | None
     p_collision: np.ndarray
-
-
-def scored(p: np.ndarray, frames: np.ndarray, clip: str) -> np.ndarray:
-    """``p``, the p(collision) a model gave for ``frames`` of ``clip``, if each is a
-    number in [0, 1]: NaN marks a frame no query ends on, so a model's own NaN (from
-    inputs so large that float32 arithmetic overflows) is refused here, by name."""
-    bad = ~((p >= 0) & (p <= 1))
-    if bad.any():
-        first = int(np.argmax(bad))
-        raise UserError(
-            f"clip {clip}: the model's p(collision) for frame {int(frames[first])} is {p[first]}: its inputs are so "
-            "large that float32 arithmetic overflows; rescale them"
-        )
-    return p
 
 
 def frame_metrics(clips: list[ClipPredictions]) -> dict:

@@ -24,7 +24,8 @@ from each training clip per epoch (a pass over every window of 300 clips would t
 
 Before any work, the clips the model cannot use are named (or skipped, when asked,
 ``clips``); during the run other libraries' warnings are kept as the run's own
-(``notes``). What training does with each kind of query is in ``tasks``; the files a
+(``notes``). What training does with each kind of query is the registry entry's ``fitting``
+(``models/fitting.py``); the files a
 run writes, in ``records``.
 """
 
@@ -46,7 +47,6 @@ from .clips import usable_clips
 from .metrics import ClipPredictions, clip_metrics, frame_metrics
 from .notes import recorded_warnings
 from .settings import Settings
-from .tasks import TASKS
 
 
 def _loss(predictions: list[ClipPredictions], weights: np.ndarray) -> float:
@@ -78,7 +78,7 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str, bar
     labels = np.array([clips[i].label for i in indices])
     validation = max(2, math.ceil(settings.validation_share * len(indices)))  # one clip of each class at least
     fit_idx, val_idx = train_test_split(np.asarray(indices), test_size=validation, stratify=labels, random_state=seed)
-    frame_labels = task.frame_labels(clips, fit_idx)
+    frame_labels = task.fitting.frame_labels(clips, fit_idx)
     class_weights = compute_class_weight("balanced", classes=np.array([0, 1]), y=frame_labels)
     weights = torch.tensor(class_weights, dtype=torch.float32)
     torch.manual_seed(seed)
@@ -91,8 +91,8 @@ def _fit(task, clips, indices, settings: Settings, seed: int, describe: str, bar
     epochs = range(1, settings.epochs + 1)
     with tqdm(epochs, desc=describe, unit="epoch", leave=False, disable=None if bars else True) as bar:
         for epoch in bar:
-            task.epoch(model, optimizer, clips, fit_idx, weights, rng)
-            validation = task.predict(model, clips, val_idx, task.validation_stride)
+            task.fitting.epoch(model, optimizer, clips, fit_idx, weights, rng)
+            validation = task.predict(model, clips, val_idx, task.fitting.validation_stride)
             scores = frame_metrics(validation)
             loss = _loss(validation, class_weights)
             history.append({"epoch": epoch, "validation_loss": loss, **scores})
@@ -160,10 +160,29 @@ class _Job:
     test: np.ndarray | None
 
 
-def _task_for(shared):
-    """The model's training task for ``shared`` = (dataset, settings, bars)."""
-    dataset, settings, _ = shared
-    return TASKS[registry.get(settings.model).queries.part](dataset, settings)
+def model_config(dataset, model: str):
+    """The model's shape for the dataset's vocabulary; None for a model of fixed shape."""
+    vocabulary = dataset.vocabulary
+    return registry.get(model).config(
+        num_features=len(vocabulary["node_types"]) + len(vocabulary["extra_features"]),
+        num_relations=len(vocabulary["relations"]),
+    )
+
+
+class _Task:
+    """The model's fitting for ``shared`` = (dataset, settings, bars), and a fresh model
+    of the dataset's shape."""
+
+    def __init__(self, shared):
+        dataset, settings, _ = shared
+        entry = registry.get(settings.model)
+        config = model_config(dataset, settings.model)
+        self.new_model = lambda: entry.new(config)
+        self.fitting = entry.fitting(dataset.clips, config, settings)
+
+    def predict(self, model, clips, indices, stride: int = 1) -> list[ClipPredictions]:
+        p = self.fitting.predict(model, clips, indices, stride)
+        return [ClipPredictions(clips[i].label, clips[i].impact_frame, clip_p) for i, clip_p in zip(indices, p)]
 
 
 def _run_job(shared, job: _Job):
@@ -174,7 +193,7 @@ def _run_job(shared, job: _Job):
     dataset, settings, bars = shared
     torch.set_num_threads(settings.threads)
     with recorded_warnings() as notes:
-        task = per_process(shared, _task_for)  # sg2vec's padded tensors take seconds
+        task = per_process(shared, _Task)  # sg2vec's padded tensors take seconds
         final = job.fold is None
         describe = "all clips" if final else f"fold {job.fold + 1}/{settings.folds}"
         seed = settings.seed + (settings.folds if final else job.fold)
@@ -217,7 +236,7 @@ def _cross_validate(
             {"fold": job.fold, "test_clips": test_clips, "fit": fit, "metrics": clip_metrics(predictions, dataset.fps)}
         )
     state_dict, final, _ = results[-1]
-    config = TASKS[registry.get(settings.model).queries.part].config_for(dataset, settings)
+    config = model_config(dataset, settings.model)
     metrics = {
         "settings": asdict(settings),
         "sg2vec_config": config.as_dict() if config else None,

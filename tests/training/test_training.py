@@ -13,11 +13,11 @@ from separable_clips import approaching_clip, separable
 
 from sg2vec_edge.datasets.format import Clip, Dataset, write_dataset
 from sg2vec_edge.models import registry
+from sg2vec_edge.models.fitting import _batch, _clip_tensors, sg2vec_log_probs
 from sg2vec_edge.models.sg2vec import Sg2vec
 from sg2vec_edge.models.weights import load_checkpoint
 from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION
 from sg2vec_edge.training.protocol import Settings, optimizer_for, train
-from sg2vec_edge.training.tasks import _batch, _clip_tensors, sg2vec_log_probs
 
 
 @pytest.mark.slow

@@ -30,43 +30,11 @@ HARNESS_SCHEMA = "sg2vec-edge.harness/1"
 INPUTS_HEADER = "sg2vec-edge-inputs 1"
 
 
-def _graph_lines(source, folder: Path) -> list[str]:
-    """One clip of scene graphs: a ``clip`` line (the state resets), then per frame
-    ``graph N E``, N rows of features and E ``src dst relation`` lines."""
-    lines = ["clip"]
-    for graph in source:
-        lines.append(f"graph {graph.num_nodes} {graph.edge_index.shape[1]}")
-        lines += [" ".join(repr(float(v)) for v in row) for row in graph.node_features]
-        lines += [f"{s} {d} {r}" for (s, d), r in zip(graph.edge_index.T, graph.edge_type)]
-    return lines
-
-
-def _window_lines(source, folder: Path) -> list[str]:
-    """Windows [n, 5, 64, 64] as ``window`` lines of five 8-bit PGM frames."""
-    windows = np.asarray(source)
-    if not (np.array_equal(windows, windows.round()) and windows.min() >= 0 and windows.max() <= 255):
-        raise HarnessError("the C++ harness reads 8-bit frames: these DPM windows hold pixels outside whole 0-255")
-    frames, lines = {}, []  # identical frames (stride-1 windows share four of five) are written once
-    for window in windows.astype(np.uint8):
-        names = []
-        for frame in window:
-            name = frames.setdefault(frame.tobytes(), f"frame{len(frames):05d}.pgm")
-            if not (folder / name).exists():
-                (folder / name).write_bytes(b"P5\n%d %d\n255\n" % frame.shape[::-1] + frame.tobytes())
-            names.append(name)
-        lines.append("window " + " ".join(names))
-    return lines
-
-
-# How each kind of query is written, by what of a clip it reads.
-_WRITERS = {"graphs": _graph_lines, "images": _window_lines}
-
-
 def write_inputs(model: str, source, folder: Path) -> Path:
     """The harness's inputs file (format in ``inputs.hpp``) for ``source``: sg2vec's
     scene graphs (one clip) or DPM's windows [n, 5, 64, 64] as 8-bit PGM frames."""
     path = folder / "inputs.txt"
-    lines = [f"{INPUTS_HEADER} {model}"] + _WRITERS[registry.get(model).queries.part](source, folder)
+    lines = [f"{INPUTS_HEADER} {model}"] + registry.get(model).queries.inputs_lines(source, folder)
     path.write_text("\n".join(lines) + "\n")
     return path
 

@@ -1,19 +1,29 @@
-"""What training does with each kind of query: sg2vec's stream of scene graphs (its
-clips padded and batched, trained exactly as it is exported: ``Sg2vec.embed`` and
-``Sg2vec.step``, in full-history or 5-frames mode) and DPM's windows of frames (drawn
-at random from each training clip per epoch, tested on all of them): a task makes the
-model, runs an epoch and predicts clips, for ``protocol``."""
+"""How each kind of query is trained (torch's side of ``train``): sg2vec's stream of
+scene graphs (its clips padded and batched, trained exactly as it is exported:
+``Sg2vec.embed`` and ``Sg2vec.step``, in full-history or 5-frames mode) and DPM's
+windows of frames (drawn at random from each training clip per epoch, tested on all of
+them). A fitting, made once per dataset, runs an epoch and predicts clips' p(collision)
+per frame (NaN where no query ends); each registry entry names its own
+(``ModelEntry.fitting``), and ``training.protocol`` runs the protocol over it."""
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 
-from ..models import registry
-from ..models.config import DPM_FRAMES, HISTORY_FRAMES
-from ..models.queries import windows
 from ..scenegraph.padding import pad_graph
-from .metrics import ClipPredictions, scored
-from .settings import Settings
+from .config import DPM_FRAMES, HISTORY_FRAMES
+from .queries import scored, windows
+
+
+class FitSettings(Protocol):
+    """What a fitting reads of ``train``'s settings."""
+
+    mode: str  # sg2vec: "full" or "5-frames"
+    batch: int  # clips (sg2vec) or windows (DPM) per step
+    windows_per_clip: int  # DPM: windows drawn from each clip per epoch
+
 
 # ---- sg2vec -------------------------------------------------------------------------
 
@@ -78,24 +88,22 @@ def sg2vec_log_probs(model, x, mask, adjacency, mode: str):
     return log_probs.reshape(batch, steps, 2)
 
 
-class _StreamTask:
+def _descend(optimizer, loss) -> None:
+    """One step of ``optimizer`` down ``loss``'s gradient."""
+    optimizer.zero_grad()
+    loss.backward()
+    optimizer.step()
+
+
+class StreamFitting:
     """A graph stream (sg2vec): whole clips per step, through the exported module's
     own embedding and LSTM step."""
 
-    def __init__(self, dataset, settings: Settings):
-        entry = registry.get(settings.model)
-        self.config = self.config_for(dataset, settings)
-        self.new_model = lambda: entry.new(self.config)
-        self.tensors = [_clip_tensors(c, self.config.num_relations) for c in dataset.clips]
-        self.settings = settings
+    validation_stride = 1
 
-    @staticmethod
-    def config_for(dataset, settings: Settings):
-        """The model's shape for the dataset's vocabulary."""
-        return registry.get(settings.model).config(
-            num_features=len(dataset.vocabulary["node_types"]) + len(dataset.vocabulary["extra_features"]),
-            num_relations=len(dataset.vocabulary["relations"]),
-        )
+    def __init__(self, clips, config, settings: FitSettings):
+        self.tensors = [_clip_tensors(c, config.num_relations) for c in clips]
+        self.settings = settings
 
     def frame_labels(self, clips, indices) -> np.ndarray:
         return np.concatenate([np.full(clips[i].length, clips[i].label) for i in indices])
@@ -110,14 +118,9 @@ class _StreamTask:
             x, mask, adjacency, valid = _batch([self.tensors[i] for i in chosen])
             labels = torch.tensor([clips[i].label for i in chosen]).unsqueeze(1).expand_as(valid)
             log_probs = sg2vec_log_probs(model, x, mask, adjacency, self.settings.mode)
-            loss = torch.nn.functional.nll_loss(log_probs[valid], labels[valid], weight=weights)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
+            _descend(optimizer, torch.nn.functional.nll_loss(log_probs[valid], labels[valid], weight=weights))
 
-    validation_stride = 1
-
-    def predict(self, model, clips, indices, stride: int = 1) -> list[ClipPredictions]:
+    def predict(self, model, clips, indices, stride: int = 1) -> list[np.ndarray]:
         import torch
 
         model.eval()
@@ -129,29 +132,21 @@ class _StreamTask:
                 p = sg2vec_log_probs(model, x, mask, adjacency, self.settings.mode)[..., 1].exp()
                 for b, i in enumerate(chosen):
                     frames = p[b, valid[b]].double().numpy()
-                    predictions.append(
-                        ClipPredictions(
-                            clips[i].label, clips[i].impact_frame, scored(frames, np.arange(len(frames)), clips[i].name)
-                        )
-                    )
+                    predictions.append(scored(frames, np.arange(len(frames)), clips[i].name))
         return predictions
 
 
 # ---- DPM ----------------------------------------------------------------------------
 
 
-class _WindowTask:
+class WindowFitting:
     """Frame windows (DPM): windows drawn at random from each clip per step."""
 
-    def __init__(self, dataset, settings: Settings):
-        entry = registry.get(settings.model)
-        self.config = None
-        self.new_model = lambda: entry.new(None)
-        self.settings = settings
+    # Validation scores every third window: a pass over all of them costs half an epoch.
+    validation_stride = 3
 
-    @staticmethod
-    def config_for(dataset, settings: Settings):
-        return None  # DPM's shape is fixed
+    def __init__(self, clips, config, settings: FitSettings):
+        self.settings = settings  # DPM's shape is fixed: no config
 
     def frame_labels(self, clips, indices) -> np.ndarray:
         return np.concatenate([np.full(clips[i].length - DPM_FRAMES + 1, clips[i].label) for i in indices])
@@ -177,15 +172,9 @@ class _WindowTask:
             frames = torch.from_numpy(np.concatenate([windows(clips[i].images, [end]) for i, end in chosen]))
             labels = torch.tensor([clips[i].label for i, _ in chosen])
             log_probs = torch.log_softmax(model.scores(frames), dim=-1)
-            loss = torch.nn.functional.nll_loss(log_probs, labels, weight=weights)
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
+            _descend(optimizer, torch.nn.functional.nll_loss(log_probs, labels, weight=weights))
 
-    # Validation scores every third window: a pass over all of them costs half an epoch.
-    validation_stride = 3
-
-    def predict(self, model, clips, indices, stride: int = 1) -> list[ClipPredictions]:
+    def predict(self, model, clips, indices, stride: int = 1) -> list[np.ndarray]:
         import torch
 
         model.eval()
@@ -199,9 +188,5 @@ class _WindowTask:
                     chunk = ends[start : start + 64]
                     chunk_p = model(torch.from_numpy(windows(clip.images, chunk)))[:, 1].double().numpy()
                     p[chunk] = scored(chunk_p, chunk, clip.name)
-                predictions.append(ClipPredictions(clip.label, clip.impact_frame, p))
+                predictions.append(p)
         return predictions
-
-
-# How each kind of query trains, by what of a clip it reads.
-TASKS = {"graphs": _StreamTask, "images": _WindowTask}
