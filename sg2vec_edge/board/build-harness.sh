@@ -2,12 +2,13 @@
 # Builds sg2vec-edge's C++ harness on a board, for 'profile --remote ... --runtime cpp-*',
 # from the harness sources the workstation copied, against the board's own library:
 #   build-harness.sh onnxruntime|libtorch SOURCES BUILD PYTHON
-# ONNX Runtime: $ONNXRUNTIME_ROOT (an unpacked release: include/, lib/), else /usr.
-# LibTorch: $LIBTORCH (an unpacked libtorch), else the torch package of PYTHON.
+# Its CMakeLists.txt finds the library: ONNX Runtime under $ONNXRUNTIME_ROOT (an unpacked
+# release: include/, lib/), else the system's; LibTorch under $LIBTORCH (an unpacked
+# libtorch), else the torch package of PYTHON, which this script names to it.
 # Prints the binary's path. Exit 3 and one line on stderr when something is missing;
 # exit 4 and CMake's output when the build fails. BUILD is made whole or not at all,
-# and holds what it was built with (its toolchain and library), so that a binary of
-# another compiler or library is built again.
+# and holds what it was built with (its toolchain and what CMake found), so that a
+# binary of another compiler or library is built again.
 set -u
 harness=$1 sources=$2 build=$3 python=$4
 binary="$build/harness_$harness"
@@ -23,45 +24,39 @@ if [ "${1:-0}" -lt 3 ] || { [ "${1:-0}" -eq 3 ] && [ "${2:-0}" -lt 18 ]; }; then
 fi
 compiler=${CXX:-$(command -v c++ || command -v g++ || command -v clang++)}
 [ -n "$compiler" ] || missing "a C++17 compiler: apt-get install g++"
-case $harness in
-onnxruntime)
-    root=${ONNXRUNTIME_ROOT:-/usr}
-    include=""
-    for folder in "$root/include" "$root/include/onnxruntime"; do
-        if [ -f "$folder/onnxruntime_cxx_api.h" ]; then
-            include=$folder
-            break
-        fi
-    done
-    [ -n "$include" ] || missing "ONNX Runtime's C++ headers (onnxruntime_cxx_api.h) under $root: unpack an ONNX Runtime release for the board and give --remote-env ONNXRUNTIME_ROOT=ITS_FOLDER"
-    library=$(ls "$root"/lib/libonnxruntime.so* "$root"/lib/*/libonnxruntime.so* 2>/dev/null | head -n 1)
-    [ -n "$library" ] || missing "ONNX Runtime's library (libonnxruntime.so) under $root/lib: give --remote-env ONNXRUNTIME_ROOT=AN_ONNX_RUNTIME_RELEASE"
-    set -- "-DONNXRUNTIME_INCLUDE_DIR=$include" "-DONNXRUNTIME_LIBRARY=$library"
-    linked="$library $(wc -c <"$library")"
-    ;;
-libtorch)
-    prefix=${LIBTORCH:-$("$python" -c 'import torch.utils; print(torch.utils.cmake_prefix_path)' 2>/dev/null)}
-    [ -n "$prefix" ] || missing "LibTorch: install NVIDIA's PyTorch wheel for the board's Python, or give --remote-env LIBTORCH=AN_UNPACKED_LIBTORCH"
-    if [ -f "$prefix/share/cmake/Torch/TorchConfigVersion.cmake" ]; then prefix="$prefix/share/cmake"; fi
-    [ -f "$prefix/Torch/TorchConfigVersion.cmake" ] || missing "LibTorch's CMake config (Torch/TorchConfigVersion.cmake) under $prefix: give --remote-env LIBTORCH=AN_UNPACKED_LIBTORCH"
-    set -- "-DCMAKE_PREFIX_PATH=$prefix"
-    linked="$prefix $(cat "$prefix/Torch/TorchConfigVersion.cmake" | wc -c)"
-    ;;
-*)
-    echo "unknown harness $harness" >&2
-    exit 2
-    ;;
-esac
-stamp="$("$compiler" --version | head -n 1); $(cmake --version | head -n 1); $linked"
-if [ -x "$binary" ] && [ "$(cat "$build/built-with" 2>/dev/null)" = "$stamp" ]; then
-    echo "$binary"
-    exit 0
+set --
+if [ "$harness" = libtorch ] && [ -z "${LIBTORCH:-}" ]; then
+    prefix=$("$python" -c 'import torch.utils; print(torch.utils.cmake_prefix_path)' 2>/dev/null)
+    [ -z "$prefix" ] || set -- "-DLIBTORCH=$prefix"
 fi
 work="$build.partial.$$"
 rm -rf "$work"
 mkdir -p "$work"
-if ! { cmake -S "$sources" -B "$work" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_COMPILER="$compiler" \
-    "-DHARNESS=$harness" "$@" && cmake --build "$work" -j "$(nproc 2>/dev/null || echo 1)"; } >"$work.log" 2>&1; then
+if ! cmake -S "$sources" -B "$work" -DCMAKE_BUILD_TYPE=Release -DCMAKE_CXX_COMPILER="$compiler" \
+    "-DHARNESS=$harness" "$@" >"$work.log" 2>&1; then
+    if [ -f "$work/missing.txt" ]; then
+        what=$(sed -n 2p "$work/missing.txt") variable=$(sed -n 3p "$work/missing.txt")
+        points_at=$(sed -n 4p "$work/missing.txt")
+        rm -rf "$work" "$work.log"
+        missing "$what: give --remote-env $variable=FOLDER, $points_at"
+    fi
+    cat "$work.log" >&2
+    rm -rf "$work" "$work.log"
+    exit 4
+fi
+# What CMake found, each file with its size: a new library there builds the harness again.
+found=$(sed -n 's/^\(ONNXRUNTIME_INCLUDE_DIR\|ONNXRUNTIME_LIBRARY\|Torch_DIR\):[A-Z]*=//p' "$work/CMakeCache.txt")
+linked=$(for path in $found; do
+    [ -d "$path" ] && path="$path/$(ls "$path" | grep -m 1 -e onnxruntime_c_api.h -e TorchConfigVersion.cmake)"
+    echo "$path $(wc -c <"$path")"
+done)
+stamp="$("$compiler" --version | head -n 1); $(cmake --version | head -n 1); $linked"
+if [ -x "$binary" ] && [ "$(cat "$build/built-with" 2>/dev/null)" = "$stamp" ]; then
+    rm -rf "$work" "$work.log"
+    echo "$binary"
+    exit 0
+fi
+if ! cmake --build "$work" -j "$(nproc 2>/dev/null || echo 1)" >"$work.log" 2>&1; then
     cat "$work.log" >&2
     rm -rf "$work" "$work.log"
     exit 4

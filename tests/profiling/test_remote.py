@@ -256,7 +256,7 @@ def test_the_cpp_harness_built_on_the_board_times_it_with_its_power(lab, default
     saved = os.environ.get("SG2VEC_EDGE_CACHE")
     os.environ["SG2VEC_EDGE_CACHE"] = str(cache)
     try:
-        headers = harness_build._onnxruntime_headers(print)
+        headers = harness_build.fetched_headers(print)
     finally:
         os.environ.pop("SG2VEC_EDGE_CACHE") if saved is None else os.environ.update(SG2VEC_EDGE_CACHE=saved)
     root = tmp_path / "onnxruntime"
@@ -264,6 +264,7 @@ def test_the_cpp_harness_built_on_the_board_times_it_with_its_power(lab, default
     (root / "include").symlink_to(headers)
     library = harness_build._onnxruntime_library()
     (root / "lib" / library.name).symlink_to(library)
+    (root / "lib" / "libonnxruntime.so").symlink_to(library.name)  # as a release's lib/ has it
     out, step = tmp_path / "profiles", tmp_path / "step"
     result = profile_remote(
         lab, default_export[0], out, "--model", "dpm", "--runtime", "cpp-onnxruntime", "--meter", "tegrastats",
@@ -278,6 +279,26 @@ def test_the_cpp_harness_built_on_the_board_times_it_with_its_power(lab, default
     assert set(profile["remote"]["copied"]) >= {"cpp/harness.hpp", "cpp/CMakeLists.txt", "inputs/dpm/inputs.txt"}
     assert profile["ait_ms"]["n"] >= 20
     assert no_board_processes(lab) == []
+
+
+@needs_sshd
+@pytest.mark.needs_cmake
+@pytest.mark.skipif(not (shutil.which("cmake") and shutil.which("c++")), reason="needs cmake and a C++17 compiler")
+def test_a_board_without_onnx_runtime_s_headers_is_one_line_naming_the_setting(lab, default_export, tmp_path):
+    """What the harness's CMakeLists.txt did not find, phrased for a board: the setting
+    to give over --remote-env, and nothing built or left running."""
+    empty = tmp_path / "not-a-release"
+    empty.mkdir()
+    result = profile_remote(
+        lab, default_export[0], tmp_path / "profiles", "--model", "sg2vec", "--runtime", "cpp-onnxruntime",
+        "--meter", "none", "--remote-env", f"ONNXRUNTIME_ROOT={empty}",
+    )  # fmt: skip
+    assert_user_error(
+        result,
+        f"the board lacks ONNX Runtime's C++ headers (onnxruntime_cxx_api.h) under ONNXRUNTIME_ROOT={empty}: "
+        "give --remote-env ONNXRUNTIME_ROOT=FOLDER, an unpacked ONNX Runtime release (include/, lib/",
+    )
+    assert written(tmp_path / "profiles") == [] and no_board_processes(lab) == []
 
 
 @needs_sshd

@@ -1,7 +1,9 @@
-"""The C++ harness built on first use, into a cache keyed by its sources and the
-library it links: cmake and a compiler found, ONNX Runtime's headers and library or
-LibTorch found (or Debian's ONNX Runtime headers fetched), each step a child with a
-time limit, its failure one line naming what the build's output names first."""
+"""The C++ harness built on first use, into a cache keyed by its sources, the library
+it links and the toolchain: cmake and a compiler found here; ONNX Runtime or LibTorch
+found by its CMakeLists.txt, told only what this process adds (Python's own ONNX Runtime
+library, or Debian's headers fetched where CMake finds none); each step a child with a
+time limit, its failure one line naming what CMake did not find or what the build's
+output names first."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import glob
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -17,7 +20,7 @@ from typing import Callable
 from ...data import bundled
 from ...errors import HarnessError, telling_line
 from ...util import children
-from ...util.files import cannot
+from ...util.files import cannot, file_sha256
 
 BINARIES = {"cpp-onnxruntime": "harness_onnxruntime", "cpp-libtorch": "harness_libtorch"}
 HEADER = "onnxruntime_cxx_api.h"
@@ -63,19 +66,12 @@ def _tools() -> dict:
     return {"cmake": _first_line(["cmake", "--version"]), "compiler": _first_line([compiler, "--version"])}
 
 
-def _onnxruntime_headers(progress: Callable[[str], None]) -> Path:
-    """ONNX Runtime's C++ headers: ``$ONNXRUNTIME_ROOT``, the system's, or Debian's
-    libonnxruntime-dev fetched into the cache (the pip wheel ships none)."""
-    root = os.environ.get("ONNXRUNTIME_ROOT")
-    if root:
-        for folder in (Path(root) / "include", Path(root) / "include" / "onnxruntime"):
-            if (folder / HEADER).is_file():
-                return folder
-        raise HarnessError(f"ONNXRUNTIME_ROOT={root} has no include/{HEADER}: point it at an ONNX Runtime release")
+def fetched_headers(progress: Callable[[str], None]) -> Path:
+    """Debian's libonnxruntime-dev headers, fetched into the cache once (the pip wheel
+    ships none): the folder that holds them."""
     fetched = cache_root() / "onnxruntime-headers" / "include"
-    for folder in (Path("/usr/include/onnxruntime"), Path("/usr/local/include/onnxruntime"), fetched):
-        if (folder / HEADER).is_file():
-            return folder
+    if (fetched / HEADER).is_file():
+        return fetched
     if not (shutil.which("apt-get") and shutil.which("dpkg-deb")):
         raise HarnessError(
             f"ONNX Runtime's C++ headers ({HEADER}) are not on this machine: set ONNXRUNTIME_ROOT to an "
@@ -98,99 +94,129 @@ def _onnxruntime_headers(progress: Callable[[str], None]) -> Path:
 
 
 def _onnxruntime_library() -> Path:
-    """The library Python's ONNX Runtime loads (so both harnesses time one build of
-    it), or ``$ONNXRUNTIME_ROOT/lib``'s."""
+    """The library Python's ONNX Runtime loads, so that both harnesses time one build of it."""
     import onnxruntime
 
-    root = os.environ.get("ONNXRUNTIME_ROOT")
-    pattern = (
-        os.path.join(root, "lib", "libonnxruntime.so*")
-        if root and os.path.isdir(os.path.join(root, "lib"))
-        else os.path.join(os.path.dirname(onnxruntime.__file__), "capi", "libonnxruntime.so.*")
-    )
+    pattern = os.path.join(os.path.dirname(onnxruntime.__file__), "capi", "libonnxruntime.so.*")
     found = sorted(p for p in glob.glob(pattern) if not os.path.islink(p))
     if not found:
         raise HarnessError(f"no ONNX Runtime library matches {pattern}: reinstall onnxruntime or set ONNXRUNTIME_ROOT")
     return Path(found[-1]).resolve()
 
 
-def _configuration(runtime: str, progress: Callable[[str], None]) -> tuple[list[str], dict]:
-    """CMake options for ``runtime`` and what they link (part of the cache key)."""
+def _hints(runtime: str) -> list[str]:
+    """What this process tells CMake beyond what it finds itself (CMakeLists.txt): where
+    ``$ONNXRUNTIME_ROOT`` or ``$LIBTORCH`` is unset, Python's own ONNX Runtime library
+    and the headers fetched earlier, or Python's LibTorch."""
     if runtime == "cpp-onnxruntime":
-        headers, library = _onnxruntime_headers(progress), _onnxruntime_library()
-        options = [f"-DONNXRUNTIME_INCLUDE_DIR={headers}", f"-DONNXRUNTIME_LIBRARY={library}"]
-        digest = hashlib.sha256((headers / "onnxruntime_c_api.h").read_bytes()).hexdigest()
-        return options, {"library": str(library), "library_bytes": library.stat().st_size, "headers": digest}
-    prefix = os.environ.get("LIBTORCH")
-    if not prefix:
-        try:
-            import torch.utils
+        if os.environ.get("ONNXRUNTIME_ROOT"):
+            return []
+        fetched = cache_root() / "onnxruntime-headers" / "include"
+        return [f"-DONNXRUNTIME_LIBRARY={_onnxruntime_library()}", f"-DONNXRUNTIME_FALLBACK_INCLUDE={fetched}"]
+    if os.environ.get("LIBTORCH"):
+        return []
+    try:
+        import torch.utils
+    except ModuleNotFoundError:
+        return []  # CMake names what is missing
+    return [f"-DLIBTORCH={torch.utils.cmake_prefix_path}"]
 
-            prefix = torch.utils.cmake_prefix_path
-        except ModuleNotFoundError:
-            raise HarnessError(
-                "cpp-libtorch needs LibTorch: install torch in this environment or set LIBTORCH to an unpacked "
-                "libtorch folder (its share/cmake)"
-            ) from None
-    # torch.utils.cmake_prefix_path holds Torch/; an unpacked libtorch, share/cmake/Torch/.
-    configs = [Path(prefix, *sub, "Torch", "TorchConfigVersion.cmake") for sub in ((), ("share", "cmake"))]
-    config = next((c for c in configs if c.is_file()), None)
-    if not config:
-        raise HarnessError(f"no LibTorch CMake config (Torch/TorchConfigVersion.cmake) under {prefix}: set LIBTORCH")
-    return [f"-DCMAKE_PREFIX_PATH={config.parent.parent}"], {"libtorch": prefix, "version_file": config.read_text()}
+
+def _cmake(command: list[str], runtime: str, log: Path) -> None:
+    """A cmake step; its failure one line naming what its output names first, the whole
+    output in ``log``."""
+    done = children.run(command, BUILD_LIMIT_S, BUILD_LIMIT, HarnessError, merge=True)
+    if done.returncode != 0:
+        try:  # cmake's whole output, for the user to read; the line below says what it is about
+            log.write_text(done.stdout)
+            whole = f"cmake's output is in {log}"
+        except OSError:
+            whole = "cmake's output could not be saved"
+        raise HarnessError(
+            f"building the C++ harness for {runtime} failed ({whole}): "
+            f"{telling_line(done.stdout, BUILD_FAILURE_MARKERS)}"
+        )
+
+
+def _missing(work: Path) -> list[str] | None:
+    """What CMake did not find (key, what, variable, what it points at), if it said so."""
+    try:
+        return (work / "missing.txt").read_text().splitlines()[:4]
+    except FileNotFoundError:
+        return None
+
+
+def _configure(runtime: str, work: Path, log: Path, progress: Callable[[str], None]) -> dict[str, str]:
+    """CMake configured in ``work`` for ``runtime``: what it found, from its cache. Where
+    it finds no ONNX Runtime headers, Debian's are fetched once and it looks again."""
+    library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
+    command = ["cmake", "-S", str(sources()), "-B", str(work), "-DCMAKE_BUILD_TYPE=Release", f"-DHARNESS={library}"]
+    command += _hints(runtime)
+    for attempt in (1, 2):
+        (work / "missing.txt").unlink(missing_ok=True)
+        try:
+            _cmake(command, runtime, log)
+            break
+        except HarnessError:
+            missing = _missing(work)
+            if not missing:
+                raise
+            log.unlink(missing_ok=True)  # the line below says it all
+            key, what, variable, points_at = missing
+            if key != "headers" or attempt == 2 or os.environ.get("ONNXRUNTIME_ROOT"):
+                raise HarnessError(f"{what} not found: set {variable} to {points_at}") from None
+            fetched_headers(progress)
+    cache = (work / "CMakeCache.txt").read_text()
+    return dict(re.findall(r"^(ONNXRUNTIME_INCLUDE_DIR|ONNXRUNTIME_LIBRARY|Torch_DIR):\w+=(.*)$", cache, re.M))
+
+
+def _linked(found: dict[str, str]) -> dict:
+    """What the harness links, as a part of the cache key: a new library or its headers
+    builds it again."""
+    if "Torch_DIR" in found:
+        return {
+            "libtorch": found["Torch_DIR"],
+            "version_file": (Path(found["Torch_DIR"]) / "TorchConfigVersion.cmake").read_text(),
+        }
+    library = Path(found["ONNXRUNTIME_LIBRARY"]).resolve()
+    headers = Path(found["ONNXRUNTIME_INCLUDE_DIR"]) / "onnxruntime_c_api.h"
+    return {"library": str(library), "library_bytes": library.stat().st_size, "headers": file_sha256(headers)}
 
 
 def build(runtime: str, progress: Callable[[str], None]) -> Path:
     """The harness binary for ``runtime``, built once per sources, library and toolchain."""
     tools = _tools()
-    options, linked = _configuration(runtime, progress)
-    source = sources()
-    files = source_files()
-    key = hashlib.sha256(
-        json.dumps(
-            {"runtime": runtime, "tools": tools, "linked": linked, "sources": {p.name: p.read_text() for p in files}},
-            sort_keys=True,
-        ).encode()
-    ).hexdigest()[:16]
-    folder = cache_root() / "harness" / f"{runtime}-{key}"
-    binary = folder / BINARIES[runtime]
-    if binary.is_file():
-        return binary
     try:
-        folder.parent.mkdir(parents=True, exist_ok=True)
-        work = Path(tempfile.mkdtemp(dir=folder.parent, prefix=".build-"))
+        cache_root().joinpath("harness").mkdir(parents=True, exist_ok=True)
+        work = Path(tempfile.mkdtemp(dir=cache_root() / "harness", prefix=".build-"))
     except OSError as exc:
         raise cannot(
-            "build the C++ harness in", folder.parent, exc, "set SG2VEC_EDGE_CACHE to a writable folder"
+            "build the C++ harness in", cache_root() / "harness", exc, "set SG2VEC_EDGE_CACHE to a writable folder"
         ) from exc
-    progress(f"building the C++ harness for {runtime} (once; cached in {folder})")
-    library = "onnxruntime" if runtime == "cpp-onnxruntime" else "libtorch"
-    log = folder.parent / f"{folder.name}.build.log"
     try:
-        for command in (
-            [
-                "cmake",
-                "-S",
-                str(source),
-                "-B",
-                str(work),
-                "-DCMAKE_BUILD_TYPE=Release",
-                f"-DHARNESS={library}",
-                *options,
-            ],
+        log = work.parent / f"{runtime}.build.log"
+        linked = _linked(_configure(runtime, work, log, progress))
+        key = hashlib.sha256(
+            json.dumps(
+                {
+                    "runtime": runtime,
+                    "tools": tools,
+                    "linked": linked,
+                    "sources": {p.name: p.read_text() for p in source_files()},
+                },
+                sort_keys=True,
+            ).encode()
+        ).hexdigest()[:16]
+        folder = work.parent / f"{runtime}-{key}"
+        binary = folder / BINARIES[runtime]
+        if binary.is_file():
+            return binary
+        progress(f"building the C++ harness for {runtime} (once; cached in {folder})")
+        _cmake(
             ["cmake", "--build", str(work), "-j", str(os.cpu_count() or 1)],
-        ):
-            done = children.run(command, BUILD_LIMIT_S, BUILD_LIMIT, HarnessError, merge=True)
-            if done.returncode != 0:
-                try:  # cmake's whole output, for the user to read; the line below says what it is about
-                    log.write_text(done.stdout)
-                    whole = f"cmake's output is in {log}"
-                except OSError:
-                    whole = "cmake's output could not be saved"
-                raise HarnessError(
-                    f"building the C++ harness for {runtime} failed ({whole}): "
-                    f"{telling_line(done.stdout, BUILD_FAILURE_MARKERS)}"
-                )
+            runtime,
+            folder.parent / f"{folder.name}.build.log",
+        )
         try:
             os.rename(work, folder)
         except OSError as exc:
