@@ -19,7 +19,7 @@ from conftest import REPO, run_cli
 
 from sg2vec_edge.cli import build_parser
 from sg2vec_edge.data import bundled
-from sg2vec_edge.profiling.store import load_profile
+from sg2vec_edge.profiling.store import Profile, load_profile
 from sg2vec_edge.report.facts import default_export_facts, export_facts, stale
 from sg2vec_edge.report.table import render
 from sg2vec_edge.targets import known_targets, load_target
@@ -126,6 +126,7 @@ def test_the_readme_shows_the_tables_paper_rows_as_the_table_prints_them(tmp_pat
     references = [load_profile(Path(str(p))) for p in sorted(bundled("reference_profiles").iterdir(), key=str)]
     measured = {**references[0], "reference": None, "target": "host", "host": {"cpu": "YOUR CPU"}}
     measured.pop("reference")
+    measured = Profile(measured)
     printed = render(references + [measured]).splitlines()
     readme = (REPO / "README.md").read_text()
     for line in printed[:4]:  # the header, its rule and the paper's two rows

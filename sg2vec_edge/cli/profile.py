@@ -21,8 +21,9 @@ from ..profiling.remote.fleet import profile_boards
 from ..profiling.remote.measure import Work
 from ..profiling.runners import RUNTIMES, check_options, prepare_runner, runtime_device
 from ..profiling.session import artifact_path, check_windows, pinned, power_figures, prepare_model, profile_model
-from ..profiling.store import check_new, load_profile, run_windows, write_profiles, write_updated
+from ..profiling.store import Profile, check_new, load_profile, write_profiles, write_updated
 from ..profiling.timing import TimingSettings
+from ..profiling.validation import run_windows
 from ..report import figure_files, figures
 from ..report.table import FORMATS, render
 from ..runtimes.onnx_runtime import provider_names
@@ -257,13 +258,13 @@ def _profile(args) -> int:
     return 0
 
 
-def _write_and_show(profiles: list[dict], args) -> None:
+def _write_and_show(profiles: list[Profile], args) -> None:
     """The profiles written (all or none), summed up, in the table, and drawn if asked."""
     written = write_profiles(profiles, args.out)  # all or none
     for profile, path in zip(profiles, written):
         print(f"{_profile_summary(profile)} -> {path}")
-        for warning in profile["warnings"]:
-            print(f"warning: {profile['model']}: {warning}", file=sys.stderr, flush=True)
+        for warning in profile.warnings:
+            print(f"warning: {profile.model}: {warning}", file=sys.stderr, flush=True)
     print()
     print(render([load_profile(p) for p in written + _reference_profiles()]), end="")
     if args.plot:
@@ -283,12 +284,12 @@ def _recorded_clips(args) -> dict:
     return recorded
 
 
-def _profile_summary(profile: dict) -> str:
-    ait = profile["ait_ms"]
-    p90 = f"p90 {ait['p90']:.4f}, " if ait.get("p90") is not None else ""
-    line = f"{profile['model']}: AIT {ait['mean']:.4f} ms ({p90}n {ait['n']}), {profile['size_kb']:.0f} KB"
-    if profile["power_w"]:
-        line += f", {profile['power_w']['net']:.3f} W net, {profile['energy_per_frame_mj']['net']:.3f} mJ/frame net"
+def _profile_summary(profile: Profile) -> str:
+    ait = profile.ait
+    p90 = f"p90 {ait.p90:.4f}, " if ait.p90 is not None else ""
+    line = f"{profile.model}: AIT {ait.mean:.4f} ms ({p90}n {ait.n}), {profile.size_kb:.0f} KB"
+    if profile.power_w:
+        line += f", {profile.power_w['net']:.3f} W net, {profile.energy_per_frame_mj['net']:.3f} mJ/frame net"
     return line
 
 
@@ -352,23 +353,22 @@ def _energy(args) -> int:
     if not args.meter.startswith("csv:"):
         raise UserError("energy reads an external meter's log: give --meter csv:PATH")
     profile = load_profile(args.profile)
-    if profile.get("reference"):
+    if profile.quoted:
         raise UserError(f"{args.profile} is a reference profile from the paper, not a measured run")
     if args.out is not None:
         check_new(args.out)
-    if profile["power_w"] is not None and args.out is None:
+    if profile.power_w is not None and args.out is None:
         raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
     windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
     destination = args.out or args.profile
     check_writable(destination.parent, "--out")
-    device = runtime_device(profile["runtime"], profile.get("providers", ()))
+    device = runtime_device(profile.runtime, profile.providers)
     meter, _ = choose(args.meter, (), meter_options(args), device)
-    figures = power_figures(meter, meter.read(), windows, profile["ait_ms"]["mean"])
-    profile.update(figures)
-    profile["meter_choice"] = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
-    write_updated(profile, destination, new=args.out is not None)
+    figures = power_figures(meter, meter.read(), windows, profile.ait.mean)
+    choice = f"meter csv: filled in afterwards by 'sg2vec-edge energy' from {meter.path}"
+    write_updated(profile.replace(**figures, meter_choice=choice), destination, new=args.out is not None)
     print(
-        f"{profile['model']}: {figures['power_w']['net']:.3f} W net, "
+        f"{profile.model}: {figures['power_w']['net']:.3f} W net, "
         f"{figures['energy_per_frame_mj']['net']:.3f} mJ/frame net -> {destination}"
     )
     return 0

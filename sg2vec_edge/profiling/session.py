@@ -25,7 +25,7 @@ from ..util.files import file_sha256
 from .host import host_metadata
 from .inputs import Inputs, RecordedClip, model_inputs
 from .runners import RUNTIMES, Runner
-from .store import PROFILE_SCHEMA
+from .store import PROFILE_SCHEMA, Profile
 from .timing import TimedRun, TimingSettings, timed_window
 
 
@@ -221,16 +221,24 @@ def profile_model(
     meter_reason: str,
     timing: TimingSettings,
     progress: Callable[[str], None],
-) -> dict:
+) -> Profile:
     """Measure a prepared model on this machine: its profile."""
     measured = _measure(prepared.model, prepared.runtime, prepared.timed, meter, timing, progress)
     return profile_of(prepared, measured, target, meter, meter_reason, timing, host_metadata())
 
 
 def profile_of(
-    prepared: Prepared, measured: Measured, target: Target, meter: Meter, meter_reason: str, timing, host: dict
-) -> dict:
-    """The profile of a model measured on ``host`` (this machine, or a board over SSH)."""
+    prepared: Prepared,
+    measured: Measured,
+    target: Target,
+    meter: Meter,
+    meter_reason: str,
+    timing,
+    host: dict,
+    board: dict | None = None,
+) -> Profile:
+    """The profile of a model measured on ``host``: this machine, or a board over SSH
+    (``board``: the profile's ``remote`` block and ``target_label``)."""
     model, path, facts, inputs = prepared.model, prepared.path, prepared.facts, prepared.inputs
     profile = _record(model, prepared.runtime, path, facts, target, measured, host)
     profile.update(meter_choice=meter_reason, timing=timing.as_dict(), inputs=inputs.description)
@@ -239,4 +247,4 @@ def profile_of(
         profile["warnings"].append(measured.timed.no_power)
     elif not isinstance(meter, NullMeter):
         profile.update(power_figures(meter, measured.samples, measured.windows, profile["ait_ms"]["mean"]))
-    return profile
+    return Profile({**profile, **(board or {})})

@@ -1,47 +1,174 @@
-"""Profile files: read with every field the commands use checked, written whole
-(a temporary file, then a link or rename), never over another profile; the
-profiles of one run all, or none."""
+"""Profiles: the schema and its history, the profile every command reads (``Profile``),
+and its files: read with every field the commands use checked (``validation``),
+written whole (a temporary file, then a link or rename), never over another profile;
+the profiles of one run all, or none."""
 
 from __future__ import annotations
 
 import contextlib
 import errno
 import json
-import math
 import os
 import time
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import MeterDataError, ProfileError, UserError
-from ..meters.energy import CLOCKS, MAX_POWER_W, Samples, Window, check_samples, power_trace, window_energy
-from ..models import registry
+from ..errors import ProfileError, UserError
+from ..meters.energy import Samples, Window
 from ..util.files import cannot, create_folder, path_kind, read_json, staged, write_all, write_atomic
-from ..util.typed import is_number
-from .timing import Measurement
+from .validation import refuse_constant, validate
 
+# The schema's history: /1, the first, kept no meter samples; /2 keeps them (the power
+# of its windows can be drawn and checked again). An old file is read as the current
+# schema with what it lacked as null (``Profile.schema`` still says which it was), and
+# written back as the current.
 PROFILE_SCHEMA = "sg2vec-edge.profile/2"
-# Read as well: /1 kept no meter samples (it is read with meter_samples null).
 OLD_SCHEMAS = ("sg2vec-edge.profile/1",)
 
-_WINDOW_KEYS = ("start", "end", "start_monotonic", "end_monotonic")
+
+@dataclass(frozen=True)
+class Ait:
+    """The average inference time and its spread, in ms (None where unknown: the paper
+    gave means only)."""
+
+    mean: float
+    p50: float | None = None
+    p90: float | None = None
+    p99: float | None = None
+    std: float | None = None
+    n: int | None = None  # timed queries
 
 
-def _check(path: Path, profile: dict, key: str, test, wanted: str, nullable: bool = False):
-    """profile[key] (``key`` dotted through nested tables) if ``test`` holds for it."""
-    value = profile
-    for part in key.split("."):
-        if not isinstance(value, dict) or part not in value:
-            if nullable and value is None:
-                return None
-            raise ProfileError(f"{path}: no {key}: give a profile file written by 'sg2vec-edge profile'")
-        value = value[part]
-    if value is None and nullable:
-        return None
-    if not test(value):
-        raise ProfileError(f"{path}: {key} must be {wanted}, not {json.dumps(value)[:40]}: the file is damaged")
-    return value
+class Profile(Mapping):
+    """One profile, as every command reads it: its figures by attribute; as a mapping,
+    the file's JSON (what ``_text`` writes). Built by ``session.profile_of`` (or read by
+    ``load_profile``, checked); a change is a new profile (``replace``)."""
+
+    def __init__(self, fields: Mapping):
+        self._fields = dict(fields)
+
+    def __getitem__(self, key: str):
+        return self._fields[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._fields)
+
+    def __len__(self) -> int:
+        return len(self._fields)
+
+    def replace(self, **changes) -> Profile:
+        return Profile({**self._fields, **changes})
+
+    def _part(self, key: str) -> dict:
+        """A table of the profile, empty where it has none."""
+        return self._fields.get(key) or {}
+
+    @property
+    def schema(self) -> str:
+        return self._fields.get("schema", PROFILE_SCHEMA)
+
+    @property
+    def model(self) -> str:
+        return self._fields["model"]
+
+    @property
+    def runtime(self) -> str:
+        return self._fields["runtime"]
+
+    @property
+    def target(self) -> str:
+        return self._fields["target"]
+
+    @property
+    def target_label(self) -> str:
+        """The target as the table names it: a board's with its destination."""
+        return self._fields.get("target_label") or self.target
+
+    @property
+    def quoted(self) -> bool:
+        """The paper's figures (a reference profile), not a measurement."""
+        return bool(self._fields.get("reference"))
+
+    @property
+    def reference_label(self) -> str | None:
+        """Where a paper's figure was quoted from; None for a measured profile."""
+        return self._part("reference").get("label")
+
+    @property
+    def ait(self) -> Ait:
+        ait = self._fields["ait_ms"]
+        return Ait(ait["mean"], *(ait.get(key) for key in ("p50", "p90", "p99", "std", "n")))
+
+    @property
+    def latencies_ns(self) -> list[int] | None:
+        return self._fields.get("latencies_ns")
+
+    @property
+    def warmup_latencies_ns(self) -> list[int] | None:
+        return self._part("warmup").get("latencies_ns")
+
+    @property
+    def size_kb(self) -> float | None:
+        return self._fields.get("size_kb")
+
+    @property
+    def power_w(self) -> dict | None:
+        """idle, run and net watts; None without a meter."""
+        return self._fields.get("power_w")
+
+    @property
+    def energy_per_frame_mj(self) -> dict | None:
+        """gross and net mJ per frame; None without a meter."""
+        return self._fields.get("energy_per_frame_mj")
+
+    @property
+    def meter_kind(self) -> str:
+        return self._part("meter").get("kind", "none")
+
+    @property
+    def rails(self) -> list[str]:
+        return self._part("meter").get("rails", [])
+
+    @property
+    def samples(self) -> Samples | None:
+        """The meter's samples over both windows; None where not kept (schema /1, no meter)."""
+        kept = self._fields.get("meter_samples")
+        return None if kept is None else Samples.from_dict(kept)
+
+    @property
+    def windows(self) -> dict[str, Window]:
+        return {name: Window.from_dict(name, window) for name, window in self._part("windows").items()}
+
+    @property
+    def cpu(self) -> str:
+        return self._part("host").get("cpu", "?")
+
+    @property
+    def threads(self) -> int | None:
+        return self._part("timing").get("intra_op_threads")
+
+    @property
+    def providers(self) -> list[str]:
+        return self._fields.get("providers") or []
+
+    @property
+    def fp16(self) -> bool:
+        """TensorRT ran in FP16 (trtexec --fp16)."""
+        return bool(self._part("trtexec").get("fp16"))
+
+    @property
+    def on_board(self) -> bool:
+        """Measured on a board over SSH (``profile --remote``)."""
+        return bool(self._fields.get("remote"))
+
+    @property
+    def untrained(self) -> bool:
+        return (self._part("artifact").get("weights") or {}).get("kind") == "untrained"
+
+    @property
+    def warnings(self) -> list[str]:
+        return self._fields.get("warnings", [])
 
 
 def _upgraded(path: Path, profile) -> dict:
@@ -55,202 +182,19 @@ def _upgraded(path: Path, profile) -> dict:
     return profile
 
 
-def _validate(path: Path, profile) -> dict:
-    profile = _upgraded(path, profile)
-    _check(path, profile, "model", lambda v: v in registry.NAMES, f"one of {', '.join(registry.NAMES)}")
-    for key in ("runtime", "target"):
-        _check(path, profile, key, lambda v: _line(v) and v != "", "a name")
-    _check(path, profile, "ait_ms.mean", lambda v: is_number(v) and v > 0, "a positive number of ms")
-    for key in ("p50", "p90", "p99", "std"):  # null where unknown (the paper's, per-run averages)
-        if profile["ait_ms"].get(key) is not None:
-            _check(path, profile, f"ait_ms.{key}", lambda v: is_number(v) and v >= 0, "a number of ms, 0 or more")
-    if profile.get("latencies_ns") is not None:
-        _check(path, profile, "latencies_ns", _whole_ns, "a list of whole numbers of ns")
-        _agrees_with_its_latencies(path, profile)
-    if profile.get("warmup") is not None:
-        _check(path, profile, "warmup", lambda v: isinstance(v, dict), "a table")
-        if profile["warmup"].get("latencies_ns") is not None:
-            _check(path, profile, "warmup.latencies_ns", _whole_ns, "a list of whole numbers of ns")
-    _check(path, profile, "size_kb", lambda v: is_number(v) and v > 0, "a positive number", nullable=True)
-    if _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
-        for key in ("idle", "run"):
-            _check(path, profile, f"power_w.{key}", lambda v: is_number(v) and v >= 0, "watts, 0 or more", True)
-        _check(path, profile, "power_w.net", is_number, "a number of watts")
-        _check(path, profile, "energy_per_frame_mj", lambda v: isinstance(v, dict), "a table")
-        for key in ("gross", "net"):
-            _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
-    if "reference" not in profile:
-        _agrees_with_itself(path, profile)
-    if _check(path, profile, "meter_samples", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
-        _agrees_with_its_samples(path, profile)  # its windows too
-    elif profile.get("windows") is not None:
-        run_windows(path, profile)
-    if "reference" in profile:
-        _check(path, profile, "reference.label", _line, "one line of text")
-    else:
-        _check(path, profile, "host.cpu", _line, "one line of text")
-        _check(path, profile, "timing.intra_op_threads", lambda v: isinstance(v, int) and v > 0, "a whole number")
-    if profile.get("providers") is not None:
-        _check(
-            path,
-            profile,
-            "providers",
-            lambda v: isinstance(v, list) and all(_line(p) for p in v),
-            "a list of names",
-        )
-    if profile.get("trtexec") is not None:
-        _check(
-            path,
-            profile,
-            "trtexec",
-            lambda v: isinstance(v, dict) and isinstance(v.get("fp16"), bool),
-            "a table with fp16",
-        )
-    if profile.get("remote") is not None:  # the table reads it: measured on a board over SSH
-        _check(path, profile, "remote", lambda v: isinstance(v, dict), "a table")
-        _check(path, profile, "remote.destination", _line, "one line of text")
-    for key in ("target_label", "meter.kind"):  # optional: checked where present
-        if profile.get(key.split(".")[0]) is not None:
-            _check(path, profile, key, _line, "one line of text")
-    return profile
-
-
-def _agrees_with_itself(path: Path, profile: dict) -> None:
-    """A measured profile's derived numbers follow from the others as the profile
-    computed them: net power is run minus idle, energy per frame is power x AIT, size is
-    the artifact's bytes / 1000 (the paper's rounded figures are not held to this)."""
-    stated = []
-    if profile.get("power_w") is not None and None not in (profile["power_w"]["idle"], profile["power_w"]["run"]):
-        power, energy, mean = profile["power_w"], profile["energy_per_frame_mj"], profile["ait_ms"]["mean"]
-        stated += [
-            ("power_w.net", power["net"], power["run"] - power["idle"]),
-            ("energy_per_frame_mj.gross", energy["gross"], power["run"] * mean),
-            ("energy_per_frame_mj.net", energy["net"], power["net"] * mean),
-        ]
-    if is_number((profile.get("artifact") or {}).get("bytes")) and profile.get("size_kb") is not None:
-        stated.append(("size_kb", profile["size_kb"], profile["artifact"]["bytes"] / 1000))
-    for key, value, follows in stated:
-        if value is None or not math.isclose(value, follows, rel_tol=1e-9, abs_tol=1e-12):
-            raise ProfileError(
-                f"{path}: {key} is {value}, but the profile's other numbers give {follows:g}: the file was altered; "
-                "give the profile as 'sg2vec-edge profile' wrote it"
-            )
-
-
-def _agrees_with_its_samples(path: Path, profile: dict) -> None:
-    """The kept meter samples: equal-length lists of numbers on a known clock, each a
-    physical reading, the counted channels among them, and giving the windows (checked
-    here) the power the profile states (an edited power, window or clock is refused)."""
-    numbers = lambda v: isinstance(v, list) and all(is_number(x) for x in v)  # noqa: E731
-    _check(path, profile, "meter_samples.kind", lambda v: v in ("power", "counter"), "power or counter")
-    _check(path, profile, "meter_samples.clock", lambda v: v in CLOCKS, " or ".join(CLOCKS))
-    times = _check(path, profile, "meter_samples.times_s", lambda v: numbers(v) and len(v) >= 2, "2 or more times")
-    channels = _check(
-        path,
-        profile,
-        "meter_samples.channels",
-        lambda v: isinstance(v, dict) and v and all(numbers(c) and len(c) == len(times) for c in v.values()),
-        "a table of lists as long as times_s",
-    )
-    _check(path, profile, "meter_samples.counter_scale_j", lambda v: is_number(v) and v > 0, "a positive number")
-    _check(
-        path,
-        profile,
-        "meter_samples.counter_range",
-        lambda v: isinstance(v, dict) and all(is_number(r) and r > 0 for r in v.values()),
-        "a table of positive numbers",
-        nullable=True,
-    )
-    rails = _check(
-        path,
-        profile,
-        "meter.rails",
-        lambda v: isinstance(v, list) and v and len(set(v)) == len(v) and set(v) <= set(channels),
-        "channels of meter_samples, each once",
-    )
-    meter = _check(path, profile, "meter.kind", _line, "one line of text")
-    _check(path, profile, "power_w", lambda v: isinstance(v, dict), "a table")  # its keys: checked above
-    windows = {name: Window.from_dict(name, w) for name, w in run_windows(path, profile).items()}
-    samples = Samples.from_dict(profile["meter_samples"])
-    try:
-        check_samples(samples, list(channels), meter)
-        _, watts = power_trace(samples, rails)
-        if not np.all(np.isfinite(watts) & (watts >= 0) & (watts <= MAX_POWER_W)):
-            raise MeterDataError(f"they give a power outside 0 to {MAX_POWER_W:g} W")
-        for name, window in windows.items():
-            stated = profile["power_w"][name]
-            again = window_energy(samples, window, rails, meter).power_w
-            if not math.isclose(again, stated, rel_tol=1e-9, abs_tol=1e-12):
-                raise MeterDataError(f"they give the {name} window {again:g} W, the profile states {stated:g} W")
-    except MeterDataError as exc:
-        raise ProfileError(f"{path}: meter_samples: {exc}: the file is damaged or was altered") from exc
-
-
-# No query of a profile takes a day.
-MAX_LATENCY_NS = 86_400 * 10**9
-
-
-def _whole_ns(value) -> bool:
-    return isinstance(value, list) and all(
-        isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_LATENCY_NS for v in value
-    )
-
-
-def _agrees_with_its_latencies(path: Path, profile: dict) -> None:
-    """A profile that keeps its per-query latencies (a measured one) has the AIT and
-    percentiles they give; an edited statistic is refused."""
-    latencies = profile["latencies_ns"]
-    if not latencies:
-        return
-    stats = Measurement(tuple(latencies)).stats_ms()
-    for key in ("mean", "p50", "p90", "p99"):
-        stated = profile["ait_ms"].get(key)
-        if not (stated is not None and math.isclose(stated, stats[key], rel_tol=1e-9)):
-            raise ProfileError(
-                f"{path}: ait_ms.{key} is {stated if stated is None else format(stated, 'g')} ms, but its "
-                f"latencies_ns give {stats[key]:g} ms: the file was altered; give the profile as "
-                "'sg2vec-edge profile' wrote it"
-            )
-
-
-def _line(value) -> bool:
-    """Text that a table can hold: a string without control characters (a CR or LF
-    would break a CSV or Markdown row)."""
-    return isinstance(value, str) and value.isprintable()
-
-
-def load_profile(path: str | Path) -> dict:
+def load_profile(path: str | Path) -> Profile:
     path = Path(path)
-    return _validate(path, read_json(path, "profile", parse_constant=_refuse_constant))
+    return Profile(validate(path, _upgraded(path, read_json(path, "profile", parse_constant=refuse_constant))))
 
 
-def _refuse_constant(name: str):
-    raise ValueError(f"{name} is not a number JSON allows")
-
-
-def run_windows(path: Path, profile: dict) -> dict:
-    """The profile's idle and run windows (what ``energy`` places a meter log against)."""
-    windows = {}
-    for name in ("idle", "run"):
-        for key in _WINDOW_KEYS:
-            _check(path, profile, f"windows.{name}.{key}", is_number, "a number of seconds")
-        window = profile["windows"][name]
-        if not window["end_monotonic"] > window["start_monotonic"]:
-            raise ProfileError(f"{path}: windows.{name} does not end after it starts: the file is damaged")
-        windows[name] = window
-    if windows["run"]["start_monotonic"] < windows["idle"]["end_monotonic"]:
-        raise ProfileError(f"{path}: windows.run starts before windows.idle ends: the file is damaged")
-    return windows
-
-
-def _text(profile: dict) -> str:
+def _text(profile: Mapping) -> str:
     """The file of ``profile``, in the current schema (one read from an old file holds
     what the current one has). allow_nan=False: NaN is not JSON, and no profile number
     may be NaN or inf."""
     return json.dumps({**profile, "schema": PROFILE_SCHEMA}, indent=1, sort_keys=True, allow_nan=False) + "\n"
 
 
-def write_profiles(profiles: list[dict], out_dir: Path) -> list[Path]:
+def write_profiles(profiles: list[Profile], out_dir: Path) -> list[Path]:
     """Write every one of ``profiles`` as a new file in ``out_dir``, or none: each is
     staged whole in a temporary file first, then all are put in place; a failure takes
     back the ones already placed. Never over an existing profile."""
@@ -259,8 +203,7 @@ def write_profiles(profiles: list[dict], out_dir: Path) -> list[Path]:
     except OSError as exc:
         raise cannot("create", out_dir, exc, "choose another --out") from exc
     stems = [
-        f"{p['model']}-{p['runtime']}-{p['target']}-"
-        + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(p["windows"]["run"]["start"]))
+        f"{p.model}-{p.runtime}-{p.target}-" + time.strftime("%Y%m%dT%H%M%SZ", time.gmtime(p.windows["run"].start_s))
         for p in profiles
     ]
     return write_all(
@@ -321,7 +264,7 @@ def check_new(path: Path) -> None:
         raise UserError(f"{path} exists: --out writes a new file, never over one; choose another name")
 
 
-def write_updated(profile: dict, path: Path, new: bool) -> None:
+def write_updated(profile: Profile, path: Path, new: bool) -> None:
     """``profile`` into ``path`` whole (filling in power afterwards): over the profile it
     was read from, or, if ``new``, as a new file, never over one that exists."""
     if not path.parent.is_dir():

@@ -17,10 +17,10 @@ from typing import Callable
 import numpy as np
 
 from ..errors import UserError
-from ..meters.energy import Samples, Window, power_trace
+from ..meters.energy import power_trace
 from ..models import registry
-from ..profiling.store import OLD_SCHEMAS
-from .table import PAIR, Setting, cell, ratio_parts, runtime_label, settings, target_of
+from ..profiling.store import OLD_SCHEMAS, Profile
+from .table import PAIR, Setting, cell, ratio_parts, runtime_label, settings
 
 FIGURES = ("latency", "distribution", "power", "comparison")
 FORMATS = ("png", "svg", "pdf")
@@ -79,39 +79,39 @@ def _colours(count: int) -> list:
     return [colormaps["turbo"](i / (count - 1)) for i in range(count)]
 
 
-def _title(profile: dict) -> str:
-    return _short(f"{registry.get(profile['model']).label} on {target_of(profile)}, {runtime_label(profile)}")
+def _title(profile: Profile) -> str:
+    return _short(f"{registry.get(profile.model).label} on {profile.target_label}, {runtime_label(profile)}")
 
 
-def _latencies_ms(profile: dict) -> np.ndarray:
-    return _ms(profile.get("latencies_ns"))
+def _latencies_ms(profile: Profile) -> np.ndarray:
+    return _ms(profile.latencies_ns)
 
 
-def _warmup_ms(profile: dict) -> np.ndarray:
-    return _ms((profile.get("warmup") or {}).get("latencies_ns"))
+def _warmup_ms(profile: Profile) -> np.ndarray:
+    return _ms(profile.warmup_latencies_ns)
 
 
 def _ms(latencies_ns: list | None) -> np.ndarray:
     return np.asarray(latencies_ns or [], dtype=np.float64) / 1e6
 
 
-def why_not(figure: str, profile: dict) -> str | None:
+def why_not(figure: str, profile: Profile) -> str | None:
     """Why ``profile`` cannot be in ``figure`` (None: it can)."""
-    paper = profile.get("reference")
+    paper = profile.quoted
     if figure in ("latency", "distribution") and _latencies_ms(profile).size == 0:
         if paper:
             return "it is the paper's figures, which give no per-query latency"
         return "it keeps no per-query latencies (its runtime reported averages only)"
-    if figure == "power" and profile.get("meter_samples") is None:
+    if figure == "power" and profile.samples is None:
         if paper:
             return "it is the paper's figures, which give no meter samples"
-        if profile["schema"] in OLD_SCHEMAS:
-            return f"it was written as {profile['schema']}, which kept no meter samples: profile again"
+        if profile.schema in OLD_SCHEMAS:
+            return f"it was written as {profile.schema}, which kept no meter samples: profile again"
         return "it has no meter samples: profile with a meter (--meter) to draw its power"
     return None
 
 
-def latency_figure(profile: dict):
+def latency_figure(profile: Profile):
     """Each query's latency in the order it ran, the warm-up first and marked: drift,
     throttling and a slow start show here."""
     figure = _new_figure(8, 3.6)
@@ -126,7 +126,7 @@ def latency_figure(profile: dict):
     # A point per query: drawn as pixels in svg and pdf too (a million markers would make a file of 100 MB).
     axes.plot(queries, timed, ".", ms=2, color=MEASURED, gid="timed", label=f"timed, {timed.size} queries",
               rasterized=True)  # fmt: skip
-    mean = profile["ait_ms"]["mean"]
+    mean = profile.ait.mean
     axes.axhline(mean, color="black", lw=1, ls="--", gid="mean", label=f"AIT (mean) {cell(mean, 4)} ms")
     axes.set_yscale("log")
     _plain_log(axes.yaxis)
@@ -137,7 +137,7 @@ def latency_figure(profile: dict):
     return figure
 
 
-def distribution_figure(named: list[tuple[str, dict]]):
+def distribution_figure(named: list[tuple[str, Profile]]):
     """The latency CDF of each profile, overlaid, with its mean, p50, p90 and p99
     marked where the profile puts them."""
     figure = _new_figure(8, 4.2 + 0.18 * len(named))
@@ -150,7 +150,7 @@ def distribution_figure(named: list[tuple[str, dict]]):
         label = f"{_short(name)} (n {values.size})"
         axes.step(values, share, where="post", color=colour, gid=f"cdf:{name}", label=label)
         for statistic, (marker, offset, align) in STATISTICS.items():
-            value = profile["ait_ms"].get(statistic)
+            value = getattr(profile.ait, statistic)
             if value is None:
                 continue
             at = np.searchsorted(values, value, side="right") / values.size
@@ -178,14 +178,13 @@ def distribution_figure(named: list[tuple[str, dict]]):
     return figure
 
 
-def power_figure(profile: dict):
+def power_figure(profile: Profile):
     """The counted channels' power over the idle window, the warm-up and the run
     window, the windows shaded and their mean power drawn as the profile gives it."""
-    samples = Samples.from_dict(profile["meter_samples"])
-    windows = {name: Window.from_dict(name, profile["windows"][name]) for name in ("idle", "run")}
+    samples, windows = profile.samples, profile.windows
     origin = windows["idle"].edges(samples.clock)[0]  # seconds from the idle window's start
     begin, idle_end, run_start, run_end = (e - origin for w in ("idle", "run") for e in windows[w].edges(samples.clock))
-    rails = profile["meter"]["rails"]
+    rails = profile.rails
     times, watts = power_trace(samples, rails)
     figure = _new_figure(8, 4.2)
     axes = figure.add_subplot()
@@ -194,12 +193,12 @@ def power_figure(profile: dict):
     shown = run_start - idle_end >= 0.01 * (run_end - begin)
     axes.axvspan(idle_end, run_start, color=WARM_UP, alpha=0.15, label="warm-up" if shown else None, gid="warmup-span")
     axes.axvspan(run_start, run_end, color=RUN, alpha=0.10, label="run window", gid="run-span")
-    power, energy = profile["power_w"], profile["energy_per_frame_mj"]
+    power, energy = profile.power_w, profile.energy_per_frame_mj
     axes.hlines(power["idle"], begin, idle_end, color=IDLE, lw=2, ls="--", zorder=2, gid="idle-mean",
                 label="idle window's power")  # fmt: skip
     axes.hlines(power["run"], run_start, run_end, color=RUN, lw=2, ls="--", zorder=2, gid="run-mean",
                 label="run window's power")  # fmt: skip
-    label = _short(f"{' + '.join(rails)} ({profile['meter']['kind']})")
+    label = _short(f"{' + '.join(rails)} ({profile.meter_kind})")
     # Pixels in svg and pdf too: an external meter's log can give 100,000 samples.
     axes.plot(
         times - origin, watts, ".-", ms=3, lw=1, color="black", zorder=3, gid="trace", label=label, rasterized=True
@@ -224,7 +223,7 @@ def power_figure(profile: dict):
     return figure
 
 
-def _groups(profiles: list[dict]) -> list[tuple[Setting, dict]]:
+def _groups(profiles: list[Profile]) -> list[tuple[Setting, dict]]:
     """The table's settings, the paper's first, then by source and target."""
     return sorted(
         settings(profiles).items(), key=lambda s: (s[0].source.startswith("measured"), s[0].source, s[0].target)
@@ -239,7 +238,7 @@ def _caption(setting: Setting, quoted: bool) -> str:
     return textwrap.fill(_short(text, 4 * 34), 34)
 
 
-def comparison_figure(profiles: list[dict]):
+def comparison_figure(profiles: list[Profile]):
     """AIT and energy per frame of each model, per setting (source, target, runtime and
     meter, as the table pairs them), measured in one colour, quoted from the paper in
     another, with the table's speed-up and energy ratios written over each pair."""
@@ -251,22 +250,22 @@ def comparison_figure(profiles: list[dict]):
     ticks, labels = [], []
     for number, (setting, pair) in enumerate(groups):
         centre = 3.0 * number + 0.5
-        quoted = all(p.get("reference") for p in pair.values())
+        quoted = all(p.quoted for p in pair.values())
         parts = ratio_parts(pair) if set(pair) == set(PAIR) else {}
         for offset, name in enumerate(PAIR):
             if name not in pair:
                 continue
             profile, at = pair[name], centre + offset - 0.5
-            colour = QUOTED if profile.get("reference") else MEASURED
+            colour = QUOTED if profile.quoted else MEASURED
             hatch = "//" if name == registry.BASELINE.name else None
             ticks.append(at)
             labels.append(registry.get(name).label)
             gid = f"{number}:{name}"
-            bar = ait_axes.bar(at, profile["ait_ms"]["mean"], color=colour, hatch=hatch, edgecolor="black", gid=gid)
-            ait_axes.bar_label(bar, [cell(profile["ait_ms"]["mean"], 4)], fontsize="x-small")
-            energy = (profile.get("energy_per_frame_mj") or {}).get("net")
+            bar = ait_axes.bar(at, profile.ait.mean, color=colour, hatch=hatch, edgecolor="black", gid=gid)
+            ait_axes.bar_label(bar, [cell(profile.ait.mean, 4)], fontsize="x-small")
+            energy = (profile.energy_per_frame_mj or {}).get("net")
             if energy is None:
-                energy_axes.text(at, 0.04, "not reported" if profile.get("reference") else "no meter", rotation=90,
+                energy_axes.text(at, 0.04, "not reported" if profile.quoted else "no meter", rotation=90,
                                  transform=energy_axes.get_xaxis_transform(), ha="center", va="bottom",
                                  fontsize="x-small", color=colour, gid=f"no-energy:{gid}")  # fmt: skip
             else:
@@ -324,7 +323,7 @@ class Planned:
 
 
 def plan(
-    named: list[tuple[str, dict]], references: list[dict], wanted: tuple[str, ...], asked: bool
+    named: list[tuple[str, Profile]], references: list[Profile], wanted: tuple[str, ...], asked: bool
 ) -> tuple[list[Planned], list[str]]:
     """The figures to draw of ``named`` profiles ((name, profile), named after their
     files), and one note per profile left out of one. A figure ``asked`` for by name
@@ -353,6 +352,6 @@ def plan(
     return planned, notes
 
 
-def _stem(named: list[tuple[str, dict]]) -> str:
+def _stem(named: list[tuple[str, Profile]]) -> str:
     """A figure of several profiles is named after the first it shows, +N counting the others."""
     return named[0][0] if len(named) == 1 else f"{named[0][0]}+{len(named) - 1}"

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from ..errors import UserError
 from ..models import registry
 from ..profiling.runners import RUNTIMES
+from ..profiling.store import Profile
 
 FORMATS = ("markdown", "csv", "latex")
 
@@ -55,27 +56,25 @@ def markdown_text(text: str) -> str:
     return MARKDOWN_SPECIAL.sub(r"\\\1", text)
 
 
-def runtime_label(profile: dict) -> str:
+def runtime_label(profile: Profile) -> str:
     """The runtime as the table names it: C++ and TensorRT rows apart from Python's,
     with the execution providers or precision that ran."""
-    known = RUNTIMES.get(profile["runtime"])
-    label = known.label if known else profile["runtime"]
-    providers = [p.replace("ExecutionProvider", "") for p in profile.get("providers") or []]
+    known = RUNTIMES.get(profile.runtime)
+    label = known.label if known else profile.runtime
+    providers = [p.replace("ExecutionProvider", "") for p in profile.providers]
     if providers and providers != ["CPU"]:
         label += f" [{', '.join(providers)}]"
-    if (profile.get("trtexec") or {}).get("fp16"):
+    if profile.fp16:
         label += " FP16"
     return label
 
 
-def source_of(profile: dict) -> str:
-    if profile.get("reference"):
-        return profile["reference"]["label"]
-    host = profile.get("host", {})
-    threads = profile.get("timing", {}).get("intra_op_threads")
+def source_of(profile: Profile) -> str:
+    if profile.quoted:
+        return profile.reference_label
     # A board's column names it (its target and destination): boards of one run share a row.
-    where = "on boards over SSH" if profile.get("remote") else host.get("cpu", "?")
-    return f"measured: {where}, {runtime_label(profile)}, {threads} thread(s)"
+    where = "on boards over SSH" if profile.on_board else profile.cpu
+    return f"measured: {where}, {runtime_label(profile)}, {profile.threads} thread(s)"
 
 
 @dataclass
@@ -88,29 +87,20 @@ class Row:
     energy_mj: float | None  # net per frame
 
 
-def _untrained(profile: dict) -> bool:
-    return ((profile.get("artifact") or {}).get("weights") or {}).get("kind") == "untrained"
-
-
-def target_of(profile: dict) -> str:
-    """The target as the table names it."""
-    return profile.get("target_label") or profile["target"]
-
-
-def build_rows(profiles: list[dict]) -> tuple[list[Row], list[str]]:
+def build_rows(profiles: list[Profile]) -> tuple[list[Row], list[str]]:
     rows: dict[tuple[str, str], Row] = {}
     notes = []
     for profile in profiles:
-        key = (source_of(profile), profile["model"])
+        key = (source_of(profile), profile.model)
         row = rows.setdefault(key, Row(key[0], key[1], {}, None, None, None))
-        target = target_of(profile)
+        target = profile.target_label
         if target in row.ait_ms:
-            notes.append(f"{key[0]}: more than one {profile['model']} profile for {target}; the last one is shown")
-        row.ait_ms[target] = profile["ait_ms"]["mean"]
-        row.size_kb = profile["size_kb"] if profile.get("size_kb") is not None else row.size_kb
-        if profile.get("power_w"):
-            row.power_w = profile["power_w"]["net"]
-            row.energy_mj = profile["energy_per_frame_mj"]["net"]
+            notes.append(f"{key[0]}: more than one {profile.model} profile for {target}; the last one is shown")
+        row.ait_ms[target] = profile.ait.mean
+        row.size_kb = profile.size_kb if profile.size_kb is not None else row.size_kb
+        if profile.power_w:
+            row.power_w = profile.power_w["net"]
+            row.energy_mj = profile.energy_per_frame_mj["net"]
     ordered = sorted(
         rows.values(), key=lambda r: (r.source.startswith("measured"), r.source, registry.NAMES.index(r.model))
     )
@@ -127,17 +117,15 @@ class Setting:
     meter: str
 
     @classmethod
-    def of(cls, profile: dict) -> "Setting":
-        return cls(
-            source_of(profile), target_of(profile), profile["runtime"], (profile.get("meter") or {}).get("kind", "none")
-        )
+    def of(cls, profile: Profile) -> "Setting":
+        return cls(source_of(profile), profile.target_label, profile.runtime, profile.meter_kind)
 
 
-def settings(profiles: list[dict]) -> dict[Setting, dict]:
+def settings(profiles: list[Profile]) -> dict[Setting, dict]:
     """The profiles by setting, each as model -> profile (the last of a model wins, as in the table)."""
     groups: dict[Setting, dict] = {}
     for profile in profiles:
-        groups.setdefault(Setting.of(profile), {})[profile["model"]] = profile
+        groups.setdefault(Setting.of(profile), {})[profile.model] = profile
     return groups
 
 
@@ -146,24 +134,24 @@ def ratio_parts(pair: dict) -> dict[str, str]:
     (model -> profile, one setting), by kind: speed, size, power, energy (those the
     profiles allow)."""
     sg, dpm = (pair[name] for name in PAIR)
-    sg_ait, dpm_ait = sg["ait_ms"]["mean"], dpm["ait_ms"]["mean"]
+    sg_ait, dpm_ait = sg.ait.mean, dpm.ait.mean
     parts = {"speed": f"{dpm_ait / sg_ait:.1f}x faster ({1000 / sg_ait:,.0f} vs {1000 / dpm_ait:,.0f} frames/s)"}
-    if sg.get("size_kb") and dpm.get("size_kb"):
-        parts["size"] = f"{100 * (1 - sg['size_kb'] / dpm['size_kb']):.1f}% smaller model"
-    for kind, key, label in (
-        ("power", "power_w", "less power"),
-        ("energy", "energy_per_frame_mj", "less energy per frame"),
+    if sg.size_kb and dpm.size_kb:
+        parts["size"] = f"{100 * (1 - sg.size_kb / dpm.size_kb):.1f}% smaller model"
+    for kind, figure, label in (
+        ("power", lambda p: p.power_w, "less power"),
+        ("energy", lambda p: p.energy_per_frame_mj, "less energy per frame"),
     ):
-        ours, theirs = ((p.get(key) or {}).get("net") for p in (sg, dpm))
+        ours, theirs = ((figure(p) or {}).get("net") for p in (sg, dpm))
         if ours is not None and theirs:
             parts[kind] = f"{100 * (1 - ours / theirs):.1f}% {label}"
     return parts
 
 
-def ratios(profiles: list[dict]) -> list[str]:
+def ratios(profiles: list[Profile]) -> list[str]:
     """The paper's derived claims, between an sg2vec and a DPM profile of one source,
     target, runtime and meter; then each profile left without such a partner."""
-    present = {p["model"] for p in profiles}
+    present = {p.model for p in profiles}
     lines, skipped = [], []
     for setting, pair in settings(profiles).items():
         if set(pair) == set(PAIR):
@@ -189,7 +177,7 @@ def cell(value: float | None, digits: int, grouping: str = ",") -> str:
     return f"{value:,.{digits}f}" if grouping else f"{value:.{digits}f}"
 
 
-def render(profiles: list[dict], fmt: str = "markdown") -> str:
+def render(profiles: list[Profile], fmt: str = "markdown") -> str:
     if fmt not in FORMATS:
         raise UserError(f"unknown table format '{fmt}': choose one of {', '.join(FORMATS)}")
     rows, notes = build_rows(profiles)
@@ -211,7 +199,7 @@ def render(profiles: list[dict], fmt: str = "markdown") -> str:
         + ratios(profiles)
         + notes
     )
-    for source in sorted({source_of(p) for p in profiles if _untrained(p)}):
+    for source in sorted({source_of(p) for p in profiles if p.untrained}):
         footer.append(
             f"{source}: UNTRAINED weights (time, size and power do not depend on the weight values; predictions would)"
         )

@@ -7,7 +7,7 @@ import json
 import pytest
 from conftest import REPO, assert_user_error, run_cli
 
-from sg2vec_edge.profiling.store import load_profile
+from sg2vec_edge.profiling.store import Profile, load_profile
 from sg2vec_edge.report.table import render
 
 REFERENCE = sorted((REPO / "profiles" / "reference").glob("*.json"))
@@ -27,20 +27,22 @@ def test_reference_rows_reproduce_the_papers_claims():
 
 
 def measured(model, target, ait, size, power=None, energy=None, runtime="onnxruntime", cpu="CPU X", meter="rapl"):
-    return {
-        "schema": "sg2vec-edge.profile/2",
-        "model": model,
-        "runtime": runtime,
-        "target": target,
-        "host": {"cpu": cpu},
-        "timing": {"intra_op_threads": 1},
-        "ait_ms": {"mean": ait},
-        "size_kb": size,
-        "power_w": None if power is None else {"idle": 1.0, "run": 1.0 + power, "net": power},
-        "energy_per_frame_mj": None if energy is None else {"gross": 0.0, "net": energy},
-        "meter": None if power is None else {"kind": meter},
-        "meter_samples": None,
-    }
+    return Profile(
+        {
+            "schema": "sg2vec-edge.profile/2",
+            "model": model,
+            "runtime": runtime,
+            "target": target,
+            "host": {"cpu": cpu},
+            "timing": {"intra_op_threads": 1},
+            "ait_ms": {"mean": ait},
+            "size_kb": size,
+            "power_w": None if power is None else {"idle": 1.0, "run": 1.0 + power, "net": power},
+            "energy_per_frame_mj": None if energy is None else {"gross": 0.0, "net": energy},
+            "meter": None if power is None else {"kind": meter},
+            "meter_samples": None,
+        }
+    )
 
 
 def test_measured_rows_sit_beside_the_reference_and_ratios_stay_within_one_source():
@@ -86,7 +88,7 @@ def test_csv_and_latex(tmp_path):
 
 def test_table_command(tmp_path):
     path = tmp_path / "p.json"
-    path.write_text(json.dumps(measured("sg2vec", "host", 0.2, 308)))
+    path.write_text(json.dumps(dict(measured("sg2vec", "host", 0.2, 308))))
     result = run_cli("table", str(path), "--format", "csv")
     assert result.returncode == 0, result.stderr
     assert 'sg2vec,"measured: CPU X, ONNX Runtime from Python, 1 thread(s)"' in result.stdout
@@ -165,7 +167,7 @@ def csv_cells(text: str) -> list[list[str]]:
 @pytest.mark.parametrize("fmt", ["markdown", "latex", "csv"])
 def test_every_cell_is_escaped_so_an_awkward_cpu_name_keeps_the_columns(tmp_path, fmt):
     path = tmp_path / "p.json"
-    path.write_text(json.dumps(measured("sg2vec", "host", 0.2, 308, cpu=AWKWARD_CPU)))
+    path.write_text(json.dumps(dict(measured("sg2vec", "host", 0.2, 308, cpu=AWKWARD_CPU))))
     result = run_cli("table", str(path), "--format", fmt, "--no-reference")
     assert result.returncode == 0, result.stderr
     lines = result.stdout.splitlines()

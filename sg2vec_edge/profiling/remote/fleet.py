@@ -14,13 +14,14 @@ from ...errors import RemoteError
 from ...meters import choose
 from ..runners import RUNTIMES
 from ..session import check_windows, profile_of
+from ..store import Profile
 from .connect import Route, open_board
 from .measure import Work, measure, meter_reason, plan
 from .ssh import Connection
 from .transport import Board
 
 
-def _profile_board(connection: Connection, route: Route, work: Work, progress, claim, scratch: Path) -> list[dict]:
+def _profile_board(connection: Connection, route: Route, work: Work, progress, claim, scratch: Path) -> list[Profile]:
     """Every model of ``work`` measured on one board, in order: their profiles, its
     inputs made in ``scratch``. ``claim(board)`` refuses a board that another destination
     of the run also reaches."""
@@ -45,10 +46,11 @@ def _profile_board(connection: Connection, route: Route, work: Work, progress, c
     for each in plans:
         measured = measure(board, each, meter, work.timing, progress)
         host = dict(board.host, versions=dict(board.host["versions"], **_versions(measured.timed.facts)))
-        profiles.append(profile_of(each.prepared, measured, work.target, meter, reason, work.timing, host))
-    for profile, each in zip(profiles, plans):
-        profile["remote"] = board.record(each.prepared.model, each.run.files)
-        profile["target_label"] = f"{work.target.name} ({where})"
+        on = {
+            "remote": board.record(each.prepared.model, each.run.files),
+            "target_label": f"{work.target.name} ({where})",
+        }
+        profiles.append(profile_of(each.prepared, measured, work.target, meter, reason, work.timing, host, on))
     return profiles
 
 
@@ -78,7 +80,7 @@ def _ended_as_ctrl_c():
     return stack
 
 
-def profile_boards(route: Route, work: Work, progress) -> list[dict]:
+def profile_boards(route: Route, work: Work, progress) -> list[Profile]:
     """``work`` on every board of ``route`` at once, each board's models one after
     another: every profile, boards in the order given, or the first error. An error on
     one board, or Ctrl-C, ends every board's run (closing a connection ends what ran
