@@ -9,6 +9,7 @@ from __future__ import annotations
 import sys
 
 from ..errors import UserError, one_line
+from ..util.signals import Stopped, stopped_as_ctrl_c
 from . import check, data, export, profile, train
 from .arguments import PROG, Parser
 
@@ -35,7 +36,8 @@ def build_parser() -> Parser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return args.run(args)
+        with stopped_as_ctrl_c():
+            return args.run(args)
     except UserError as exc:
         print(f"{PROG}: error: {one_line(str(exc))}", file=sys.stderr)
         return 2
@@ -55,6 +57,9 @@ def main(argv: list[str] | None = None) -> int:
             file=sys.stderr,
         )
         return 2
+    except Stopped as exc:
+        print(f"{PROG}: stopped by {exc}; nothing half-written was left behind", file=sys.stderr)
+        return 128 + exc.number
     except KeyboardInterrupt:
         print(f"{PROG}: interrupted; nothing half-written was left behind", file=sys.stderr)
         return 130

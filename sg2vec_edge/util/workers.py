@@ -13,7 +13,6 @@ caller, which then writes nothing.
 from __future__ import annotations
 
 import concurrent.futures
-import contextlib
 import logging
 import multiprocessing
 import platform
@@ -24,6 +23,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from ..errors import UserError, first_line
+from . import signals
 from .versions import installed
 
 # Pools broken, in a row without a task finishing, before a local run gives up: a task
@@ -111,8 +111,10 @@ def _start_worker(shared) -> None:
     global _SHARED
     _SHARED = shared
     # Ctrl-C is the parent's to handle: it ends the workers itself, and a worker's own
-    # KeyboardInterrupt would come back as a task's error.
+    # KeyboardInterrupt would come back as a task's error. A kill or a hangup ends a
+    # worker as any process (the parent then runs its tasks again, or is ending too).
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGTERM, signal.SIGHUP})
     # A worker's bars (off) need no lock across processes; tqdm's default one is a
     # semaphore that a killed worker would leave behind.
     tqdm.set_lock(threading.RLock())
@@ -134,27 +136,6 @@ def _end(pool: concurrent.futures.ProcessPoolExecutor, kill: bool) -> None:
     pool.shutdown(wait=True)
 
 
-@contextlib.contextmanager
-def _sigint_held():
-    """Hold a terminal's Ctrl-C (SIGINT to the whole process group) back while submit
-    spawns the workers, then deliver it to this process. Blocked in this thread, so that
-    the workers inherit the mask (they ignore SIGINT once they run); deferred in Python
-    too, as another thread (tqdm's monitor, torch's) may take the signal: raised inside
-    ``Process.start``, a KeyboardInterrupt would leave a worker reading its start data
-    from a closed pipe (multiprocessing's EOFError traceback on stderr)."""
-    caught = []
-    previous = signal.signal(signal.SIGINT, lambda *_: caught.append(True))
-    held = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, held)
-        # signal.signal runs the handlers of signals pending, ours included, before it swaps.
-        signal.signal(signal.SIGINT, previous)
-    if caught:
-        signal.raise_signal(signal.SIGINT)
-
-
 def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finished) -> list:
     results: dict[int, object] = {}
     broken = 0
@@ -170,7 +151,7 @@ def _in_processes(function: Callable, tasks: Sequence, count: int, shared, finis
         idle = False
         try:
             # After the pool is made: starting multiprocessing's resource tracker unblocks SIGINT.
-            with _sigint_held():
+            with signals.held():
                 futures = {
                     pool.submit(_call, function, task): index
                     for index, task in enumerate(tasks)

@@ -382,6 +382,20 @@ def test_ctrl_c_stops_everything_on_the_board_and_writes_no_profile(lab, default
 
 
 @needs_sshd
+@pytest.mark.parametrize("number", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+def test_a_kill_or_a_hangup_stops_everything_on_the_board_as_ctrl_c_does(lab, default_export, tmp_path, number):
+    out = tmp_path / "profiles"
+    process = _started(lab, default_export[0], out)
+    process.send_signal(number)
+    stderr = _ended(process, 30)
+    assert process.returncode == 128 + number
+    name = signal.Signals(number).name
+    assert stderr.strip().splitlines() == [f"sg2vec-edge: stopped by {name}; nothing half-written was left behind"]
+    assert no_board_processes(lab) == []
+    assert written(out) == []
+
+
+@needs_sshd
 def test_a_connection_killed_mid_run_stops_the_board_and_says_so(lab, default_export, tmp_path):
     out = tmp_path / "profiles"
     process = _started(lab, default_export[0], out)

@@ -248,6 +248,49 @@ def test_ctrl_c_cancels_the_runs_tasks_on_the_cluster(cluster, client, start, tm
     assert list(tmp_path.iterdir()) == []
 
 
+def stopped(number: int) -> list[str]:
+    return [f"sg2vec-edge: stopped by {signal.Signals(number).name}; nothing half-written was left behind"]
+
+
+@pytest.mark.parametrize("number", [signal.SIGTERM, signal.SIGHUP], ids=["SIGTERM", "SIGHUP"])
+@pytest.mark.parametrize("command", ["simulate", "train"])
+def test_a_kill_or_a_hangup_of_a_local_worker_run_ends_every_worker_and_leaves_nothing(
+    start, tmp_path, command, number
+):
+    """As ``kill PID`` sends it: to the run alone, not its group. Every child ends with it
+    (the workers and multiprocessing's resource tracker), with one line."""
+    if command == "simulate":
+        run = start(*LONG, "--workers", "2", "--out", str(tmp_path / "out"))
+    else:
+        data = tmp_path / "ds"
+        write_dataset(data, separable(12).clips, SG_COLLISION, 15, {"source": "test"})
+        run = start(
+            "train", "--model", "sg2vec", "--data", str(data), "--folds", "2", "--epochs", "500", "--patience",
+            "500", "--threads", "1", "--workers", "2", "--out", str(tmp_path / "out"),
+        )  # fmt: skip
+    first_busy(local_workers(run), 3.5)  # past their imports: the tasks are running
+    children = psutil.Process(run.pid).children(recursive=True)
+    os.kill(run.pid, number)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 128 + number and err.strip().splitlines() == stopped(number), err
+    _, alive = psutil.wait_procs(children, timeout=5)
+    assert not alive
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_kill_of_a_cluster_run_cancels_its_tasks(cluster, client, start, tmp_path):
+    run = start(*LONG, "--cluster", cluster.address, "--out", str(tmp_path / "ds"))
+    busy_worker(client)
+    os.kill(run.pid, signal.SIGTERM)
+    _, err = run.communicate(timeout=60)
+    assert run.returncode == 128 + signal.SIGTERM and err.strip().splitlines() == stopped(signal.SIGTERM), err
+    deadline = time.monotonic() + 20
+    while any(client.processing().values()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(client.processing().values())
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_an_address_without_a_scheduler_is_one_line(tmp_path):
     address = f"tcp://127.0.0.1:{free_port()}"
     result = run_cli(*SIMULATE, "--cluster", address, "--out", str(tmp_path / "ds"))

@@ -1,11 +1,10 @@
 """Every board of a ``--remote`` run at once, each board's models one after another:
-an error on one board, or Ctrl-C, SIGTERM or SIGHUP, ends every board's run."""
+an error on one board, or Ctrl-C, SIGTERM or SIGHUP (``util.signals``), ends every
+board's run."""
 
 from __future__ import annotations
 
-import contextlib
 import shutil
-import signal
 import tempfile
 import threading
 from pathlib import Path
@@ -65,21 +64,6 @@ def _versions(facts: dict) -> dict:
     return versions
 
 
-def _ended_as_ctrl_c():
-    """SIGTERM and SIGHUP (a kill, a closed terminal) as Ctrl-C while the boards run, so that
-    their sessions are ended in order; as they were afterwards (``close()``)."""
-    stack = contextlib.ExitStack()
-    if threading.current_thread() is not threading.main_thread():
-        return stack
-
-    def interrupt(number, frame):
-        raise KeyboardInterrupt
-
-    for number in (signal.SIGTERM, signal.SIGHUP):
-        stack.callback(signal.signal, number, signal.signal(number, interrupt))
-    return stack
-
-
 def profile_boards(route: Route, work: Work, progress) -> list[Profile]:
     """``work`` on every board of ``route`` at once, each board's models one after
     another: every profile, boards in the order given, or the first error. An error on
@@ -116,7 +100,6 @@ def profile_boards(route: Route, work: Work, progress) -> list[Profile]:
             close_all()
 
     threads = [threading.Thread(target=work_on, args=(i,), daemon=True) for i in range(len(connections))]
-    ended = _ended_as_ctrl_c()
     # The inputs made here, in a folder this thread removes whatever happens to the boards' threads.
     folder = tempfile.mkdtemp(prefix="sg2vec-edge-board-")
     try:
@@ -132,7 +115,6 @@ def profile_boards(route: Route, work: Work, progress) -> list[Profile]:
         raise
     finally:
         close_all()
-        ended.close()
         shutil.rmtree(folder, ignore_errors=True)
     if errors:
         raise errors[0]
