@@ -5,6 +5,7 @@ a bad argument in one line, and the option groups several commands share."""
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import os
 import re
 from pathlib import Path
@@ -48,18 +49,19 @@ def number(
         if not is_number(value):
             raise argparse.ArgumentTypeError(f"must be a finite number, not {text}")
         unit_ = f" {unit}" if unit else ""
+        shown = str if kind is int else lambda bound: f"{bound:g}"  # 2147483647, not 2.14748e+09
         if why and high is not None and value > high:
-            raise argparse.ArgumentTypeError(f"{text} is more than {high:g}{unit_}: {why}")
+            raise argparse.ArgumentTypeError(f"{text} is more than {shown(high)}{unit_}: {why}")
         if (low is not None and (value <= low if low_open else value < low)) or (high is not None and value > high):
-            lowest = f"more than {low:g}" if low_open else f"at least {low:g}"
+            lowest = f"more than {shown(low)}" if low_open else f"at least {shown(low)}"
             if high is None or why:
                 wanted = lowest
             elif unit:  # a quantity: said in words
-                wanted = f"{lowest} and at most {high:g}"
+                wanted = f"{lowest} and at most {shown(high)}"
             else:
-                wanted = f"in {'(' if low_open else '['}{low:g}, {high:g}]"
+                wanted = f"in {'(' if low_open else '['}{shown(low)}, {shown(high)}]"
             raise argparse.ArgumentTypeError(f"must be {wanted}{unit_}, got {text}")
-        return value
+        return value + 0 if kind is float else value  # -0.0 as 0.0: "-0" is no other number
 
     return parse
 
@@ -111,7 +113,29 @@ def cluster_address(text: str) -> str:
             f"'{text[:80]}' is not a Dask scheduler address such as tcp://HOST:8786 "
             f"({', '.join(CLUSTER_SCHEMES)}; a port from 1 to 65535)"
         )
+    reason = host_problem(found[2])
+    if reason:
+        raise argparse.ArgumentTypeError(f"'{text[:80]}' is not a Dask scheduler address: its host {reason}")
     return text if found[1] else f"tcp://{text}"
+
+
+def host_problem(host: str) -> str | None:
+    """What a resolver would refuse in ``host`` (a name, an IPv4 address or a bracketed
+    IPv6 one), said as ``host ...``'s end; None where it would take it."""
+    if host.startswith("["):
+        try:
+            ipaddress.IPv6Address(host[1:-1])
+        except ValueError:
+            return f"{host} is not an IPv6 address"
+        return None
+    labels = host.removesuffix(".").split(".")
+    if len(host) > 253 or any(not 1 <= len(label) <= 63 for label in labels):
+        return f"{host[:80]} is no name a resolver takes: its parts, between dots, are 1 to 63 characters, 253 in all"
+    try:
+        host.encode("idna")
+    except UnicodeError as exc:
+        return f"{host[:80]} is no name a resolver takes ({exc})"
+    return None
 
 
 def add_workers(parser: argparse.ArgumentParser, what: str) -> None:

@@ -37,7 +37,12 @@ def register(commands) -> None:
         help="stratified folds over clips (default 5); 0: no cross-validation, the final fit alone (to score it on "
         "held-out clips with evaluate)",
     )
-    train.add_argument("--seed", type=number(int, 0), default=0)
+    train.add_argument(
+        "--seed",
+        type=number(int, 0, 2**31 - 1, why=SEED_WHY),
+        default=0,
+        help="the seed of the folds, the validation split and the weights' start (default 0)",
+    )
     defaults = ", ".join(f"{m.name} {m.training.epochs}" for m in registry.MODELS)
     train.add_argument("--epochs", type=number(int, 1), help=f"most epochs per training (default {defaults})")
     train.add_argument("--patience", type=number(int, 1), help="epochs without a better validation AUC before stopping")
@@ -107,6 +112,11 @@ def register(commands) -> None:
     add_workers(evaluate_, "the clips")
     evaluate_.add_argument("--out", type=given_path, help="also write the result as JSON to this file")
     evaluate_.set_defaults(run=run)
+
+
+# scikit-learn's splits and NumPy's legacy seeding take seeds below 2**32, and each fold
+# adds its number to the seed.
+SEED_WHY = "scikit-learn's splits take seeds below 2**32, and each fold adds its number: give a smaller seed"
 
 
 def folds(text: str) -> int:

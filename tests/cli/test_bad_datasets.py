@@ -110,6 +110,15 @@ CASES = [
         ["convert", "--scene-graphs", "sg.pkl", "--out", "new"],
         "the label must be 0 (safe) or 1 (collision), not '[[0], [0, 0]]'",
     ),
+    *[
+        (
+            f"a cluster host {label} no resolver takes",
+            {},
+            ["simulate", "--clips", "1", "--cluster", f"tcp://{host}:8786", "--out", "new"],
+            f"its host {host} is no name a resolver takes: its parts, between dots, are 1 to 63 characters",
+        )
+        for label, host in (("of a 64-character label", "a" * 64), ("with an empty label", "a..b"), ("of a dot", "."))
+    ],
     *names_too_long("simulate", "extract", "convert"),
 ]
 

@@ -408,3 +408,11 @@ def test_a_late_error_of_simulate_is_the_only_line_on_stderr(tmp_path):
         )
         assert_user_error(result, f"cannot write the dataset {mountpoint / 'ds'}: No space left on device")
         assert snapshot(mountpoint) == {}
+
+
+def test_minus_zero_is_read_as_zero():
+    """``--horizon -0`` wrote ``horizon_s: -0.0`` into a dataset's provenance."""
+    from sg2vec_edge.cli.arguments import number
+
+    read = number(float, 0, 2)("-0")
+    assert read == 0 and math.copysign(1, read) == 1

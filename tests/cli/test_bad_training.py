@@ -100,6 +100,12 @@ CASES = [
         ["evaluate", "export/sg2vec.onnx", "--data", "ds"],
         "its node_features.npy claims a [1000000000000, 8] array",
     ),
+    (
+        "a seed past what the splits take",
+        {},
+        ["train", "--model", "sg2vec", "--data", "ds", "--seed", str(2**32), "--out", "run"],
+        "argument --seed: 4294967296 is more than 2147483647: scikit-learn's splits take seeds below 2**32",
+    ),
     *names_too_long("train", "evaluate"),
 ]
 
