@@ -75,6 +75,7 @@ def register(commands) -> None:
         help=f"share of the training clips (stratified) that chooses the epoch (default {Settings.validation_share:g})",
     )
     train.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    train.add_argument("--copies-meant", action="store_true", help=COPIES_HELP)
     add_workers(train, "the folds and the final fit")
     train.add_argument("--out", type=given_path, required=True, help="folder for MODEL.pt and MODEL-metrics.json")
     train.set_defaults(run=run)
@@ -94,6 +95,7 @@ def register(commands) -> None:
     )
     evaluate_.add_argument("--no-reference", action="store_true", help="skip the comparison with PyTorch")
     evaluate_.add_argument("--skip-unusable", action="store_true", help=SKIP_HELP)
+    evaluate_.add_argument("--copies-meant", action="store_true", help=COPIES_HELP)
     evaluate_.add_argument(
         "--bootstrap",
         type=number(int, 0),
@@ -114,6 +116,10 @@ def register(commands) -> None:
     evaluate_.set_defaults(run=run)
 
 
+COPIES_HELP = (
+    "read clips that hold the same scene graphs and frames as another (refused by default: a copy can land in "
+    "both the training and the test clips)"
+)
 # scikit-learn's splits and NumPy's legacy seeding take seeds below 2**32, and each fold
 # adds its number to the seed.
 SEED_WHY = "scikit-learn's splits take seeds below 2**32, and each fold adds its number: give a smaller seed"
@@ -177,7 +183,7 @@ def _print_scored(result: dict, artifact, rules) -> None:
 
 def _train(args) -> int:
     checkpoint, metrics_file = run_files(args.out, args.model)
-    dataset = read_dataset(args.data)
+    dataset = read_dataset(args.data, args.copies_meant)
     workers = chosen_workers(args)
     # Not fewer threads for more workers: the thread count changes a float's last bits,
     # and the results are to be the same bytes whatever --workers.
@@ -206,7 +212,7 @@ def _train(args) -> int:
         epochs = f"epoch {fit['best_epoch']} of {fit['epochs_run']}"
         print(f"fold {index + 1}/{settings.folds}: {format_metrics(metrics)} ({epochs})")
 
-    command = command_line(settings, args.data, args.out)
+    command = command_line(settings, args.data, args.out, args.copies_meant)
     metrics = write_run(dataset, settings, args.out, command, print, workers, fold_done)
     name = f"{args.model} ({args.mode})" if _has_modes(args.model) else args.model
     if metrics["pooled"] is not None:
@@ -230,7 +236,7 @@ def _evaluate(args) -> int:
         if not args.out.parent.is_dir():
             raise UserError(f"no folder {args.out.parent} for {args.out}: create it or choose another --out")
         check_writable(args.out.parent, "--out")
-    dataset = read_dataset(args.data)
+    dataset = read_dataset(args.data, args.copies_meant)
     result = evaluate(
         args.artifact,
         dataset,
@@ -250,7 +256,7 @@ def _evaluate(args) -> int:
         print("\n".join(format_intervals(result["bootstrap"], {"model": result["model"], "against": _against(result)})))
     _said(result, args.out)
     if args.out is not None:
-        write_atomic(args.out, json.dumps(result, indent=1) + "\n")
+        write_atomic(args.out, json.dumps(result, indent=1, allow_nan=False) + "\n")
         print(f"wrote {args.out}")
     return 0
 
@@ -347,7 +353,7 @@ def format_intervals(bootstrap: dict, names: dict) -> list[str]:
     return lines
 
 
-def command_line(settings: Settings, data: Path, out: Path) -> str:
+def command_line(settings: Settings, data: Path, out: Path, copies_meant: bool = False) -> str:
     """The ``train`` command of a run as the metrics file records it: the options given
     (``settings`` before defaults are resolved), its folders by name only, so that the
     record holds no path of the machine that trained."""
@@ -367,5 +373,5 @@ def command_line(settings: Settings, data: Path, out: Path) -> str:
         "validation-share": settings.validation_share if settings.validation_share != DEFAULT_VALIDATION else None,
         "out": Path(out).resolve().name,
     }
-    flags = " --skip-unusable" if settings.skip_unusable else ""
+    flags = (" --skip-unusable" if settings.skip_unusable else "") + (" --copies-meant" if copies_meant else "")
     return "sg2vec-edge train " + " ".join(f"--{k} {v}" for k, v in options.items() if v is not None) + flags

@@ -132,7 +132,7 @@ def write_dataset(folder: Path, clips: list[Clip], vocabulary: Vocabulary, fps: 
             "provenance": provenance,
             "clips": entries,
         }
-        (work / INDEX).write_text(json.dumps(index, indent=1) + "\n")
+        (work / INDEX).write_text(json.dumps(index, indent=1, allow_nan=False) + "\n")
         os.replace(work, folder)
     except OSError as exc:
         shutil.rmtree(work, ignore_errors=True)
@@ -248,7 +248,8 @@ class _Entry:
     sha256: str
 
 
-def _entry(folder: Path, entry, number: int) -> _Entry:
+def _entry(folder: Path, entry, number: int, horizon_frames: int) -> _Entry:
+    """Clip ``number``'s entry; its impact at most ``horizon_frames`` past its last frame."""
     where = f"{folder / INDEX}: clip {number}"
     if not isinstance(entry, dict):
         raise DatasetError(f"{where} must be an object")
@@ -260,10 +261,37 @@ def _entry(folder: Path, entry, number: int) -> _Entry:
     impact = _field(entry, "impact_frame", (int, type(None)), where)
     if frames < 1 or (impact is not None and not (label == 1 and impact >= 0)):
         raise DatasetError(f"{where}: needs frames >= 1, and an impact_frame (0 or more) only in a collision clip")
+    if impact is not None and impact > frames - 1 + horizon_frames:
+        raise DatasetError(
+            f"{where}: its impact_frame {impact} lies past its {frames} frames and the {horizon_frames} frames of "
+            f"horizon the provenance records (at most frame {frames - 1 + horizon_frames}): {REMAKE}"
+        )
     file = folder / _field(entry, "file", str, where)
     if folder.resolve() not in file.resolve().parents:
         raise DatasetError(f"{where}: its file {entry['file']} lies outside the dataset folder")
     return _Entry(number, name, label, impact, frames, file, _field(entry, "sha256", str, where))
+
+
+def _arrays_digest(arrays: dict[str, np.ndarray]) -> str:
+    """What a clip holds (its arrays' names, types, shapes and bytes), whatever its archive's own bytes."""
+    digest = hashlib.sha256()
+    for key in sorted(arrays):
+        digest.update(f"{key} {arrays[key].dtype.str} {arrays[key].shape}\n".encode())
+        digest.update(np.ascontiguousarray(arrays[key]).tobytes())
+    return digest.hexdigest()
+
+
+def _no_copies(clips: list[tuple[Clip, str]], index_path: Path) -> None:
+    """Refuse a clip whose arrays are another's under a second name: a copy can land in
+    both the training and the test clips of a fold, and inflate its figures in silence."""
+    seen: dict[str, str] = {}
+    for clip, digest in clips:
+        first = seen.setdefault(digest, clip.name)
+        if first != clip.name:
+            raise DatasetError(
+                f"{index_path}: clips {first!r} and {clip.name!r} hold the same scene graphs and frames: remove the "
+                "copy, or give --copies-meant if the clips are meant to be equal"
+            )
 
 
 def _unique(entries: list[_Entry], index_path: Path) -> None:
@@ -301,7 +329,8 @@ def _check_claims(archive, file: Path) -> None:
                 )
 
 
-def _read_clip(entry: _Entry, relations: int, features: int) -> Clip:
+def _read_clip(entry: _Entry, relations: int, features: int) -> tuple[Clip, str]:
+    """The clip of ``entry``, and the digest of what it holds."""
     file = entry.file
     data = _as_dataset_error(read_input, file, "clip archive")
     # The index pins each clip's bytes, so that the index's own hash (which a training
@@ -327,10 +356,12 @@ def _read_clip(entry: _Entry, relations: int, features: int) -> Clip:
     images = _images(arrays, where, entry.frames)
     if graphs is None and images is None:
         raise DatasetError(f"{where} holds neither scene graphs nor frames")
-    return Clip(entry.name, entry.label, entry.impact_frame, graphs, images)
+    return Clip(entry.name, entry.label, entry.impact_frame, graphs, images), _arrays_digest(arrays)
 
 
-def read_dataset(folder: str | Path) -> Dataset:
+def read_dataset(folder: str | Path, copies_meant: bool = False) -> Dataset:
+    """The dataset in ``folder``, every clip checked; a clip that holds another's arrays
+    is refused unless ``copies_meant``."""
     folder = Path(folder)
     index_path = folder / INDEX
     if _as_dataset_error(path_kind, index_path) == "missing":
@@ -356,10 +387,19 @@ def read_dataset(folder: str | Path) -> Dataset:
     fps = index.get("fps")
     if fps is not None and not (is_number(fps) and fps > 0):
         raise DatasetError(f"{index_path}: 'fps' must be a positive number or null")
+    provenance = index.get("provenance") or {}
+    if not isinstance(provenance, dict):
+        raise DatasetError(f"{index_path}: 'provenance' must be an object or null, not {type(provenance).__name__}")
+    horizon = provenance.get("horizon_frames")
+    horizon = 0 if horizon is None else horizon  # recorded by simulate; camera clips end at their impact
+    if not (isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 0):
+        raise DatasetError(f"{index_path}: provenance's 'horizon_frames' must be a whole number of frames, 0 or more")
     entries = index.get("clips")
     if not isinstance(entries, list) or not entries:
         raise DatasetError(f"{index_path}: 'clips' must be a non-empty list")
-    entries = [_entry(folder, entry, number) for number, entry in enumerate(entries)]
+    entries = [_entry(folder, entry, number, horizon) for number, entry in enumerate(entries)]
     _unique(entries, index_path)
-    clips = [_read_clip(entry, relations, features) for entry in entries]
-    return Dataset(folder, clips, vocabulary, fps, index.get("provenance") or {})
+    read = [_read_clip(entry, relations, features) for entry in entries]
+    if not copies_meant:
+        _no_copies(read, index_path)
+    return Dataset(folder, [clip for clip, _ in read], vocabulary, fps, provenance)

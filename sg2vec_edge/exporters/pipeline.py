@@ -133,7 +133,10 @@ def _embed_facts(
     the checked ones did."""
     import onnx
 
-    embedded = {fmt: json.dumps({**facts, "artifact": entry}, sort_keys=True) for fmt, entry in described.items()}
+    embedded = {
+        fmt: json.dumps({**facts, "artifact": entry}, sort_keys=True, allow_nan=False)
+        for fmt, entry in described.items()
+    }
     flat = _flat_facts(facts)
     checked = _outputs(paths["onnx"], paths["torchscript"], spec)
     onnx.save(embed_metadata(onnx_model, {METADATA_KEY: embedded["onnx"], **flat}), paths["onnx"])

@@ -36,7 +36,7 @@ def dataset_clips(folder: Path, entry: ModelEntry) -> list[RecordedClip]:
     """The clips of a dataset folder (``simulate``, ``extract``, ``convert``) as the
     timed loop takes them; a clip with nothing for this model is left out."""
     clips = []
-    for clip in read_dataset(folder).clips:
+    for clip in read_dataset(folder, copies_meant=True).clips:  # a copy times as the clip does
         source = entry.queries.recorded(clip)
         if source is not None:
             clips.append(RecordedClip(clip.name, clip.label, source, str(folder)))

@@ -17,7 +17,7 @@ from pathlib import Path
 from ..errors import ProfileError, UserError
 from ..meters.energy import Samples, Window
 from ..util.files import cannot, create_folder, path_kind, read_json, staged, write_all, write_atomic
-from .validation import refuse_constant, validate
+from .validation import validate
 
 # The schema's history: /1, the first, kept no meter samples; /2 keeps them (the power
 # of its windows can be drawn and checked again). An old file is read as the current
@@ -184,7 +184,7 @@ def _upgraded(path: Path, profile) -> dict:
 
 def load_profile(path: str | Path) -> Profile:
     path = Path(path)
-    return Profile(validate(path, _upgraded(path, read_json(path, "profile", parse_constant=refuse_constant))))
+    return Profile(validate(path, _upgraded(path, read_json(path, "profile"))))
 
 
 def _text(profile: Mapping) -> str:

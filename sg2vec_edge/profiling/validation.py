@@ -203,11 +203,6 @@ def _line(value) -> bool:
     return isinstance(value, str) and value.isprintable()
 
 
-def refuse_constant(name: str):
-    """For ``json.loads``: NaN and Infinity are no number of a profile."""
-    raise ValueError(f"{name} is not a number JSON allows")
-
-
 def run_windows(path: Path, profile: dict) -> dict:
     """The profile's idle and run windows (what ``energy`` places a meter log against)."""
     windows = {}

@@ -77,7 +77,7 @@ def write_run(
         raise cannot("create", out, exc) from exc
     write_all(  # both files or neither
         out,
-        [checkpoint.getvalue(), json.dumps(metrics, indent=1) + "\n"],
+        [checkpoint.getvalue(), json.dumps(metrics, indent=1, allow_nan=False) + "\n"],
         lambda temporary, number: _renamed(temporary, files[number]),
         created,
         ".run-",

@@ -63,9 +63,15 @@ def read_input(path: str | Path, what: str = "file") -> bytes:
             raise cannot(f"read {what}", path, exc) from exc
 
 
-def parse_json(text: str, source: str, parse_constant=None):
-    """``text`` as JSON; what is not JSON, or nests deeper than :data:`MAX_JSON_DEPTH`,
-    is one line naming ``source``."""
+def strict_numbers(name: str):
+    """For ``json.loads``: NaN and Infinity are no number of JSON (Python's json reads them)."""
+    raise ValueError(f"{name} is not a number JSON allows")
+
+
+def parse_json(text: str, source: str, parse_constant=strict_numbers):
+    """``text`` as JSON; what is not JSON (NaN and Infinity included, unless
+    ``parse_constant`` takes them), or nests deeper than :data:`MAX_JSON_DEPTH`, is one
+    line naming ``source``."""
     depth = deepest = 0
     for bracket in _BRACKETS.findall(_STRINGS.sub("", text)):  # as deep as json would recurse
         depth += 1 if bracket in "[{" else -1
@@ -78,7 +84,7 @@ def parse_json(text: str, source: str, parse_constant=None):
         raise UserError(f"{source} is not JSON: {exc}") from None
 
 
-def read_json(path: str | Path, what: str = "file", parse_constant=None):
+def read_json(path: str | Path, what: str = "file", parse_constant=strict_numbers):
     """A JSON input file read through :func:`read_input`, decoded and parsed in one
     line's worth of errors."""
     data = read_input(path, what)

@@ -136,6 +136,18 @@ def dataset_files(folder: str, **arrays) -> dict:
     return dataset_folder(folder, [dataset_arrays(**arrays)])
 
 
+def edited_dataset(folder: str, **changes) -> dict:
+    """A dataset folder of two clips (a safe one of scene graphs, a collision of 3
+    frames), its index changed: ``impact_frame`` of the collision clip, ``provenance``,
+    ``fps`` (NaN written as Python's json writes it)."""
+    files = dataset_folder(folder, [dataset_arrays(), {"images": np.zeros((3, 64, 64), np.uint8)}])
+    index = json.loads(files[f"{folder}/dataset.json"])
+    if "impact_frame" in changes:
+        index["clips"][1]["impact_frame"] = changes.pop("impact_frame")
+    files[f"{folder}/dataset.json"] = json.dumps({**index, **changes})
+    return files
+
+
 def forged_header_dataset(folder: str) -> dict:
     """A dataset folder of one clip whose node_features member's header claims 10^12
     rows, while the member holds 64 bytes."""

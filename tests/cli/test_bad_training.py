@@ -6,7 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from bad_inputs import (
+    dataset_arrays,
     dataset_files,
+    dataset_folder,
+    edited_dataset,
     forged_header_dataset,
     frames_dataset,
     names_too_long,
@@ -105,6 +108,44 @@ CASES = [
         {},
         ["train", "--model", "sg2vec", "--data", "ds", "--seed", str(2**32), "--out", "run"],
         "argument --seed: 4294967296 is more than 2147483647: scikit-learn's splits take seeds below 2**32",
+    ),
+    # datasets that pass the reader's types but lie
+    (
+        "an impact frame of 2**63",
+        edited_dataset("ds", impact_frame=2**63),
+        ["train", "--model", "dpm", "--data", "ds", "--out", "r"],
+        f"clip 1: its impact_frame {2**63} lies past its 3 frames and the 0 frames of horizon the provenance records",
+    ),
+    (
+        "an impact frame far past the recorded horizon",
+        edited_dataset("ds", impact_frame=10**6, provenance={"horizon_frames": 15}),
+        ["evaluate", "export/dpm.onnx", "--data", "ds"],
+        "its impact_frame 1000000 lies past its 3 frames and the 15 frames of horizon the provenance records "
+        "(at most frame 17)",
+    ),
+    (
+        "a provenance that is a list",
+        edited_dataset("ds", provenance=["simulate"]),
+        ["train", "--model", "dpm", "--data", "ds", "--out", "r"],
+        "'provenance' must be an object or null, not list",
+    ),
+    (
+        "a provenance that is a string",
+        edited_dataset("ds", provenance="simulate"),
+        ["evaluate", "export/dpm.onnx", "--data", "ds"],
+        "'provenance' must be an object or null, not str",
+    ),
+    (
+        "NaN in the dataset index",
+        edited_dataset("ds", fps=float("nan")),
+        ["train", "--model", "dpm", "--data", "ds", "--out", "r"],
+        "dataset.json is not JSON: NaN is not a number JSON allows",
+    ),
+    (
+        "every clip twice under another name",
+        dataset_folder("ds", [dataset_arrays(), dataset_arrays()]),
+        ["train", "--model", "sg2vec", "--data", "ds", "--folds", "0", "--out", "r"],
+        "clips 'c0' and 'c1' hold the same scene graphs and frames: remove the copy, or give --copies-meant",
     ),
     *names_too_long("train", "evaluate"),
 ]

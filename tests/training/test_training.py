@@ -54,7 +54,7 @@ def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
     write_dataset(tmp_path / "ds", dataset.clips, SG_COLLISION, 15, {"source": "test"})
     result = run_cli(
         "train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--folds", "2", "--epochs", "2",
-        "--threads", "1", "--out", str(tmp_path / "run"),
+        "--threads", "1", "--copies-meant", "--out", str(tmp_path / "run"),
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "2-fold pooled: accuracy" in result.stdout
@@ -62,21 +62,23 @@ def test_train_writes_a_checkpoint_that_exports_and_evaluates(tmp_path):
     # The record names folders, never the machine's paths.
     assert metrics["command"] == (
         "sg2vec-edge train --model sg2vec --data ds --mode full --folds 2 --seed 0 --epochs 2 --windows-per-clip 3 "
-        "--threads 1 --out run"
+        "--threads 1 --out run --copies-meant"
     )
     assert metrics["dataset"]["folder"] == "ds" and str(tmp_path) not in json.dumps(metrics)
     assert metrics["dataset"]["clips"] == 12
     assert len(metrics["folds"]) == 2 and metrics["final"]["best_epoch"] in (1, 2)
     weights = load_checkpoint(tmp_path / "run" / "sg2vec.pt", "sg2vec")
     assert weights.source["layout"].startswith("sg2vec-edge")
-    again = run_cli("train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--out", str(tmp_path / "run"))
+    again = run_cli(
+        "train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--copies-meant", "--out", str(tmp_path / "run")
+    )
     assert_user_error(again, "already exists")
 
     export = run_cli(
         "export", "--model", "sg2vec", "--checkpoint", str(tmp_path / "run" / "sg2vec.pt"), "--out", str(tmp_path / "x")
     )
     assert export.returncode == 0, export.stderr
-    evaluate = ("evaluate", str(tmp_path / "x" / "sg2vec.onnx"), "--data", str(tmp_path / "ds"))
+    evaluate = ("evaluate", str(tmp_path / "x" / "sg2vec.onnx"), "--data", str(tmp_path / "ds"), "--copies-meant")
     # The manifest names the checkpoint by file name and sha256 only: not beside the
     # file nor in the current folder, it must be named.
     assert_user_error(run_cli(*evaluate), "from checkpoint sg2vec.pt", "pass that checkpoint with --checkpoint")
@@ -195,7 +197,8 @@ def test_train_without_folds_fits_once_on_a_validation_share_it_is_given(tmp_pat
     write_dataset(tmp_path / "ds", separable(12).clips, SG_COLLISION, 15, {"source": "test"})
     result = run_cli(
         "train", "--model", "sg2vec", "--data", str(tmp_path / "ds"), "--folds", "0", "--epochs", "2",
-        "--validation-share", "0.4", "--weight-decay", "1e-3", "--threads", "1", "--out", str(tmp_path / "run"),
+        "--validation-share", "0.4", "--weight-decay", "1e-3", "--threads", "1", "--copies-meant",
+        "--out", str(tmp_path / "run"),
     )  # fmt: skip
     assert result.returncode == 0, result.stderr
     assert "fold pooled" not in result.stdout

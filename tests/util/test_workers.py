@@ -181,7 +181,7 @@ def test_ctrl_c_ends_every_local_worker_at_once_and_leaves_nothing(start, tmp_pa
     # Folds of many epochs: a worker let finish its fold would hold the run for seconds.
     run = start(
         "train", "--model", "sg2vec", "--data", str(data), "--folds", "2", "--epochs", "500", "--patience", "500",
-        "--threads", "1", "--workers", "2", "--out", str(tmp_path / "run"),
+        "--threads", "1", "--workers", "2", "--copies-meant", "--out", str(tmp_path / "run"),
     )  # fmt: skip
     workers = local_workers(run)
     time.sleep(6)  # into the first folds
@@ -266,7 +266,7 @@ def test_a_kill_or_a_hangup_of_a_local_worker_run_ends_every_worker_and_leaves_n
         write_dataset(data, separable(12).clips, SG_COLLISION, 15, {"source": "test"})
         run = start(
             "train", "--model", "sg2vec", "--data", str(data), "--folds", "2", "--epochs", "500", "--patience",
-            "500", "--threads", "1", "--workers", "2", "--out", str(tmp_path / "out"),
+            "500", "--threads", "1", "--workers", "2", "--copies-meant", "--out", str(tmp_path / "out"),
         )  # fmt: skip
     first_busy(local_workers(run), 3.5)  # past their imports: the tasks are running
     children = psutil.Process(run.pid).children(recursive=True)
@@ -324,7 +324,7 @@ def test_train_and_evaluate_give_the_same_files_on_two_workers_and_on_a_cluster(
         run = tmp_path / name / "run"
         trained = run_cli(
             "train", "--model", "sg2vec", "--data", str(data), "--folds", "2", "--epochs", "2", "--threads", "1",
-            *where, "--out", str(run),
+            "--copies-meant", *where, "--out", str(run),
         )  # fmt: skip
         assert trained.returncode == 0, trained.stderr
         evaluated = run_cli("evaluate", str(artifact), "--data", str(one_process), *where, "--out", str(run / "e.json"))
