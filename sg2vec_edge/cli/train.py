@@ -182,6 +182,7 @@ def _print_scored(result: dict, artifact, rules) -> None:
 
 
 def _train(args) -> int:
+    registry.get(args.model).mode(args.mode)  # DPM has no 5-frames mode to train or record
     checkpoint, metrics_file = run_files(args.out, args.model)
     dataset = read_dataset(args.data, args.copies_meant)
     workers = chosen_workers(args)

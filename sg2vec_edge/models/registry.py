@@ -69,6 +69,13 @@ class ModelEntry:
     facts: Callable[[object, int], dict]  # (config, N_max) -> the manifest's model-specific facts
     config_class: type | None = None
 
+    def mode(self, mode: str) -> str:
+        """``mode`` if this model has it (sg2vec's LSTM history); one line if not."""
+        if mode not in self.queries.modes:
+            owners = " or ".join(e.name for e in MODELS if mode in e.queries.modes)
+            raise UserError(f"--mode {mode} is an {owners} mode: {self.label} always sees {self.queries.per_query}")
+        return mode
+
     def config(self, values: dict | None = None, **overrides):
         """The model's configuration from ``values`` (a manifest's or metrics file's
         ``config``) and ``overrides``; None for a model that has none."""

@@ -199,8 +199,14 @@ def _read(path: Path) -> dict:
     return loaded
 
 
+# Trained layers hold values of order 1; far past it, float32 arithmetic overflows to
+# NaN in a few layers, and the NaN would be blamed on the inputs.
+MAX_WEIGHT = 1e10
+
+
 def _match(state: dict, expected: dict, path: Path) -> None:
-    """Refuse a checkpoint unless keys and shapes match exactly; list every mismatch."""
+    """Refuse a checkpoint unless keys, shapes and types match exactly (every mismatch
+    listed) and its values are ones a trained layer holds."""
     problems = []
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -213,6 +219,25 @@ def _match(state: dict, expected: dict, path: Path) -> None:
             problems.append(f"{key} is {list(state[key].shape)}, expected {list(expected[key].shape)}")
     if problems:
         raise CheckpointError(f"{path} does not fit the model: " + "; ".join(problems))
+    # Each tensor as the model holds it: an integer, complex or double checkpoint cast on
+    # loading would export other weights than it holds (int64 ones truncated, complex ones
+    # halved) with no sign but agreement figures that read as an export fault.
+    other = sorted(f"{key} ({str(state[key].dtype).removeprefix('torch.')})" for key in expected
+                   if state[key].dtype != expected[key].dtype)  # fmt: skip
+    if other:
+        wanted = ", ".join(sorted({str(v.dtype).removeprefix("torch.") for v in expected.values()}))
+        raise CheckpointError(
+            f"{path} holds {', '.join(other[:3])}{' ...' if len(other) > 3 else ''}, not the model's own types "
+            f"({wanted}): save the state_dict of the model as trained"
+        )
+    huge = sorted(
+        k for k in expected if state[k].is_floating_point() and state[k].numel() and state[k].abs().max() > MAX_WEIGHT
+    )
+    if huge:
+        raise CheckpointError(
+            f"{path} holds values past {MAX_WEIGHT:g} in {', '.join(huge[:3])}{' ...' if len(huge) > 3 else ''}: no "
+            "trained layer does (the bundled weights stay within 1.01); a corrupted or rescaled checkpoint"
+        )
 
 
 def _check_model(path: Path, state: dict, expected: dict, model: str) -> None:

@@ -134,14 +134,6 @@ def _check_vocabulary(facts: dict, dataset, artifact: Path) -> None:
             )
 
 
-def _mode_of(facts: dict, mode: str) -> str:
-    entry = registry.get(facts["model"])
-    if mode not in entry.queries.modes:
-        owners = " or ".join(e.name for e in registry.MODELS if mode in e.queries.modes)
-        raise UserError(f"--mode {mode} is an {owners} mode: {entry.label} always sees {entry.queries.per_query}")
-    return mode
-
-
 def _trained_horizon(facts: dict) -> float | None:
     """The horizon (s) of the clips the file's weights were trained on, where its metadata says."""
     training = (facts.get("weights") or {}).get("training") or {}
@@ -185,7 +177,7 @@ def evaluate(
     figure; with ``against`` (another exported file), its metrics on the same clips
     and the paired intervals of the differences (this file's figure minus its)."""
     facts = read_facts(artifact)
-    mode = _mode_of(facts, mode)
+    mode = registry.get(facts["model"]).mode(mode)
     other = read_facts(against) if against is not None else None
     models = [facts["model"]] + ([other["model"]] if other else [])
     positions, skipped = _usable_positions(dataset, models, skip_unusable)

@@ -109,6 +109,12 @@ CASES = [
         ["train", "--model", "sg2vec", "--data", "ds", "--seed", str(2**32), "--out", "run"],
         "argument --seed: 4294967296 is more than 2147483647: scikit-learn's splits take seeds below 2**32",
     ),
+    (
+        "a mode DPM does not have",
+        {},
+        ["train", "--model", "dpm", "--mode", "5-frames", "--data", "ds", "--out", "r"],
+        "--mode 5-frames is an sg2vec mode: DPM always sees one 5-frame window",
+    ),
     # datasets that pass the reader's types but lie
     (
         "an impact frame of 2**63",

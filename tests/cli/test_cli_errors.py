@@ -71,6 +71,24 @@ def test_non_finite_weights_are_refused_naming_the_tensor(tmp_path, out, model, 
     assert_nothing_written(out)
 
 
+@pytest.mark.parametrize(
+    "change,message",
+    [
+        (lambda v: v * 1e30, "holds values past 1e+10 in conv.0.root, conv.0.weight"),
+        (lambda v: v.to(torch.complex64), "holds conv.0.bias (complex64), conv.0.root (complex64)"),
+        (lambda v: v.to(torch.int64), "holds conv.0.bias (int64), conv.0.root (int64)"),
+    ],
+    ids=["scaled by 1e30", "complex64", "int64"],
+)
+def test_weights_of_another_type_or_scale_are_refused_naming_the_tensors(tmp_path, out, change, message):
+    """Cast on loading, int64 weights were truncated and complex ones halved in silence,
+    and a scale of 1e30 was blamed on the inputs."""
+    state = {k: change(v) if v.is_floating_point() else v for k, v in default_weights("sg2vec").state_dict.items()}
+    result = export_into(out, "--model", "sg2vec", "--checkpoint", str(save(tmp_path, "odd.pt", state)))
+    assert_user_error(result, message)
+    assert_nothing_written(out)
+
+
 class _RunsCode:
     def __reduce__(self):
         return (os.system, (f"touch {self.marker}",))
