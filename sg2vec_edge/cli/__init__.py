@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import sys
 
+from .. import __version__
 from ..errors import UserError, one_line
 from ..util.signals import Stopped, stopped_as_ctrl_c
 from . import check, data, export, profile, train
@@ -27,6 +28,7 @@ EXTRAS = {
 
 def build_parser() -> Parser:
     parser = Parser(prog=PROG, description="Export sg2vec and DPM for edge boards, and profile them.")
+    parser.add_argument("--version", action="version", version=f"{PROG} {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, parser_class=Parser)
     for group in GROUPS:
         group.register(commands)

@@ -206,6 +206,14 @@ def read_detections(path: Path) -> tuple[list[Clip], float | None]:
         raise DetectionsError(f"{path}: fps must be positive")
     transform = homography(data["calibration"], str(path)) if "calibration" in data else None
     clips = [_clip(entry, number, path.parent, transform, path) for number, entry in enumerate(data["clips"])]
+    named: dict[str, int] = {}
+    for number, clip in enumerate(clips):  # as the dataset reader refuses them, and convert
+        first = named.setdefault(clip.name, number)
+        if first != number:
+            raise DetectionsError(
+                f"{path}: clips {first} and {number} are both named {clip.name!r}: a dataset names each clip once "
+                "(give each its own name)"
+            )
     return clips, fps
 
 

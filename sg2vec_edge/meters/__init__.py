@@ -69,7 +69,10 @@ def build(name: str, options: MeterOptions) -> Meter:
     return METERS[name](options)
 
 
-def _misses(meter: Meter, device: str) -> str | None:
+def _misses(meter: Meter, device: str, rails: tuple[str, ...]) -> str | None:
+    """Why ``meter`` would not measure what was asked (None: it would)."""
+    if rails and not meter.picks_rails:
+        return f"it has no rails for --rail {','.join(rails)} to pick (tegrastats and ina3221 have)"
     if isinstance(meter, NullMeter) or device in meter.covers:
         return None
     return (
@@ -98,14 +101,14 @@ def choose(
     unavailable = unavailable or (lambda meter: meter.unavailable())
     if spec != "auto":
         meter = build(spec, options)
-        reason = _misses(meter, device) or unavailable(meter)
+        reason = _misses(meter, device, options.rails) or unavailable(meter)
         if reason:
             raise MeterError(f"meter {spec} cannot be used: {reason}")
         return meter, f"meter {meter.name}: asked for with --meter"
     tried = []
     for name in target_meters:
         meter = build(name, options)
-        reason = _misses(meter, device) or unavailable(meter)
+        reason = _misses(meter, device, options.rails) or unavailable(meter)
         if reason is None:
             rest = f" ({'; '.join(tried)})" if tried else ""
             return (

@@ -31,6 +31,7 @@ STOP_GRACE_S = 5.0  # a declared meter asked to stop is killed after this long
 class Meter:
     name = "meter"
     covers: tuple[str, ...] = ()  # the devices ("cpu", "gpu") whose power its channels include
+    picks_rails = False  # whether --rail chooses among its channels (Tegra's rails)
 
     def unavailable(self) -> str | None:
         return None

@@ -70,6 +70,7 @@ def watts(how: tuple, text: Callable[[str], str | None]) -> float:
 class Ina3221Meter(Meter):
     name = "ina3221"
     covers = ("cpu", "gpu")  # the module's input rail, as tegrastats reads it
+    picks_rails = True
 
     def __init__(
         self,

@@ -41,6 +41,7 @@ class TegrastatsMeter(Meter):
 
     name = "tegrastats"
     covers = ("cpu", "gpu")  # the module's input rail: CPU, GPU and memory of one SoC
+    picks_rails = True
 
     def __init__(
         self,

@@ -110,6 +110,12 @@ CASES = [
         ["convert", "--scene-graphs", "sg.pkl", "--out", "new"],
         "the label must be 0 (safe) or 1 (collision), not '[[0], [0, 0]]'",
     ),
+    (
+        "two detection clips of one name",
+        {"d.json": json.dumps({"clips": [{"name": "a", "label": 0, "frames": [[]]}] * 2})},
+        ["extract", "d.json", "--out", "new"],
+        "d.json: clips 0 and 1 are both named 'a': a dataset names each clip once (give each its own name)",
+    ),
     *[
         (
             f"a cluster host {label} no resolver takes",

@@ -240,6 +240,12 @@ CASES = [
         ["profile", "--target", "host", "--meter", "none", "--artifacts", "exprot", *QUICK],
         "--artifacts exprot has no sg2vec.onnx, dpm.onnx: check the folder's name",
     ),
+    (
+        "a rail for a meter without rails",
+        {},
+        ["profile", "--target", "host", "--meter", "csv:log.csv", "--rail", "VDD_IN", "--model", "sg2vec"],
+        "meter csv:log.csv cannot be used: it has no rails for --rail VDD_IN to pick (tegrastats and ina3221 have)",
+    ),
     *names_too_long("profile"),
 ]
 

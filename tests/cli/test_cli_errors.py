@@ -208,3 +208,11 @@ def test_an_export_that_fails_validation_writes_nothing_and_keeps_earlier_files(
     )
     assert sorted(p.name for p in out.iterdir()) == ["sg2vec.onnx"]
     assert (out / "sg2vec.onnx").read_bytes() == b"earlier artifact"
+
+
+def test_version_is_the_installed_package_s():
+    from importlib import metadata
+
+    result = run_cli("--version")
+    assert result.returncode == 0 and result.stdout == f"sg2vec-edge {metadata.version('sg2vec-edge')}\n"
+
