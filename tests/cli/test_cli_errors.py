@@ -215,4 +215,3 @@ def test_version_is_the_installed_package_s():
 
     result = run_cli("--version")
     assert result.returncode == 0 and result.stdout == f"sg2vec-edge {metadata.version('sg2vec-edge')}\n"
-
