@@ -63,7 +63,9 @@ def validate(path: Path, profile) -> dict:
         _check(path, profile, "energy_per_frame_mj", lambda v: isinstance(v, dict), "a table")
         for key in ("gross", "net"):
             _check(path, profile, f"energy_per_frame_mj.{key}", is_number, "a number of mJ", nullable=True)
-    if "reference" not in profile:
+    if "reference" in profile:
+        _quotes_only(path, profile)
+    else:
         _agrees_with_itself(path, profile)
     if _check(path, profile, "meter_samples", lambda v: isinstance(v, dict), "a table", nullable=True) is not None:
         _agrees_with_its_samples(path, profile)  # its windows too
@@ -97,6 +99,34 @@ def validate(path: Path, profile) -> dict:
         if profile.get(key.split(".")[0]) is not None:
             _check(path, profile, key, _line, "one line of text")
     return profile
+
+
+# What only a measurement has: a reference profile holds the paper's rounded figures
+# (mean AIT, size, net power and energy) and null or nothing in these.
+_MEASURED = ("latencies_ns", "warmup", "timing", "windows", "meter_samples", "artifact")
+_MEASURED_PARTS = {
+    "ait_ms": ("p50", "p90", "p99", "std", "n"),
+    "power_w": ("idle", "run"),
+    "energy_per_frame_mj": ("gross",),
+}
+
+
+def _quotes_only(path: Path, profile: dict) -> None:
+    """Refuse a profile that claims to be the paper's (a ``reference`` block) and holds
+    a measurement: its checks would be skipped, and the table would print its figures as
+    the paper's."""
+    measured = [key for key in _MEASURED if profile.get(key) is not None]
+    measured += [
+        f"{key}.{part}"
+        for key, parts in _MEASURED_PARTS.items()
+        for part in parts
+        if isinstance(profile.get(key), dict) and profile[key].get(part) is not None
+    ]
+    if measured:
+        raise ProfileError(
+            f"{path} has a reference block (the paper's figures) and measured {', '.join(measured[:4])}: a reference "
+            "profile holds the paper's figures only; give the profile as 'sg2vec-edge profile' wrote it"
+        )
 
 
 def _agrees_with_itself(path: Path, profile: dict) -> None:

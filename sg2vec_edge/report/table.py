@@ -143,8 +143,14 @@ def ratio_parts(pair: dict) -> dict[str, str]:
         ("energy", lambda p: p.energy_per_frame_mj, "less energy per frame"),
     ):
         ours, theirs = ((figure(p) or {}).get("net") for p in (sg, dpm))
-        if ours is not None and theirs:
+        if ours is None or theirs is None:
+            continue
+        if ours > 0 and theirs > 0:
             parts[kind] = f"{100 * (1 - ours / theirs):.1f}% {label}"
+        else:  # a ratio of them would read as "202.1% less power"
+            parts[kind] = (
+                f"no {kind} ratio: a net {kind} of 0 or less (a run window that drew no more than the idle one)"
+            )
     return parts
 
 

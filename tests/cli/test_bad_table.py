@@ -126,6 +126,12 @@ CASES = [
         ["table", "p.json"],
         "windows.run starts before windows.idle ends: the file is damaged",
     ),  # fmt: skip
+    (
+        "a measured profile that claims to be the paper's",
+        {"p.json": json.dumps(measured_profile(reference={"label": "paper (Malawade, Yu et al. 2022)"}))},
+        ["table", "p.json"],
+        "has a reference block (the paper's figures) and measured timing, windows, ait_ms.p50",
+    ),
     *names_too_long("table"),
 ]
 

@@ -181,3 +181,12 @@ def test_every_cell_is_escaped_so_an_awkward_cpu_name_keeps_the_columns(tmp_path
     assert header[-3:] == ["Size (KB)", "Power (W)", "Energy/frame (mJ)"] and len(row) == len(header) == 6
     assert row[:2] == ["sg2vec", f"measured: {AWKWARD_CPU}, ONNX Runtime from Python, 1 thread(s)"]
     assert row[2:] == ["0.2000", "308", "-", "-"]
+
+
+@pytest.mark.parametrize("net", [0.0, -1.0], ids=["zero", "negative"])
+def test_no_ratio_of_a_net_power_of_zero_or_less_and_the_line_says_why(net):
+    """A ratio with a non-positive net power read "202.1% less power"."""
+    text = render([measured("sg2vec", "host", 0.5, 308, net, net * 0.5), measured("dpm", "host", 5.0, 2777, 2.0, 10.0)])
+    assert "less power" not in text and "less energy" not in text
+    assert "no power ratio: a net power of 0 or less (a run window that drew no more than the idle one)" in text
+    assert "no energy ratio: a net energy of 0 or less" in text and "10.0x faster" in text
