@@ -11,7 +11,7 @@ import numpy as np
 
 from ..datasets.format import read_dataset
 from ..datasets.public import load_public_clips
-from ..errors import UserError
+from ..errors import GraphError, UserError
 from ..models.registry import ModelEntry
 
 
@@ -73,5 +73,10 @@ def model_inputs(entry: ModelEntry, facts: dict, recorded: RecordedClip | None =
     else:
         source = recorded.source
         description = {"source": f"recorded clip {recorded.name} (label {recorded.label}) of {recorded.origin}"}
-    feeds = entry.queries.feeds(facts, source)
+    try:
+        feeds = entry.queries.feeds(facts, source)
+    except GraphError as exc:
+        if recorded is None:
+            raise
+        raise UserError(f"clip {recorded.name} of {recorded.origin}: {exc}") from None
     return Inputs(feeds, {**description, **entry.queries.describe(source)}, source)

@@ -9,6 +9,7 @@ import pickle
 import numpy as np
 import pytest
 from bad_inputs import (
+    dataset_files,
     good_frame,
     names_too_long,
     refused,
@@ -98,6 +99,12 @@ CASES = [
         {"export/sg2vec.onnx": "COPY export/dpm.onnx"},
         ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", *QUICK],
         "holds the dpm model, not sg2vec",
+    ),
+    (
+        "a dataset clip larger than the export's N_max",
+        dataset_files("ds", node_counts=np.array([40], np.int32), node_features=np.eye(40, 8, dtype=np.float32)),
+        ["profile", "--target", "host", "--model", "sg2vec", "--meter", "none", "--clip", "ds", *QUICK],
+        "clip c0 of ds: scene graph has 40 nodes but the model was exported for N_max=32",
     ),
     (
         "clip frames as lists",
