@@ -90,11 +90,20 @@ class TegrastatsMeter(Meter):
         select_rails(list(first), self.rails, self.total_rails, "tegrastats")
 
     def from_lines(self, lines: list[tuple[float, str]]) -> Samples:
-        """The samples of tegrastats' lines, each with the time it was read."""
+        """The samples of tegrastats' lines, each dated when it was read; lines read
+        together (a busy board) are real readings, dated back one interval each."""
         with_rails = [(t, r) for t, r in ((t, parse_rails(line)) for t, line in lines) if r]
-        names = list(with_rails[0][1])
-        rows = [(t, r) for t, r in with_rails if all(n in r for n in names)]
-        return Samples("power", np.array([t for t, _ in rows]), {n: np.array([r[n] for _, r in rows]) for n in names})
+        counted = select_rails(list(with_rails[0][1]), self.rails, self.total_rails, "tegrastats")
+        for t, rails in with_rails:
+            lacking = [name for name in counted if name not in rails]
+            if lacking:
+                raise MeterDataError(
+                    f"a tegrastats line read at t={t:.3f} lacks the rail {lacking[0]} that its first line has and the "
+                    "power counts: a rail that comes and goes cannot be summed"
+                )
+        names = [n for n in with_rails[0][1] if all(n in r for _, r in with_rails)]
+        times = _dated(np.array([t for t, _ in with_rails]), self.sample_period_s())
+        return Samples("power", times, {n: np.array([r[n] for _, r in with_rails]) for n in names})
 
     def unavailable(self) -> str | None:
         if shutil.which(self.command) is None:
@@ -115,3 +124,26 @@ class TegrastatsMeter(Meter):
             "interval_ms": self.interval_ms,
             "value": "instantaneous (first) value of each rail",
         }
+
+
+def _dated(read_at: np.ndarray, interval_s: float) -> np.ndarray:
+    """When each line was printed, from when it was read: of k lines read at once, the
+    last at its read and each earlier one an interval before the next, but after the
+    read before them (spread evenly between the two reads where the intervals would
+    reach back past it)."""
+    times = read_at.astype(np.float64)
+    start = 0
+    while start < len(times):
+        end = start + 1
+        while end < len(times) and read_at[end] == read_at[start]:
+            end += 1
+        count = end - start
+        if count > 1:
+            at = read_at[start]
+            back = at - interval_s * np.arange(count - 1, -1, -1)
+            before = read_at[start - 1] if start else -np.inf
+            if back[0] <= before:
+                back = before + (at - before) * np.arange(1, count + 1) / count
+            times[start:end] = back
+        start = end
+    return times

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 
@@ -51,6 +52,31 @@ def test_parser_ignores_memory_counters_and_lines_without_rails():
             assert not {"RAM", "SWAP", "IRAM", "lfb"} & set(parse_rails(line))
     assert parse_rails(real_lines("TX1")[1]) == {}  # the pre-2018 'cpu [..]@MHz' format
     assert parse_rails(real_lines("NANO")[-1]) == {}  # a board printing no rails
+
+
+def test_tegrastats_lines_read_two_at_a_time_are_real_readings_dated_back_an_interval():
+    """On a busy board two lines can come in one read, with one stamp: they were
+    printed an interval apart, and are both readings (not "values that are not a
+    physical reading")."""
+    lines = [line for line in real_lines("XAVIER_NX") if parse_rails(line)][:8]
+    meter = TegrastatsMeter(interval_ms=100)
+    read = [(10.0 + 0.2 * (k // 2), line) for k, line in enumerate(lines)]  # every read brings two
+    samples = meter.from_lines(read)
+    assert samples.times_s.tolist() == pytest.approx([9.9, 10.0, 10.1, 10.2, 10.3, 10.4, 10.5, 10.6])
+    assert samples.channels["VDD_IN"].tolist() == [parse_rails(line)["VDD_IN"] for line in lines]
+    window = Window("run", 10.0, 10.6, 10.0, 10.6)
+    assert window_energy(samples, window, ["VDD_IN"], "tegrastats").power_w > 0  # readings, not damage
+    # Lines read together right after the one before are spread between the two reads.
+    close = meter.from_lines([(5.0, lines[0]), (5.05, lines[1]), (5.05, lines[2])])
+    assert close.times_s.tolist() == pytest.approx([5.0, 5.025, 5.05])
+
+
+def test_a_tegrastats_line_without_a_counted_rail_is_refused_naming_it():
+    first, second = [line for line in real_lines("ORIN_NANO") if parse_rails(line)][:2]
+    lacking = re.sub(r"VDD_IN \S+ ", "", second)
+    assert "VDD_IN" not in parse_rails(lacking)
+    with pytest.raises(MeterDataError, match="read at t=2.000 lacks the rail VDD_IN that its first line has"):
+        TegrastatsMeter().from_lines([(1.0, first), (2.0, lacking)])
 
 
 @pytest.fixture
