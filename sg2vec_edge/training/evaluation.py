@@ -134,6 +134,24 @@ def _check_vocabulary(facts: dict, dataset, artifact: Path) -> None:
             )
 
 
+def _trained_on(dataset, facts: dict) -> list[str]:
+    """The warning where ``dataset``'s simulated episodes are the weights' own: a
+    dataset of one seed holds the same episodes (each seeded by the dataset's seed and
+    its index), so its first clips are training clips and its figures are not held out."""
+    trained = ((facts.get("weights") or {}).get("training") or {}).get("data") or {}
+    seed = dataset.provenance.get("seed")
+    if (
+        seed is None
+        or trained.get("simulation_seed") != seed
+        or trained.get("source") != dataset.provenance.get("source")
+    ):
+        return []
+    return [
+        f"{dataset.folder} holds the simulated episodes of seed {seed}, whose first {trained.get('clips')} the weights "
+        "were trained on: these figures are not held out; simulate held-out clips with another --seed"
+    ]
+
+
 def _trained_horizon(facts: dict) -> float | None:
     """The horizon (s) of the clips the file's weights were trained on, where its metadata says."""
     training = (facts.get("weights") or {}).get("training") or {}
@@ -240,4 +258,4 @@ def evaluate(
             rules = tuple(name for name in runs if name.startswith("rule "))
             result["bootstrap"] = intervals(runs, dataset.fps, bootstrap, pairs=tuple(pairs), scores=rules)
     # The clips' own warnings first, in clip order, then this process's.
-    return {**result, "warnings": list(dict.fromkeys(warned + notes))}
+    return {**result, "warnings": list(dict.fromkeys(_trained_on(dataset, facts) + warned + notes))}

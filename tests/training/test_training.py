@@ -231,6 +231,25 @@ def test_evaluate_gives_intervals_and_the_paired_difference_against_another_file
     assert "NaN" not in (tmp_path / "e.json").read_text()
 
 
+@pytest.mark.parametrize("seed", [0, 1000])
+def test_evaluate_on_the_bundled_weights_own_episodes_says_so(default_export, tmp_path, seed):
+    """The bundled weights record the simulation seed of their training clips (0): a
+    dataset of that seed holds the same episodes, so its figures are not held out."""
+    source = "highway-env lane-change episodes (sg2vec_edge.datasets.simulation)"
+    write_dataset(tmp_path / "ds", graphs_and_frames(12), SG_COLLISION, 15, {"source": source, "seed": seed})
+    result = run_cli("evaluate", str(default_export[0] / "sg2vec.onnx"), "--data", str(tmp_path / "ds"),
+                     "--no-reference", "--copies-meant")  # fmt: skip
+    assert result.returncode == 0, result.stderr
+    warned = [line for line in result.stderr.splitlines() if "these figures are not held out" in line]
+    if seed == 0:
+        assert warned == [
+            f"warning: {tmp_path / 'ds'} holds the simulated episodes of seed 0, whose first 1000 the weights were "
+            "trained on: these figures are not held out; simulate held-out clips with another --seed"
+        ]
+    else:
+        assert warned == []
+
+
 def test_evaluate_refuses_a_bootstrap_of_one_label(default_export, tmp_path):
     clips = [c for c in graphs_and_frames(12) if c.label == 0]
     write_dataset(tmp_path / "ds", clips, SG_COLLISION, 15, {})
