@@ -6,17 +6,36 @@ annotations: a board's copy is this file.
 
 Each child leads a process group of its own (``start_new_session``), so that what it
 starts (a shell script's children) ends with it; ``GROUPS`` holds every group started,
-for a supervisor that ends them all when its job is abandoned."""
+for a supervisor that ends them all when its job is abandoned, and a reaper ends them
+if the supervisor itself is killed."""
 
 import os
 import pty
 import signal
 import subprocess
+import sys
 import termios
 import threading
 import time
 
 GROUPS = set()  # the process group of every child started here (each leads its own)
+
+# A reaper's program: the groups it is told of, each on a line, killed when its standard
+# input ends without "done" (its parent was killed: nothing of the parent's ran).
+REAPER = (
+    "import os, signal, sys\n"
+    "groups = []\n"
+    "for line in sys.stdin:\n"
+    "    if line.strip() == 'done':\n"
+    "        sys.exit(0)\n"
+    "    groups.append(int(line))\n"
+    "for group in groups:\n"
+    "    try:\n"
+    "        os.killpg(group, signal.SIGKILL)\n"
+    "    except OSError:\n"
+    "        pass\n"
+)
+REAPERS = []
 
 
 class CannotRun(Exception):
@@ -46,6 +65,24 @@ def signal_group(process, number):
         pass  # ended already, or never ours
 
 
+def start_reaper():
+    """A process, in a session of its own, that ends the group of every child started
+    from now on if this process dies without saying it is done (``done_reaping``): a
+    SIGKILL or the out-of-memory killer runs none of this process's code, and a child
+    that leads a session of its own would outlive it."""
+    REAPERS.append(subprocess.Popen([sys.executable, "-c", REAPER], stdin=subprocess.PIPE, start_new_session=True))
+
+
+def done_reaping():
+    """Tell the reapers that this process ends its children itself: they exit."""
+    for reaper in REAPERS:
+        try:
+            reaper.stdin.write(b"done\n")
+            reaper.stdin.close()
+        except OSError:
+            pass  # ended already
+
+
 def start(command, **streams):
     """``command`` started in a session of its own, with ``streams`` (Popen's keywords)."""
     try:
@@ -53,6 +90,12 @@ def start(command, **streams):
     except OSError as exc:
         raise CannotRun(command, exc)
     GROUPS.add(process.pid)
+    for reaper in REAPERS:
+        try:
+            reaper.stdin.write("{}\n".format(process.pid).encode())
+            reaper.stdin.flush()
+        except OSError:
+            pass  # a reaper gone ends nothing: the run goes on
     return process
 
 

@@ -56,12 +56,14 @@ def end_children():
 def end_group(*_):
     """Kill every process this started, and this one: the job was abandoned."""
     end_children()
+    children.done_reaping()
     os.killpg(os.getpgrp(), signal.SIGKILL)
 
 
 def finish():
     """End what is left of the children's groups (they have ended or been stopped) and exit 0."""
     end_children()
+    children.done_reaping()
     os._exit(0)
 
 
@@ -234,6 +236,7 @@ def main():
     for number in (signal.SIGTERM, signal.SIGHUP, signal.SIGINT):
         signal.signal(number, end_group)
     signal.signal(signal.SIGPIPE, end_group)  # the workstation went away while this wrote
+    children.start_reaper()  # should this be killed (out of memory), what it started goes with it
     line = sys.stdin.buffer.readline()
     try:
         job = json.loads(children.decoded(line))

@@ -396,6 +396,24 @@ def test_a_kill_or_a_hangup_stops_everything_on_the_board_as_ctrl_c_does(lab, de
 
 
 @needs_sshd
+def test_a_supervisor_killed_on_the_board_takes_what_it_started_with_it(lab, default_export, tmp_path):
+    """As the out-of-memory killer ends it: SIGKILL, none of its own code runs. Its
+    reaper ends the runner and tegrastats (which lead sessions of their own)."""
+    out = tmp_path / "profiles"
+    process = _started(lab, default_export[0], out)
+    (supervisor,) = [int(p.split()[0]) for p in board_processes(lab) if "board/supervisor.py" in p and "ssh" not in p]
+    os.kill(supervisor, signal.SIGKILL)
+    stderr = _ended(process, 60)
+    assert process.returncode == 2
+    assert stderr.strip().splitlines() == [
+        "sg2vec-edge: error: the board-side supervisor on board-a was killed during the run of sg2vec (a signal: the "
+        "out-of-memory killer, or a kill on the board); what it started there was ended with it"
+    ]
+    assert no_board_processes(lab) == []
+    assert written(out) == []
+
+
+@needs_sshd
 def test_a_connection_killed_mid_run_stops_the_board_and_says_so(lab, default_export, tmp_path):
     out = tmp_path / "profiles"
     process = _started(lab, default_export[0], out)

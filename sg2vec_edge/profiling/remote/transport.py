@@ -106,6 +106,12 @@ class Board:
                 _end(process)
             stderr.seek(0)
             said = stderr.read().decode("utf-8", errors="replace")
+        if process.returncode == 255 and not self._lost_within(1.0):
+            # The session ended as a signal ends its command, over a connection still up.
+            raise RemoteError(
+                f"the board-side supervisor on {self.destination} was killed during {what} (a signal: the "
+                "out-of-memory killer, or a kill on the board); what it started there was ended with it"
+            )
         if process.returncode == 255 or self.connection.lost():
             raise RemoteError(
                 f"the connection to {self.destination} was lost during {what} ({telling_line(said)}); "
@@ -116,6 +122,13 @@ class Board:
             f"the board-side supervisor on {self.destination} ended during {what} without a result "
             f"({telling_line(said)}){hint}"
         )
+
+    def _lost_within(self, seconds: float) -> bool:
+        """Whether the connection is lost, or is within ``seconds`` (its master ends a moment after its sessions)."""
+        deadline = time.monotonic() + seconds
+        while not self.connection.lost() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        return self.connection.lost()
 
     def run(self, words: list[str], what: str, limit_s: float = JOB_LIMIT_S) -> dict:
         """``words`` run to their end on the board, under the supervisor: exit status and output."""
