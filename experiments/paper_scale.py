@@ -190,7 +190,7 @@ def _dataset_stats(name: str, view: str) -> dict:
 
 
 def _graph_stats(name: str, view: str) -> dict:
-    from sg2vec_edge.datasets.format import read_dataset
+    from sg2vec_edge.datasets.reading import read_dataset
 
     dataset = read_dataset(dataset_folder(name, view))
     nodes = [g.num_nodes for c in dataset.clips for g in c.graphs]

@@ -55,8 +55,7 @@ def end_children():
 
 def end_group(*_):
     """Kill every process this started, and this one: the job was abandoned."""
-    end_children()
-    children.done_reaping()
+    end_children()  # at once: the reaper, told nothing, ends these groups again (they are gone)
     os.killpg(os.getpgrp(), signal.SIGKILL)
 
 

@@ -9,7 +9,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..datasets.format import read_dataset
+from ..datasets.reading import read_dataset
 from ..errors import UserError
 from ..models import registry
 from ..training.clips import first_names

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..datasets.format import read_dataset
 from ..datasets.public import load_public_clips
+from ..datasets.reading import read_dataset
 from ..errors import GraphError, UserError
 from ..models.registry import ModelEntry
 

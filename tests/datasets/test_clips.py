@@ -13,7 +13,8 @@ import pytest
 from conftest import assert_user_error, run_cli
 from test_datasets import generator_class, write_scene_graph_dataset  # noqa: F401 - a fixture
 
-from sg2vec_edge.datasets.format import Clip, read_dataset, write_dataset
+from sg2vec_edge.datasets.format import Clip, write_dataset
+from sg2vec_edge.datasets.reading import read_dataset
 from sg2vec_edge.errors import DatasetError
 from sg2vec_edge.scenegraph.synthetic import random_clip
 from sg2vec_edge.scenegraph.vocabulary import SG_COLLISION

@@ -23,8 +23,9 @@ from conftest import assert_user_error, profile_cli, run_cli
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-from sg2vec_edge.datasets.format import Clip, read_dataset, write_dataset
+from sg2vec_edge.datasets.format import Clip, write_dataset
 from sg2vec_edge.datasets.public import convert_dataset, load_dpm_clips, load_scene_graph_clips
+from sg2vec_edge.datasets.reading import read_dataset
 from sg2vec_edge.errors import DatasetError, PublicDatasetError, UserError
 from sg2vec_edge.scenegraph.padding import scene_graph
 from sg2vec_edge.scenegraph.synthetic import random_clip, random_frame

@@ -11,8 +11,8 @@ import pytest
 from conftest import assert_user_error, run_cli
 
 from sg2vec_edge.datasets import simulation
-from sg2vec_edge.datasets.format import read_dataset
 from sg2vec_edge.datasets.frames import EGO, render
+from sg2vec_edge.datasets.reading import read_dataset
 
 
 @pytest.fixture(scope="module")
