@@ -12,6 +12,10 @@ from bad_inputs import (
     names_too_long,
     refused,
 )
+from conftest import REPO
+
+# A reference profile: the paper's figures, as the package ships them.
+PAPER_PROFILE = (REPO / "sg2vec_edge" / "data" / "reference_profiles" / "paper-px2-sg2vec.json").read_text()
 
 # Each case: (id, files to create in the scratch folder: name -> text or bytes, argv, the line).
 # The scratch folder already holds export/ (a good export of both models) and good.json.
@@ -27,7 +31,7 @@ CASES = [
     ),
     (
         "plot: a latency figure of the paper's figures",
-        {"p.json": json.dumps(measured_profile(reference={"label": "paper"}, latencies_ns=None))},
+        {"p.json": PAPER_PROFILE},
         ["plot", "p.json", "--figure", "latency"],
         "no latency figure of p: it is the paper's figures, which give no per-query latency",
     ),
@@ -157,7 +161,7 @@ CASES = [
     ),
     (
         "plot: a power trace of the paper's figures",
-        {"p.json": json.dumps(measured_profile(reference={"label": "paper"}))},
+        {"p.json": PAPER_PROFILE},
         ["plot", "p.json", "--figure", "power"],
         "no power figure of p: it is the paper's figures, which give no meter samples",
     ),
