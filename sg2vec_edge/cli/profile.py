@@ -13,7 +13,6 @@ from pathlib import Path
 from ..data import bundled
 from ..errors import UserError
 from ..meters import choose
-from ..meters.energy import Window
 from ..models import registry
 from ..profiling.inputs import recorded_clip
 from ..profiling.remote.connect import CACHE_FOLDER
@@ -359,7 +358,8 @@ def _energy(args) -> int:
         check_new(args.out)
     if profile.power_w is not None and args.out is None:
         raise UserError(f"{args.profile} already has power figures: give --out to write a second version")
-    windows = {name: Window.from_dict(name, w) for name, w in run_windows(args.profile, profile).items()}
+    run_windows(args.profile, profile)  # both there, in order
+    windows = profile.windows
     destination = args.out or args.profile
     check_writable(destination.parent, "--out")
     device = runtime_device(profile.runtime, profile.providers)

@@ -58,7 +58,7 @@ from ..scenegraph.vocabulary import SG_COLLISION
 from ..util.files import read_json
 from ..util.typed import finite_number
 from ..util.versions import source_commit
-from .format import Clip, check_new_folder, write_dataset
+from .format import Clip, check_new_folder, first_repeat, write_dataset
 from .frames import from_video
 
 MIN_THINNEST = 1e-3  # the calibration's shape rule (module docstring)
@@ -206,14 +206,13 @@ def read_detections(path: Path) -> tuple[list[Clip], float | None]:
         raise DetectionsError(f"{path}: fps must be positive")
     transform = homography(data["calibration"], str(path)) if "calibration" in data else None
     clips = [_clip(entry, number, path.parent, transform, path) for number, entry in enumerate(data["clips"])]
-    named: dict[str, int] = {}
-    for number, clip in enumerate(clips):  # as the dataset reader refuses them, and convert
-        first = named.setdefault(clip.name, number)
-        if first != number:
-            raise DetectionsError(
-                f"{path}: clips {first} and {number} are both named {clip.name!r}: a dataset names each clip once "
-                "(give each its own name)"
-            )
+    repeat = first_repeat(clip.name for clip in clips)  # as the dataset reader refuses them, and convert
+    if repeat:
+        first, again = repeat
+        raise DetectionsError(
+            f"{path}: clips {first} and {again} are both named {clips[again].name!r}: a dataset names each clip once "
+            "(give each its own name)"
+        )
     return clips, fps
 
 

@@ -87,6 +87,17 @@ def _arrays(clip: Clip) -> dict[str, np.ndarray]:
     return arrays
 
 
+def first_repeat(keys) -> tuple[int, int] | None:
+    """Where the first key that comes again came first and again, as positions; None
+    where no key comes twice (one clip twice could land in a fold's training and test clips)."""
+    seen: dict = {}
+    for number, key in enumerate(keys):
+        first = seen.setdefault(key, number)
+        if first != number:
+            return first, number
+    return None
+
+
 def check_new_folder(folder: Path) -> None:
     """Refuse a dataset folder that exists or cannot be made, before any work."""
     if folder.exists():

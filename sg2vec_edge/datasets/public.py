@@ -30,7 +30,7 @@ from ..models.config import DPM_FRAMES, DPM_SIZE
 from ..scenegraph.padding import relation_outside, scene_graph
 from ..scenegraph.vocabulary import SG_COLLISION, Vocabulary, vocabulary_for
 from ..util.files import file_sha256, path_kind
-from .format import Clip, check_new_folder, write_dataset
+from .format import Clip, check_new_folder, first_repeat, write_dataset
 
 WINDOW = (DPM_FRAMES, DPM_SIZE, DPM_SIZE)
 
@@ -216,15 +216,14 @@ def load_public_clips(path: str | Path, public_format: str) -> list[PublicClip]:
 def _by_folder(clips: list[PublicClip], path: Path) -> dict[str, PublicClip]:
     """The clips of a pickle by folder name, the key that joins the two pickles; two
     of one name are refused, not one of them dropped."""
-    named: dict[str, tuple[int, PublicClip]] = {}
-    for number, clip in enumerate(clips):
-        first, _ = named.setdefault(clip.folder, (number, clip))
-        if first != number:
-            raise PublicDatasetError(
-                f"{path}: clips {first} and {number} are both of folder {clip.folder!r}: a dataset names each clip "
-                "once (give each its own folder_name)"
-            )
-    return {folder: clip for folder, (_, clip) in named.items()}
+    repeat = first_repeat(clip.folder for clip in clips)
+    if repeat:
+        first, again = repeat
+        raise PublicDatasetError(
+            f"{path}: clips {first} and {again} are both of folder {clips[again].folder!r}: a dataset names each clip "
+            "once (give each its own folder_name)"
+        )
+    return {clip.folder: clip for clip in clips}
 
 
 def _vocabulary(graphs: dict[str, PublicClip], path: Path) -> Vocabulary:

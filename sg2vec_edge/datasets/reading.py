@@ -20,7 +20,7 @@ from ..models.config import DPM_SIZE
 from ..scenegraph.padding import SceneGraph, relation_outside, scene_graph
 from ..util.files import path_kind, read_input, read_json
 from ..util.typed import is_number
-from .format import GRAPH_ARRAYS, INDEX, REMAKE, SCHEMA, Clip, Dataset
+from .format import GRAPH_ARRAYS, INDEX, REMAKE, SCHEMA, Clip, Dataset, first_repeat
 
 
 def _as_dataset_error(read, *args):
@@ -163,31 +163,29 @@ def _arrays_digest(arrays: dict[str, np.ndarray]) -> str:
 def _no_copies(clips: list[tuple[Clip, str]], index_path: Path) -> None:
     """Refuse a clip whose arrays are another's under a second name: a copy can land in
     both the training and the test clips of a fold, and inflate its figures in silence."""
-    seen: dict[str, str] = {}
-    for clip, digest in clips:
-        first = seen.setdefault(digest, clip.name)
-        if first != clip.name:
-            raise DatasetError(
-                f"{index_path}: clips {first!r} and {clip.name!r} hold the same scene graphs and frames: remove the "
-                "copy, or give --copies-meant if the clips are meant to be equal"
-            )
+    repeat = first_repeat(digest for _, digest in clips)
+    if repeat:
+        first, again = (clips[number][0].name for number in repeat)
+        raise DatasetError(
+            f"{index_path}: clips {first!r} and {again!r} hold the same scene graphs and frames: remove the "
+            "copy, or give --copies-meant if the clips are meant to be equal"
+        )
 
 
 def _unique(entries: list[_Entry], index_path: Path) -> None:
-    """Refuse two entries of one name or one file: one clip twice could put it in both
-    the training and the test clips of a cross-validation fold."""
-    names, files = {}, {}
-    for entry in entries:
-        for seen, key, what in (
-            (names, entry.name, f"named {entry.name!r}"),
-            (files, entry.file.resolve(), f"stored in {entry.file}"),
-        ):
-            first = seen.setdefault(key, entry)
-            if first is not entry:
-                raise DatasetError(
-                    f"{index_path}: clips {first.number} and {entry.number} are both {what}: each clip needs its own "
-                    f"name and file ({REMAKE})"
-                )
+    """Refuse two entries of one name or one file, whichever comes first (the name at one entry)."""
+    named = first_repeat(entry.name for entry in entries)
+    stored = first_repeat(entry.file.resolve() for entry in entries)
+    if named and (not stored or named[1] <= stored[1]):
+        (first, again), what = named, f"named {entries[named[1]].name!r}"
+    elif stored:
+        (first, again), what = stored, f"stored in {entries[stored[1]].file}"
+    else:
+        return
+    raise DatasetError(
+        f"{index_path}: clips {entries[first].number} and {entries[again].number} are both {what}: each clip needs "
+        f"its own name and file ({REMAKE})"
+    )
 
 
 def _check_claims(archive, file: Path) -> None:
